@@ -1,0 +1,1 @@
+//! Content-addressed blob store with action keys. Knows nothing of geometry.

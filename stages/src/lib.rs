@@ -1,0 +1,12 @@
+//! The numerical stages of cycomatch: pure functions from typed inputs to typed outputs.
+//!
+//! This crate knows nothing of files or caches: the `cycomatch` crate loads meshes, derives
+//! cache keys and stores what these functions return.
+
+pub mod mesh;
+pub mod primitives;
+pub mod stage;
+pub mod topology;
+
+pub use mesh::{Mesh, MeshError};
+pub use stage::Stage;
