@@ -1,0 +1,131 @@
+//! The storage trait: the byte-level operations the store needs, nothing typed.
+//!
+//! `Store` (store.rs) builds everything else — array headers, manifests, `why`, gc, verify — on these
+//! primitives, so another backend (an object store: S3, GCS, Azure through the `object_store` crate,
+//! caching blobs on local disk to map them) implements only this trait. What a backend must guarantee:
+//!
+//! * `put_blob` is idempotent and atomic: the blob becomes visible under its digest complete or not
+//!   at all, and writing an existing digest again is harmless.
+//! * `put_record(.., overwrite = false)` is put-if-absent (first writer wins); with `overwrite` it is
+//!   an atomic replace.
+//! * no global lock: two processes may call anything at once.
+//! * leases: what this process leased stays visible to `leases()` of every process until released.
+
+use std::io;
+use std::path::PathBuf;
+
+use memmap2::Mmap;
+use serde::Serialize;
+
+use crate::digest::{ActionKey, Digest};
+use crate::error::Result;
+
+/// The kinds of small metadata records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Namespace {
+    /// Action manifests, named by key hex.
+    Action,
+    /// Label records, named by blake3(label) hex.
+    Label,
+    /// Run roots, named by blake3(pipeline id) hex.
+    Run,
+    /// Pin roots, named by blake3(pin name) hex.
+    Pin,
+}
+
+impl Namespace {
+    pub const ALL: [Namespace; 4] = [
+        Namespace::Action,
+        Namespace::Label,
+        Namespace::Run,
+        Namespace::Pin,
+    ];
+    pub fn dir_name(self) -> &'static str {
+        match self {
+            Namespace::Action => "ac",
+            Namespace::Label => "labels",
+            Namespace::Run => "runs",
+            Namespace::Pin => "pins",
+        }
+    }
+}
+
+/// A stored object (blob or record) as listed.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct ObjectInfo {
+    /// Digest hex for blobs, record name for records.
+    pub name: String,
+    pub size: u64,
+    /// Seconds since the Unix epoch: creation for blobs, last use for action records.
+    pub modified: u64,
+}
+
+/// A committed blob opened for reading.
+pub struct BlobFile {
+    /// `None` for an empty blob (empty files cannot be mapped).
+    pub map: Option<Mmap>,
+    pub size: u64,
+    /// Where it lives, for messages.
+    pub location: PathBuf,
+}
+
+/// One process's lease as seen by gc.
+#[derive(Clone, Debug, Serialize)]
+pub struct LeaseInfo {
+    pub id: String,
+    pub host: String,
+    pub pid: u32,
+    /// Whether its process still runs (leases of other hosts are assumed live).
+    pub live: bool,
+    pub keys: Vec<ActionKey>,
+    pub blobs: Vec<Digest>,
+}
+
+/// A temporary (uncommitted) write.
+#[derive(Clone, Debug, Serialize)]
+pub struct TempInfo {
+    pub name: String,
+    pub size: u64,
+    /// Its writer is gone (dead pid on this host, or older than a day): safe to delete.
+    pub stale: bool,
+}
+
+/// The byte-level store operations. See the module doc for the guarantees.
+pub trait Backend: Send + Sync {
+    /// Stream a blob in through `write` (the backend hashes while writing), lease it for this process,
+    /// and commit it under its digest. Returns digest and size.
+    fn put_blob(&self, write: &mut dyn FnMut(&mut dyn io::Write) -> io::Result<()>) -> Result<(Digest, u64)>;
+    /// Open a committed blob; `None` when it is not there.
+    fn open_blob(&self, digest: &Digest) -> Result<Option<BlobFile>>;
+    /// Size of a committed blob; `None` when it is not there.
+    fn blob_size(&self, digest: &Digest) -> Result<Option<u64>>;
+    /// Full blake3 of a committed blob's bytes; `None` when it is not there.
+    fn hash_blob(&self, digest: &Digest) -> Result<Option<Digest>>;
+    /// Move a blob out of the way (it becomes a miss); `reason` is kept beside it.
+    fn quarantine_blob(&self, digest: &Digest, reason: &str) -> Result<()>;
+    fn delete_blob(&self, digest: &Digest) -> Result<()>;
+    fn list_blobs(&self) -> Result<Vec<ObjectInfo>>;
+    fn blob_location(&self, digest: &Digest) -> PathBuf;
+
+    fn get_record(&self, ns: Namespace, name: &str) -> Result<Option<Vec<u8>>>;
+    /// Returns false when `overwrite` is false and the record already existed (it is kept).
+    fn put_record(&self, ns: Namespace, name: &str, bytes: &[u8], overwrite: bool) -> Result<bool>;
+    fn delete_record(&self, ns: Namespace, name: &str) -> Result<()>;
+    fn quarantine_record(&self, ns: Namespace, name: &str, reason: &str) -> Result<()>;
+    fn list_records(&self, ns: Namespace) -> Result<Vec<ObjectInfo>>;
+    /// Record a use now (the last-use time gc's LRU reads back as `modified`).
+    fn touch_record(&self, ns: Namespace, name: &str) -> Result<()>;
+    fn record_location(&self, ns: Namespace, name: &str) -> PathBuf;
+
+    /// Hold keys and blobs for this process until `release_leases` or the process ends.
+    fn lease(&self, keys: &[ActionKey], blobs: &[Digest]) -> Result<()>;
+    fn release_leases(&self) -> Result<()>;
+    /// Every process's leases, with liveness.
+    fn leases(&self) -> Result<Vec<LeaseInfo>>;
+    fn delete_lease(&self, id: &str) -> Result<()>;
+
+    fn temp_files(&self) -> Result<Vec<TempInfo>>;
+    fn delete_temp(&self, name: &str) -> Result<()>;
+    /// (number of files, bytes) in quarantine.
+    fn quarantine_usage(&self) -> Result<(u64, u64)>;
+}
