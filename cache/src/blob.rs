@@ -257,6 +257,11 @@ impl<T: Element> ArrayBlob<T> {
     pub fn digest(&self) -> Digest {
         self.digest
     }
+
+    /// The whole mapped blob file, header included (the slice of `as_slice` lies inside it).
+    pub fn mapped_bytes(&self) -> &[u8] {
+        &self.map
+    }
 }
 
 impl<T: Element> std::ops::Deref for ArrayBlob<T> {

@@ -1,0 +1,161 @@
+//! Corruption: data flips are caught by full verification, header and size damage by the cheap check
+//! on every read; damaged blobs are quarantined, become misses, and a recompute rewrites them.
+//! Corrupt manifests are misses with a clear reason, never panics.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use cycomatch_cache::{
+    Backend, CacheError, KeyDescription, Lookup, Manifest, MissReason, ParamValue, Store,
+    StoreOptions, VerifyIssue, HEADER_LEN,
+};
+
+fn desc() -> KeyDescription {
+    KeyDescription::new("eigenbasis", 1, [("k".to_string(), ParamValue::Int(30))].into())
+}
+
+fn data() -> Vec<f64> {
+    (0..5000).map(|i| (i as f64 * 0.01).cos()).collect()
+}
+
+/// The stage: look up, else compute and store.
+fn get_or_compute(store: &Store, computed: &mut u32) -> Manifest {
+    if let Some(m) = store.lookup(&desc().key()).unwrap().hit() {
+        return m;
+    }
+    *computed += 1;
+    let d = data();
+    let r = store.put_array(&d, &[50, 100]).unwrap();
+    store
+        .put_action(&desc(), "eigenbasis/s0", BTreeMap::from([("evecs".to_string(), r)]))
+        .unwrap()
+}
+
+fn quarantined(dir: &std::path::Path) -> usize {
+    std::fs::read_dir(dir.join("quarantine"))
+        .unwrap()
+        .filter(|e| !e.as_ref().unwrap().path().to_string_lossy().ends_with(".why"))
+        .count()
+}
+
+#[test]
+fn flipped_data_byte_is_found_by_verify_quarantined_and_recomputed() {
+    let dir = common::scratch();
+    let store = Store::open(dir.path()).unwrap();
+    let mut computed = 0;
+    let m = get_or_compute(&store, &mut computed);
+    let r = &m.outputs["evecs"];
+    let path = store.backend().blob_location(&r.digest);
+    common::tamper(&path, |b| b[HEADER_LEN + 1234] ^= 0x40);
+
+    // The cheap check cannot see a data flip (size and header are intact)...
+    assert!(matches!(store.lookup(&desc().key()).unwrap(), Lookup::Hit(_)));
+    // ...but reading with full verification does, and so does verify.
+    let strict = Store::open_with(dir.path(), StoreOptions { verify_on_read: true }).unwrap();
+    let report = strict.verify(false).unwrap();
+    assert_eq!(report.issues.len(), 1, "{:?}", report.issues);
+    assert!(matches!(&report.issues[0], VerifyIssue::CorruptBlob { digest, .. } if *digest == r.digest));
+    assert!(path.exists(), "verify without repair changes nothing");
+    match strict.open_array::<f64>(r) {
+        Err(CacheError::CorruptBlob { digest, .. }) => assert_eq!(digest, r.digest),
+        other => panic!("expected CorruptBlob, got {:?}", other.err()),
+    }
+    assert!(!path.exists(), "a blob failing on read is quarantined");
+    assert_eq!(quarantined(dir.path()), 1);
+
+    // Tamper again after a rewrite and let repair handle it.
+    assert_eq!(get_or_compute(&store, &mut computed).key, m.key);
+    assert_eq!(computed, 2, "the quarantined blob made the entry a miss");
+    common::tamper(&path, |b| b[HEADER_LEN + 7] ^= 1);
+    let report = store.verify(true).unwrap();
+    assert_eq!(report.dropped_entries, vec![m.key]);
+    assert!(!path.exists());
+    assert!(matches!(store.lookup(&desc().key()).unwrap(), Lookup::Miss(MissReason::NotFound)));
+    let m3 = get_or_compute(&store, &mut computed);
+    assert_eq!(computed, 3);
+    assert_eq!(&store.open_array::<f64>(&m3.outputs["evecs"]).unwrap()[..], &data()[..]);
+    assert!(store.verify(false).unwrap().is_clean());
+}
+
+#[test]
+fn header_and_size_damage_is_caught_by_the_cheap_check() {
+    let dir = common::scratch();
+    let store = Store::open(dir.path()).unwrap();
+    let mut computed = 0;
+    // (what to do to the blob, expected miss)
+    let damages: Vec<(&str, Box<dyn Fn(&mut Vec<u8>)>)> = vec![
+        ("dtype byte", Box::new(|b| b[12] = 2 + (b[12] % 3))),
+        ("shape", Box::new(|b| b[16] ^= 1)),
+        ("magic", Box::new(|b| b[0] = b'X')),
+        ("truncated", Box::new(|b| b.truncate(b.len() - 8))),
+        ("extended", Box::new(|b| b.extend_from_slice(&[0; 8]))),
+    ];
+    for (what, damage) in &damages {
+        let m = get_or_compute(&store, &mut computed);
+        let r = &m.outputs["evecs"];
+        let path = store.backend().blob_location(&r.digest);
+        common::tamper(&path, damage);
+        match store.lookup(&desc().key()).unwrap() {
+            Lookup::Miss(MissReason::OutputCorrupt { output, digest, detail }) => {
+                assert_eq!((output.as_str(), digest), ("evecs", r.digest), "{what}");
+                assert!(!detail.is_empty());
+            }
+            other => panic!("{what}: expected OutputCorrupt, got {other:?}"),
+        }
+        assert!(!path.exists(), "{what}: not quarantined");
+        let before = computed;
+        let again = get_or_compute(&store, &mut computed);
+        assert_eq!(computed, before + 1, "{what}: not recomputed");
+        assert_eq!(&store.open_array::<f64>(&again.outputs["evecs"]).unwrap()[..], &data()[..]);
+    }
+    assert_eq!(quarantined(dir.path()), damages.len());
+    assert!(store.verify(false).unwrap().is_clean());
+}
+
+#[test]
+fn corrupt_manifests_are_misses_not_panics() {
+    let dir = common::scratch();
+    let store = Store::open(dir.path()).unwrap();
+    let mut computed = 0;
+    let m = get_or_compute(&store, &mut computed);
+    let path = store
+        .backend()
+        .record_location(cycomatch_cache::Namespace::Action, &m.key.to_hex());
+    let original = std::fs::read(&path).unwrap();
+    let damages: Vec<Box<dyn Fn(&mut Vec<u8>)>> = vec![
+        Box::new(|b| b.truncate(b.len() / 2)),
+        Box::new(|b| b.truncate(3)),
+        Box::new(|b| b.clear()),
+        Box::new(|b| {
+            let n = b.len();
+            b[n - 2] ^= 0xff
+        }),
+        Box::new(|b| *b = b"\x00\xffgarbage that is not bincode at all".repeat(3)),
+    ];
+    for (i, damage) in damages.iter().enumerate() {
+        // Put the original back (as a recompute would) and damage it.
+        if !path.exists() {
+            assert_eq!(get_or_compute(&store, &mut computed).key, m.key);
+        }
+        assert_eq!(std::fs::read(&path).unwrap().len(), original.len());
+        common::tamper(&path, damage);
+        let v = store.verify(false).unwrap();
+        assert!(
+            v.issues.iter().any(|x| matches!(x, VerifyIssue::CorruptRecord { .. })),
+            "damage {i}: verify missed it"
+        );
+        assert!(store.show(&m.key.to_hex()[..10]).is_err(), "damage {i}: show served it");
+        assert!(!path.exists(), "damage {i}: show did not quarantine");
+        // Damage it again for lookup.
+        assert_eq!(get_or_compute(&store, &mut computed).key, m.key);
+        common::tamper(&path, damage);
+        match store.lookup(&m.key).unwrap() {
+            Lookup::Miss(MissReason::ManifestCorrupt { detail }) => assert!(!detail.is_empty()),
+            other => panic!("damage {i}: expected ManifestCorrupt, got {other:?}"),
+        }
+        assert!(!path.exists(), "damage {i}: lookup did not quarantine");
+    }
+    assert_eq!(get_or_compute(&store, &mut computed).key, m.key);
+    assert!(store.verify(false).unwrap().is_clean());
+}
