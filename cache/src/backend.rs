@@ -94,7 +94,10 @@ pub struct TempInfo {
 pub trait Backend: Send + Sync {
     /// Stream a blob in through `write` (the backend hashes while writing), lease it for this process,
     /// and commit it under its digest. Returns digest and size.
-    fn put_blob(&self, write: &mut dyn FnMut(&mut dyn io::Write) -> io::Result<()>) -> Result<(Digest, u64)>;
+    fn put_blob(
+        &self,
+        write: &mut dyn FnMut(&mut dyn io::Write) -> io::Result<()>,
+    ) -> Result<(Digest, u64)>;
     /// Open a committed blob; `None` when it is not there.
     fn open_blob(&self, digest: &Digest) -> Result<Option<BlobFile>>;
     /// Size of a committed blob; `None` when it is not there.

@@ -137,7 +137,9 @@ pub fn encode_header(dtype: DType, shape: &[usize], len: usize) -> Result<[u8; H
     }
     let shape64: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
     if element_count(&shape64) != Some(len as u64) {
-        return Err(invalid("the product of the shape is not the number of elements"));
+        return Err(invalid(
+            "the product of the shape is not the number of elements",
+        ));
     }
     let mut h = [0u8; HEADER_LEN];
     h[0..8].copy_from_slice(ARRAY_MAGIC);
@@ -162,7 +164,10 @@ fn u64_at(b: &[u8], at: usize) -> u64 {
 /// Parse and check a header against the blob's total size. The cheap check done on every read.
 pub fn parse_header(bytes: &[u8], file_size: u64) -> std::result::Result<ArrayHeader, String> {
     if bytes.len() < HEADER_LEN {
-        return Err(format!("{} bytes is too short for an array header", bytes.len()));
+        return Err(format!(
+            "{} bytes is too short for an array header",
+            bytes.len()
+        ));
     }
     if &bytes[0..8] != ARRAY_MAGIC {
         return Err("bad array magic".into());
@@ -171,7 +176,8 @@ pub fn parse_header(bytes: &[u8], file_size: u64) -> std::result::Result<ArrayHe
     if version != ARRAY_FORMAT {
         return Err(format!("array format {version}, expected {ARRAY_FORMAT}"));
     }
-    let dtype = DType::from_code(bytes[12]).ok_or_else(|| format!("unknown dtype code {}", bytes[12]))?;
+    let dtype =
+        DType::from_code(bytes[12]).ok_or_else(|| format!("unknown dtype code {}", bytes[12]))?;
     if bytes[13] != b'<' {
         return Err(format!("unknown byte order {:#x}", bytes[13]));
     }
@@ -191,7 +197,10 @@ pub fn parse_header(bytes: &[u8], file_size: u64) -> std::result::Result<ArrayHe
     }
     let expect = element_count(&shape).and_then(|n| n.checked_mul(dtype.size() as u64));
     if expect != Some(data_len) {
-        return Err(format!("shape {shape:?} of {} does not give {data_len} bytes", dtype.name()));
+        return Err(format!(
+            "shape {shape:?} of {} does not give {data_len} bytes",
+            dtype.name()
+        ));
     }
     if file_size != HEADER_LEN as u64 + data_len {
         return Err(format!(

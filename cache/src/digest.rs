@@ -80,8 +80,12 @@ fn parse_hex(text: &str) -> Result<[u8; 32]> {
     }
     let mut out = [0u8; 32];
     for (i, pair) in text.as_bytes().chunks_exact(2).enumerate() {
-        let hi = (pair[0] as char).to_digit(16).ok_or_else(|| bad("non-hex character"))?;
-        let lo = (pair[1] as char).to_digit(16).ok_or_else(|| bad("non-hex character"))?;
+        let hi = (pair[0] as char)
+            .to_digit(16)
+            .ok_or_else(|| bad("non-hex character"))?;
+        let lo = (pair[1] as char)
+            .to_digit(16)
+            .ok_or_else(|| bad("non-hex character"))?;
         out[i] = (hi * 16 + lo) as u8;
     }
     Ok(out)

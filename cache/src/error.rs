@@ -76,7 +76,9 @@ pub enum CacheError {
         expected: String,
     },
     /// The host is big-endian; array blobs are little-endian and are only mapped in place.
-    #[error("array blobs are little-endian and viewed in place; this big-endian host is not supported")]
+    #[error(
+        "array blobs are little-endian and viewed in place; this big-endian host is not supported"
+    )]
     BigEndianHost,
 }
 

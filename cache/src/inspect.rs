@@ -145,7 +145,9 @@ impl<B: Backend> Store<B> {
             Some(Ok(m)) => m,
             Some(Err(detail)) => {
                 return Err(CacheError::CorruptRecord {
-                    path: self.backend().record_location(Namespace::Action, &info.name),
+                    path: self
+                        .backend()
+                        .record_location(Namespace::Action, &info.name),
                     detail: format!("{detail} (moved to quarantine)"),
                 })
             }

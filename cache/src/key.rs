@@ -154,7 +154,10 @@ mod tests {
         d.params.remove("k");
         assert_ne!(d.key(), k0, "removed param");
         let mut d = base.clone();
-        d.params.insert("refine.alpha".into(), ParamValue::Float(0.30000000000000004));
+        d.params.insert(
+            "refine.alpha".into(),
+            ParamValue::Float(0.30000000000000004),
+        );
         assert_ne!(d.key(), k0, "one ulp");
         for name in base.inputs.keys() {
             let mut d = base.clone();
@@ -190,8 +193,12 @@ mod tests {
             b: u32,
             a: f64,
         }
-        let k1 = KeyDescription::from_serialize("s", 1, &P1 { a: 0.5, b: 3 }).unwrap().key();
-        let k2 = KeyDescription::from_serialize("s", 1, &P2 { b: 3, a: 0.5 }).unwrap().key();
+        let k1 = KeyDescription::from_serialize("s", 1, &P1 { a: 0.5, b: 3 })
+            .unwrap()
+            .key();
+        let k2 = KeyDescription::from_serialize("s", 1, &P2 { b: 3, a: 0.5 })
+            .unwrap()
+            .key();
         assert_eq!(k1, k2);
     }
 }

@@ -47,7 +47,9 @@ fn unique_suffix() -> String {
 }
 
 pub(crate) fn secs(t: SystemTime) -> u64 {
-    t.duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0)
+    t.duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
 }
 
 struct LeaseState {
@@ -121,7 +123,16 @@ fn make_read_only(file: &File, path: &Path) -> Result<()> {
 impl LocalBackend {
     /// Open (creating if needed) a store at `root`.
     pub fn open(root: &Path) -> Result<LocalBackend> {
-        for sub in ["cas/blake3", "ac", "labels", "runs", "pins", "leases", "tmp", "quarantine"] {
+        for sub in [
+            "cas/blake3",
+            "ac",
+            "labels",
+            "runs",
+            "pins",
+            "leases",
+            "tmp",
+            "quarantine",
+        ] {
             let d = root.join(sub);
             fs::create_dir_all(&d).map_err(io_err(&d))?;
         }
@@ -178,12 +189,10 @@ impl LocalBackend {
     /// A fresh temporary file in `tmp/`: `<pid>-<host>-<unique>.tmp`.
     fn temp_file(&self) -> Result<(PathBuf, File)> {
         let me = process::current();
-        let path = self.root.join("tmp").join(format!(
-            "{}-{}-{}.tmp",
-            me.pid,
-            me.host,
-            unique_suffix()
-        ));
+        let path =
+            self.root
+                .join("tmp")
+                .join(format!("{}-{}-{}.tmp", me.pid, me.host, unique_suffix()));
         let file = OpenOptions::new()
             .write(true)
             .create_new(true)
@@ -230,7 +239,11 @@ impl LocalBackend {
         }
     }
 
-    fn list_dir_files(dir: &Path, depth: usize, out: &mut Vec<(PathBuf, fs::Metadata)>) -> Result<()> {
+    fn list_dir_files(
+        dir: &Path,
+        depth: usize,
+        out: &mut Vec<(PathBuf, fs::Metadata)>,
+    ) -> Result<()> {
         let entries = match fs::read_dir(dir) {
             Ok(e) => e,
             Err(e) if not_found(&e) => return Ok(()),
@@ -282,7 +295,16 @@ impl Drop for LocalBackend {
     }
 }
 
-fn parse_lease(text: &str) -> Option<(String, u32, u64, Vec<ActionKey>, Vec<Digest>)> {
+/// A lease file's header fields and held items.
+struct ParsedLease {
+    host: String,
+    pid: u32,
+    start: u64,
+    keys: Vec<ActionKey>,
+    blobs: Vec<Digest>,
+}
+
+fn parse_lease(text: &str) -> Option<ParsedLease> {
     let mut lines = text.lines();
     let head = lines.next()?;
     let mut fields = head.split_whitespace();
@@ -312,7 +334,13 @@ fn parse_lease(text: &str) -> Option<(String, u32, u64, Vec<ActionKey>, Vec<Dige
             }
         }
     }
-    Some((host?, pid?, start, keys, blobs))
+    Some(ParsedLease {
+        host: host?,
+        pid: pid?,
+        start,
+        keys,
+        blobs,
+    })
 }
 
 impl Backend for LocalBackend {
@@ -447,11 +475,12 @@ impl Backend for LocalBackend {
         let dest = self.record_path(ns, name);
         let parent = dest.parent().unwrap_or(&self.root).to_path_buf();
         fs::create_dir_all(&parent).map_err(io_err(&parent))?;
-        let tmp = self.write_temp(&mut |file| {
-            file.write_all(bytes).map_err(io_err(self.root.join("tmp")))
-        })?;
+        let tmp = self
+            .write_temp(&mut |file| file.write_all(bytes).map_err(io_err(self.root.join("tmp"))))?;
         let created = if overwrite {
-            fs::rename(&tmp, &dest).map_err(io_err(&dest)).map(|()| true)
+            fs::rename(&tmp, &dest)
+                .map_err(io_err(&dest))
+                .map(|()| true)
         } else {
             // link(2) fails if the name exists: an atomic put-if-absent, first writer wins.
             let r = match fs::hard_link(&tmp, &dest) {
@@ -522,22 +551,29 @@ impl Backend for LocalBackend {
         }
         if st.file.is_none() {
             let me = process::current();
-            let path = self
-                .root
-                .join("leases")
-                .join(format!("{}-{}-{}.lease", me.host, me.pid, unique_suffix()));
+            let path = self.root.join("leases").join(format!(
+                "{}-{}-{}.lease",
+                me.host,
+                me.pid,
+                unique_suffix()
+            ));
             let mut file = OpenOptions::new()
                 .append(true)
                 .create_new(true)
                 .open(&path)
                 .map_err(io_err(&path))?;
-            writeln!(file, "cycomatch-lease 1 host={} pid={} start={}", me.host, me.pid, me.start)
-                .map_err(io_err(&path))?;
+            writeln!(
+                file,
+                "cycomatch-lease 1 host={} pid={} start={}",
+                me.host, me.pid, me.start
+            )
+            .map_err(io_err(&path))?;
             st.file = Some((path, file));
         }
         if let Some((path, file)) = st.file.as_mut() {
             // One append per call; gc reads whole lines and skips a torn last line.
-            file.write_all(text.as_bytes()).map_err(io_err(path.clone()))?;
+            file.write_all(text.as_bytes())
+                .map_err(io_err(path.clone()))?;
         }
         Ok(())
     }
@@ -563,7 +599,11 @@ impl Backend for LocalBackend {
         let now = SystemTime::now();
         let mut out = Vec::new();
         for (path, meta) in files {
-            let Some(id) = path.file_name().and_then(|n| n.to_str()).map(str::to_string) else {
+            let Some(id) = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .map(str::to_string)
+            else {
                 continue;
             };
             let text = match fs::read_to_string(&path) {
@@ -577,7 +617,13 @@ impl Backend for LocalBackend {
                 .and_then(|m| now.duration_since(m).ok())
                 .is_some_and(|age| age > STALE_AFTER);
             match parse_lease(&text) {
-                Some((host, pid, start, keys, blobs)) => {
+                Some(ParsedLease {
+                    host,
+                    pid,
+                    start,
+                    keys,
+                    blobs,
+                }) => {
                     let same_host = host == process::current().host;
                     let live = process::is_alive(&host, pid, start) && (same_host || !old);
                     out.push(LeaseInfo {

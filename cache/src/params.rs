@@ -166,10 +166,17 @@ mod tests {
     fn floats_are_canonical() {
         assert_eq!(ParamValue::Float(f64::NAN), ParamValue::Float(-f64::NAN));
         assert_eq!(ParamValue::Float(0.0), ParamValue::Float(-0.0));
-        assert_ne!(ParamValue::Float(0.3), ParamValue::Float(0.30000000000000004));
+        assert_ne!(
+            ParamValue::Float(0.3),
+            ParamValue::Float(0.30000000000000004)
+        );
         assert_ne!(ParamValue::Float(1.0), ParamValue::Int(1));
         let a: Params = [("x".to_string(), ParamValue::Float(f64::NAN))].into();
-        let b: Params = [("x".to_string(), ParamValue::Float(f64::from_bits(0x7ff0_0000_0000_0001)))].into();
+        let b: Params = [(
+            "x".to_string(),
+            ParamValue::Float(f64::from_bits(0x7ff0_0000_0000_0001)),
+        )]
+        .into();
         assert_eq!(enc(&a), enc(&b));
     }
 
@@ -179,8 +186,19 @@ mod tests {
         let a: Params = [("ab".into(), ParamValue::Str("c".into()))].into();
         let b: Params = [("a".into(), ParamValue::Str("bc".into()))].into();
         assert_ne!(enc(&a), enc(&b));
-        let c: Params = [("l".into(), ParamValue::List(vec![ParamValue::Int(1), ParamValue::Int(2)]))].into();
-        let d: Params = [("l".into(), ParamValue::List(vec![ParamValue::List(vec![ParamValue::Int(1)]), ParamValue::Int(2)]))].into();
+        let c: Params = [(
+            "l".into(),
+            ParamValue::List(vec![ParamValue::Int(1), ParamValue::Int(2)]),
+        )]
+        .into();
+        let d: Params = [(
+            "l".into(),
+            ParamValue::List(vec![
+                ParamValue::List(vec![ParamValue::Int(1)]),
+                ParamValue::Int(2),
+            ]),
+        )]
+        .into();
         assert_ne!(enc(&c), enc(&d));
     }
 

@@ -163,7 +163,9 @@ impl ser::Serializer for TreeSer {
     }
     fn serialize_bytes(self, v: &[u8]) -> Result<Node, ParamsError> {
         Ok(Node::Seq(
-            v.iter().map(|b| Node::Leaf(ParamValue::Int(*b as i64))).collect(),
+            v.iter()
+                .map(|b| Node::Leaf(ParamValue::Int(*b as i64)))
+                .collect(),
         ))
     }
     fn serialize_none(self) -> Result<Node, ParamsError> {
@@ -200,7 +202,10 @@ impl ser::Serializer for TreeSer {
         variant: &'static str,
         value: &T,
     ) -> Result<Node, ParamsError> {
-        Ok(Node::Map(vec![(variant.to_string(), value.serialize(self)?)]))
+        Ok(Node::Map(vec![(
+            variant.to_string(),
+            value.serialize(self)?,
+        )]))
     }
     fn serialize_seq(self, len: Option<usize>) -> Result<SeqBuilder, ParamsError> {
         Ok(SeqBuilder(Vec::with_capacity(len.unwrap_or(0))))
@@ -208,7 +213,11 @@ impl ser::Serializer for TreeSer {
     fn serialize_tuple(self, len: usize) -> Result<SeqBuilder, ParamsError> {
         Ok(SeqBuilder(Vec::with_capacity(len)))
     }
-    fn serialize_tuple_struct(self, _: &'static str, len: usize) -> Result<SeqBuilder, ParamsError> {
+    fn serialize_tuple_struct(
+        self,
+        _: &'static str,
+        len: usize,
+    ) -> Result<SeqBuilder, ParamsError> {
         Ok(SeqBuilder(Vec::with_capacity(len)))
     }
     fn serialize_tuple_variant(
@@ -488,7 +497,10 @@ mod tests {
     #[test]
     fn nested_structs_enums_lists_flatten_to_dotted_names() {
         let p = P {
-            refine: Refine { alpha: 0.3, iters: 7 },
+            refine: Refine {
+                alpha: 0.3,
+                iters: 7,
+            },
             init: Init::Shot { k: 5 },
             mode: Init::Fit,
             sizes: vec![1, 2],
@@ -503,8 +515,18 @@ mod tests {
         assert_eq!(
             names,
             [
-                "cap", "grid", "init.Shot.k", "mode", "name", "refine.alpha", "refine.iters",
-                "sizes", "tags.a", "tags.b", "weights.0.scale", "weights.1.scale"
+                "cap",
+                "grid",
+                "init.Shot.k",
+                "mode",
+                "name",
+                "refine.alpha",
+                "refine.iters",
+                "sizes",
+                "tags.a",
+                "tags.b",
+                "weights.0.scale",
+                "weights.1.scale"
             ]
         );
         assert_eq!(got["refine.alpha"], V::Float(0.3));
@@ -513,7 +535,10 @@ mod tests {
         assert_eq!(got["sizes"], V::List(vec![V::Int(1), V::Int(2)]));
         assert_eq!(
             got["grid"],
-            V::List(vec![V::List(vec![V::Int(1)]), V::List(vec![V::Int(-2), V::Int(3)])])
+            V::List(vec![
+                V::List(vec![V::Int(1)]),
+                V::List(vec![V::Int(-2), V::Int(3)])
+            ])
         );
         assert_eq!(got["weights.1.scale"], V::Float(2.0));
         assert_eq!(got["cap"], V::Null);
@@ -543,7 +568,10 @@ mod tests {
             params_from(&Big { n: u64::MAX }),
             Err(ParamsError::IntOutOfRange { .. })
         ));
-        assert_eq!(params_from(&Big { n: 1 << 62 }).unwrap()["n"], V::Int(1 << 62));
+        assert_eq!(
+            params_from(&Big { n: 1 << 62 }).unwrap()["n"],
+            V::Int(1 << 62)
+        );
     }
 
     #[test]

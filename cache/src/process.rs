@@ -40,7 +40,13 @@ fn hostname() -> String {
     };
     let clean: String = raw
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '.' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '.' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     if clean.is_empty() {
         "unknown".into()
@@ -86,7 +92,10 @@ mod tests {
     fn self_is_alive_and_a_finished_child_is_not() {
         let me = current();
         assert!(is_alive(&me.host, me.pid, me.start));
-        assert!(!is_alive(&me.host, me.pid, me.start + 1), "pid reused with another start time");
+        assert!(
+            !is_alive(&me.host, me.pid, me.start + 1),
+            "pid reused with another start time"
+        );
         let mut child = std::process::Command::new("true").spawn().unwrap();
         let pid = child.id();
         child.wait().unwrap();

@@ -73,7 +73,10 @@ pub fn seal<T: Serialize>(value: &T) -> Result<Vec<u8>, String> {
 /// Check and decode a sealed record. The error says what was wrong.
 pub fn unseal<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
     if bytes.len() < 40 {
-        return Err(format!("{} bytes is too short for a record (truncated?)", bytes.len()));
+        return Err(format!(
+            "{} bytes is too short for a record (truncated?)",
+            bytes.len()
+        ));
     }
     if &bytes[..8] != RECORD_MAGIC {
         return Err("not a cycomatch record (bad magic)".into());
@@ -86,7 +89,10 @@ pub fn unseal<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
         bincode::serde::decode_from_slice::<T, _>(payload, bincode::config::standard())
             .map_err(|e| format!("checksum ok but cannot decode: {e}"))?;
     if used != payload.len() {
-        return Err(format!("{} trailing bytes after the record", payload.len() - used));
+        return Err(format!(
+            "{} trailing bytes after the record",
+            payload.len() - used
+        ));
     }
     Ok(value)
 }
@@ -110,7 +116,10 @@ mod tests {
                 BlobRef {
                     digest: Digest::of_bytes(b"o"),
                     size: 100,
-                    kind: BlobKind::Array { dtype: DType::F32, shape: vec![3, 3] },
+                    kind: BlobKind::Array {
+                        dtype: DType::F32,
+                        shape: vec![3, 3],
+                    },
                 },
             )]
             .into(),
@@ -124,7 +133,11 @@ mod tests {
         let bytes = seal(&m).unwrap();
         let back: Manifest = unseal(&bytes).unwrap();
         assert_eq!(back.key, m.key);
-        assert_eq!(back.description.key(), m.key, "NaN survives, key re-derives");
+        assert_eq!(
+            back.description.key(),
+            m.key,
+            "NaN survives, key re-derives"
+        );
         for n in 0..bytes.len() {
             assert!(unseal::<Manifest>(&bytes[..n]).is_err(), "truncated to {n}");
         }

@@ -36,9 +36,18 @@ pub enum Lookup {
 #[derive(Clone, Debug, PartialEq)]
 pub enum MissReason {
     NotFound,
-    ManifestCorrupt { detail: String },
-    OutputMissing { output: String, digest: Digest },
-    OutputCorrupt { output: String, digest: Digest, detail: String },
+    ManifestCorrupt {
+        detail: String,
+    },
+    OutputMissing {
+        output: String,
+        digest: Digest,
+    },
+    OutputCorrupt {
+        output: String,
+        digest: Digest,
+        detail: String,
+    },
 }
 
 impl Lookup {
@@ -151,7 +160,10 @@ impl<B: Backend> Store<B> {
                 path: self.backend.blob_location(&r.digest),
             })?;
         if file.size != r.size {
-            return Err(self.corrupt(r, format!("size {} bytes, manifest says {}", file.size, r.size)));
+            return Err(self.corrupt(
+                r,
+                format!("size {} bytes, manifest says {}", file.size, r.size),
+            ));
         }
         let bytes: &[u8] = file.map.as_deref().unwrap_or(&[]);
         if let BlobKind::Array { dtype, shape } = &r.kind {
@@ -160,7 +172,12 @@ impl<B: Backend> Store<B> {
                 Ok(h) => {
                     return Err(self.corrupt(
                         r,
-                        format!("header says {} {:?}, manifest says {} {shape:?}", h.dtype.name(), h.shape, dtype.name()),
+                        format!(
+                            "header says {} {:?}, manifest says {} {shape:?}",
+                            h.dtype.name(),
+                            h.shape,
+                            dtype.name()
+                        ),
                     ))
                 }
                 Err(detail) => return Err(self.corrupt(r, detail)),
@@ -205,7 +222,10 @@ impl<B: Backend> Store<B> {
             bincode::serde::decode_from_slice::<T, _>(blob.bytes(), bincode::config::standard())
                 .map_err(|e| decode_err(e.to_string()))?;
         if used != blob.bytes().len() {
-            return Err(decode_err(format!("{} trailing bytes", blob.bytes().len() - used)));
+            return Err(decode_err(format!(
+                "{} trailing bytes",
+                blob.bytes().len() - used
+            )));
         }
         Ok(value)
     }
@@ -213,7 +233,10 @@ impl<B: Backend> Store<B> {
     // ----- action entries -----
 
     /// Read and check a manifest. Corrupt → quarantined, reported as `Err(detail)`.
-    pub(crate) fn read_manifest(&self, key: &ActionKey) -> Result<Option<std::result::Result<Manifest, String>>> {
+    pub(crate) fn read_manifest(
+        &self,
+        key: &ActionKey,
+    ) -> Result<Option<std::result::Result<Manifest, String>>> {
         let name = key.to_hex();
         let Some(bytes) = self.backend.get_record(Namespace::Action, &name)? else {
             return Ok(None);
@@ -226,7 +249,8 @@ impl<B: Backend> Store<B> {
             }
         });
         if let Err(detail) = &checked {
-            self.backend.quarantine_record(Namespace::Action, &name, detail)?;
+            self.backend
+                .quarantine_record(Namespace::Action, &name, detail)?;
         }
         Ok(Some(checked))
     }
@@ -313,13 +337,17 @@ impl<B: Backend> Store<B> {
         let bytes = seal(&manifest).map_err(encode_err("manifest"))?;
         self.backend.lease(&[key], &[])?;
         let name = key.to_hex();
-        let stored = if self.backend.put_record(Namespace::Action, &name, &bytes, false)? {
+        let stored = if self
+            .backend
+            .put_record(Namespace::Action, &name, &bytes, false)?
+        {
             manifest
         } else {
             match self.probe(&key, false)? {
                 Lookup::Hit(existing) => existing,
                 Lookup::Miss(_) => {
-                    self.backend.put_record(Namespace::Action, &name, &bytes, true)?;
+                    self.backend
+                        .put_record(Namespace::Action, &name, &bytes, true)?;
                     manifest
                 }
             }
@@ -351,7 +379,8 @@ impl<B: Backend> Store<B> {
             Ok(r) if r.label == label => Ok(Some(r)),
             Ok(_) => Ok(None),
             Err(detail) => {
-                self.backend.quarantine_record(Namespace::Label, &name, &detail)?;
+                self.backend
+                    .quarantine_record(Namespace::Label, &name, &detail)?;
                 Ok(None)
             }
         }
@@ -378,8 +407,16 @@ impl<B: Backend> Store<B> {
             Lookup::Miss(MissReason::OutputMissing { output, digest }) => {
                 vec![DirtyReason::OutputMissing { output, digest }]
             }
-            Lookup::Miss(MissReason::OutputCorrupt { output, digest, detail }) => {
-                vec![DirtyReason::OutputCorrupt { output, digest, detail }]
+            Lookup::Miss(MissReason::OutputCorrupt {
+                output,
+                digest,
+                detail,
+            }) => {
+                vec![DirtyReason::OutputCorrupt {
+                    output,
+                    digest,
+                    detail,
+                }]
             }
         })
     }

@@ -21,11 +21,24 @@ pub enum VerifyIssue {
     /// A blob whose bytes do not hash to its name.
     CorruptBlob { digest: Digest, detail: String },
     /// A manifest or other record that fails its checksum or does not decode.
-    CorruptRecord { namespace: String, name: String, detail: String },
+    CorruptRecord {
+        namespace: String,
+        name: String,
+        detail: String,
+    },
     /// An entry whose output blob is not in the store.
-    MissingBlob { key: ActionKey, output: String, digest: Digest },
+    MissingBlob {
+        key: ActionKey,
+        output: String,
+        digest: Digest,
+    },
     /// An entry whose output blob has the wrong size or header for the manifest.
-    MismatchedBlob { key: ActionKey, output: String, digest: Digest, detail: String },
+    MismatchedBlob {
+        key: ActionKey,
+        output: String,
+        digest: Digest,
+        detail: String,
+    },
 }
 
 /// What `verify` found (and, with repair, did).
@@ -72,7 +85,9 @@ impl<B: Backend> Store<B> {
                     b.quarantine_blob(&digest, &detail)?;
                 }
                 bad_blobs.insert(digest);
-                report.issues.push(VerifyIssue::CorruptBlob { digest, detail });
+                report
+                    .issues
+                    .push(VerifyIssue::CorruptBlob { digest, detail });
             }
         }
 
@@ -103,15 +118,18 @@ impl<B: Backend> Store<B> {
                             });
                             Some(None)
                         }
-                        Some(f) if f.size != r.size => {
-                            Some(Some(format!("size {} bytes, manifest says {}", f.size, r.size)))
-                        }
+                        Some(f) if f.size != r.size => Some(Some(format!(
+                            "size {} bytes, manifest says {}",
+                            f.size, r.size
+                        ))),
                         Some(f) => match &r.kind {
                             BlobKind::Bytes => None,
                             BlobKind::Array { dtype, shape } => {
                                 match parse_header(f.map.as_deref().unwrap_or(&[]), f.size) {
                                     Ok(h) if h.dtype == *dtype && &h.shape == shape => None,
-                                    Ok(_) => Some(Some("header does not match the manifest".into())),
+                                    Ok(_) => {
+                                        Some(Some("header does not match the manifest".into()))
+                                    }
                                     Err(d) => Some(Some(d)),
                                 }
                             }

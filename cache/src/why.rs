@@ -16,23 +16,63 @@ use crate::params::ParamValue;
 #[serde(tag = "reason", rename_all = "snake_case")]
 pub enum DirtyReason {
     /// Nothing was ever recorded under this label.
-    NeverComputed { label: String },
-    StageRenamed { old: String, new: String },
-    VersionChanged { old: u32, new: u32 },
-    ParamChanged { name: String, old: ParamValue, new: ParamValue },
-    ParamAdded { name: String, value: ParamValue },
-    ParamRemoved { name: String, old: ParamValue },
-    InputChanged { name: String, old: Digest, new: Digest },
-    InputAdded { name: String, digest: Digest },
-    InputRemoved { name: String, old: Digest },
+    NeverComputed {
+        label: String,
+    },
+    StageRenamed {
+        old: String,
+        new: String,
+    },
+    VersionChanged {
+        old: u32,
+        new: u32,
+    },
+    ParamChanged {
+        name: String,
+        old: ParamValue,
+        new: ParamValue,
+    },
+    ParamAdded {
+        name: String,
+        value: ParamValue,
+    },
+    ParamRemoved {
+        name: String,
+        old: ParamValue,
+    },
+    InputChanged {
+        name: String,
+        old: Digest,
+        new: Digest,
+    },
+    InputAdded {
+        name: String,
+        digest: Digest,
+    },
+    InputRemoved {
+        name: String,
+        old: Digest,
+    },
     /// Same key as last time, but its entry is gone (collected by gc, or removed by repair).
-    EntryMissing { key: ActionKey },
+    EntryMissing {
+        key: ActionKey,
+    },
     /// Same key, but the entry's manifest is unreadable (it was quarantined).
-    ManifestCorrupt { key: ActionKey, detail: String },
+    ManifestCorrupt {
+        key: ActionKey,
+        detail: String,
+    },
     /// Same key, but an output blob is gone.
-    OutputMissing { output: String, digest: Digest },
+    OutputMissing {
+        output: String,
+        digest: Digest,
+    },
     /// Same key, but an output blob failed its check (it was quarantined).
-    OutputCorrupt { output: String, digest: Digest, detail: String },
+    OutputCorrupt {
+        output: String,
+        digest: Digest,
+        detail: String,
+    },
 }
 
 impl fmt::Display for DirtyReason {
@@ -74,7 +114,11 @@ impl fmt::Display for DirtyReason {
                 "output `{output}` ({}) is missing from the store",
                 &digest.to_hex()[..12]
             ),
-            OutputCorrupt { output, digest, detail } => write!(
+            OutputCorrupt {
+                output,
+                digest,
+                detail,
+            } => write!(
                 f,
                 "output `{output}` ({}) is corrupt and was quarantined: {detail}",
                 &digest.to_hex()[..12]
@@ -164,19 +208,26 @@ mod tests {
         let old = desc(0.3, 1, b"m");
         let mut new = desc(0.4, 2, b"m2");
         new.params.remove("k");
-        new.params.insert("refine.beta".into(), ParamValue::Bool(true));
+        new.params
+            .insert("refine.beta".into(), ParamValue::Bool(true));
         let r = diff(&old, &new);
         assert_eq!(
             r,
             vec![
                 DirtyReason::VersionChanged { old: 1, new: 2 },
-                DirtyReason::ParamRemoved { name: "k".into(), old: ParamValue::Int(30) },
+                DirtyReason::ParamRemoved {
+                    name: "k".into(),
+                    old: ParamValue::Int(30)
+                },
                 DirtyReason::ParamChanged {
                     name: "refine.alpha".into(),
                     old: ParamValue::Float(0.3),
                     new: ParamValue::Float(0.4)
                 },
-                DirtyReason::ParamAdded { name: "refine.beta".into(), value: ParamValue::Bool(true) },
+                DirtyReason::ParamAdded {
+                    name: "refine.beta".into(),
+                    value: ParamValue::Bool(true)
+                },
                 DirtyReason::InputChanged {
                     name: "mesh".into(),
                     old: Digest::of_bytes(b"m"),
@@ -184,7 +235,10 @@ mod tests {
                 },
             ]
         );
-        assert_eq!(r[2].to_string(), "parameter `refine.alpha` changed 0.3 → 0.4");
+        assert_eq!(
+            r[2].to_string(),
+            "parameter `refine.alpha` changed 0.3 → 0.4"
+        );
         assert_eq!(r[0].to_string(), "stage version changed 1 → 2");
     }
 }

@@ -33,7 +33,11 @@ fn refine_desc(alpha: f64, version: u32, mesh: Digest) -> KeyDescription {
 }
 
 fn one_output(store: &Store, name: &str, values: &[f64]) -> BTreeMap<String, BlobRef> {
-    [(name.to_string(), store.put_array(values, &[values.len()]).unwrap())].into()
+    [(
+        name.to_string(),
+        store.put_array(values, &[values.len()]).unwrap(),
+    )]
+    .into()
 }
 
 #[test]
@@ -41,7 +45,10 @@ fn miss_then_hit_and_first_writer_wins() {
     let dir = common::scratch();
     let store = Store::open(dir.path()).unwrap();
     let d = refine_desc(0.3, 1, Digest::of_bytes(b"mesh"));
-    assert!(matches!(store.lookup(&d.key()).unwrap(), Lookup::Miss(MissReason::NotFound)));
+    assert!(matches!(
+        store.lookup(&d.key()).unwrap(),
+        Lookup::Miss(MissReason::NotFound)
+    ));
     let first = store
         .put_action(&d, "refine/a", one_output(&store, "x", &[1.0, 2.0]))
         .unwrap();
@@ -53,7 +60,10 @@ fn miss_then_hit_and_first_writer_wins() {
         .unwrap();
     assert_eq!(second.outputs, first.outputs);
     let again = store.lookup(&d.key()).unwrap().hit().unwrap();
-    assert_eq!(&store.open_array::<f64>(&again.outputs["x"]).unwrap()[..], &[1.0, 2.0]);
+    assert_eq!(
+        &store.open_array::<f64>(&again.outputs["x"]).unwrap()[..],
+        &[1.0, 2.0]
+    );
 }
 
 #[test]
@@ -74,7 +84,10 @@ fn an_entry_with_a_lost_output_is_replaced_by_the_next_writer() {
         .unwrap();
     assert_ne!(m2.outputs, m.outputs);
     let hit = store.lookup(&d.key()).unwrap().hit().unwrap();
-    assert_eq!(&store.open_array::<f64>(&hit.outputs["x"]).unwrap()[..], &[2.0]);
+    assert_eq!(
+        &store.open_array::<f64>(&hit.outputs["x"]).unwrap()[..],
+        &[2.0]
+    );
 }
 
 trait BlobPath {
@@ -129,10 +142,18 @@ fn recomputed_output_with_same_digest_keeps_downstream_keys() {
     let a = run(2.0);
     assert_eq!((smooth_runs.get(), count_runs.get()), (1, 1));
     let b = run(3.0);
-    assert_eq!((smooth_runs.get(), count_runs.get()), (2, 1), "count must not rerun");
+    assert_eq!(
+        (smooth_runs.get(), count_runs.get()),
+        (2, 1),
+        "count must not rerun"
+    );
     assert_eq!(a.key, b.key);
     run(0.5);
-    assert_eq!((smooth_runs.get(), count_runs.get()), (3, 2), "changed field reruns count");
+    assert_eq!(
+        (smooth_runs.get(), count_runs.get()),
+        (3, 2),
+        "changed field reruns count"
+    );
 }
 
 #[test]
@@ -143,14 +164,21 @@ fn why_names_what_changed() {
     let d = refine_desc(0.3, 1, mesh);
     assert_eq!(
         store.why("refine/a->b", &d).unwrap(),
-        vec![DirtyReason::NeverComputed { label: "refine/a->b".into() }]
+        vec![DirtyReason::NeverComputed {
+            label: "refine/a->b".into()
+        }]
     );
     let m = store
         .put_action(&d, "refine/a->b", one_output(&store, "x", &[1.0]))
         .unwrap();
-    assert!(store.why("refine/a->b", &d).unwrap().is_empty(), "up to date");
+    assert!(
+        store.why("refine/a->b", &d).unwrap().is_empty(),
+        "up to date"
+    );
 
-    let r = store.why("refine/a->b", &refine_desc(0.4, 1, mesh)).unwrap();
+    let r = store
+        .why("refine/a->b", &refine_desc(0.4, 1, mesh))
+        .unwrap();
     assert_eq!(
         r,
         vec![DirtyReason::ParamChanged {
@@ -159,24 +187,42 @@ fn why_names_what_changed() {
             new: ParamValue::Float(0.4)
         }]
     );
-    assert_eq!(r[0].to_string(), "parameter `refine.alpha` changed 0.3 → 0.4");
     assert_eq!(
-        store.why("refine/a->b", &refine_desc(0.3, 2, mesh)).unwrap(),
+        r[0].to_string(),
+        "parameter `refine.alpha` changed 0.3 → 0.4"
+    );
+    assert_eq!(
+        store
+            .why("refine/a->b", &refine_desc(0.3, 2, mesh))
+            .unwrap(),
         vec![DirtyReason::VersionChanged { old: 1, new: 2 }]
     );
     let mesh2 = Digest::of_bytes(b"mesh v2");
     assert_eq!(
-        store.why("refine/a->b", &refine_desc(0.3, 1, mesh2)).unwrap(),
-        vec![DirtyReason::InputChanged { name: "mesh".into(), old: mesh, new: mesh2 }]
+        store
+            .why("refine/a->b", &refine_desc(0.3, 1, mesh2))
+            .unwrap(),
+        vec![DirtyReason::InputChanged {
+            name: "mesh".into(),
+            old: mesh,
+            new: mesh2
+        }]
     );
-    let json = printed(&store.why("refine/a->b", &refine_desc(0.3, 1, mesh2)).unwrap());
+    let json = printed(
+        &store
+            .why("refine/a->b", &refine_desc(0.3, 1, mesh2))
+            .unwrap(),
+    );
     assert!(json.contains("input `mesh` changed"), "{json}");
 
     // Same key, output lost.
     std::fs::remove_file(store.backend_blob_path(&m.outputs["x"].digest)).unwrap();
     assert_eq!(
         store.why("refine/a->b", &d).unwrap(),
-        vec![DirtyReason::OutputMissing { output: "x".into(), digest: m.outputs["x"].digest }]
+        vec![DirtyReason::OutputMissing {
+            output: "x".into(),
+            digest: m.outputs["x"].digest
+        }]
     );
     // Same key, entry collected by gc (nothing roots it once this process's leases are released).
     store.release_leases().unwrap();
@@ -188,7 +234,10 @@ fn why_names_what_changed() {
 }
 
 fn printed(r: &[DirtyReason]) -> String {
-    r.iter().map(|x| x.to_string()).collect::<Vec<_>>().join("\n")
+    r.iter()
+        .map(|x| x.to_string())
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 #[test]
@@ -198,7 +247,10 @@ fn store_dir_env_override() {
     std::env::remove_var(cycomatch_cache::STORE_ENV);
     assert_eq!(resolve_store_dir(default), default);
     std::env::set_var(cycomatch_cache::STORE_ENV, "/elsewhere/cache");
-    assert_eq!(resolve_store_dir(default), std::path::Path::new("/elsewhere/cache"));
+    assert_eq!(
+        resolve_store_dir(default),
+        std::path::Path::new("/elsewhere/cache")
+    );
     std::env::set_var(cycomatch_cache::STORE_ENV, "");
     assert_eq!(resolve_store_dir(default), default);
     std::env::remove_var(cycomatch_cache::STORE_ENV);

@@ -4,7 +4,11 @@ mod common;
 
 use cycomatch_cache::{Backend, BlobKind, CacheError, DType, Element, Store, HEADER_LEN};
 
-fn round_trip<T: Element + PartialEq + std::fmt::Debug>(store: &Store, data: &[T], shape: &[usize]) {
+fn round_trip<T: Element + PartialEq + std::fmt::Debug>(
+    store: &Store,
+    data: &[T],
+    shape: &[usize],
+) {
     let r = store.put_array(data, shape).unwrap();
     assert_eq!(r.size as usize, HEADER_LEN + std::mem::size_of_val(data));
     assert_eq!(
@@ -22,8 +26,16 @@ fn round_trip<T: Element + PartialEq + std::fmt::Debug>(store: &Store, data: &[T
     assert_eq!(ptr % 64, 0, "data not 64-byte aligned");
     assert_eq!(ptr % std::mem::align_of::<T>(), 0);
     let mapped = view.mapped_bytes();
-    assert_eq!(ptr, mapped.as_ptr() as usize + HEADER_LEN, "view is not inside the blob's map");
-    assert_eq!(mapped.as_ptr() as usize % 4096, 0, "a file map starts on a page");
+    assert_eq!(
+        ptr,
+        mapped.as_ptr() as usize + HEADER_LEN,
+        "view is not inside the blob's map"
+    );
+    assert_eq!(
+        mapped.as_ptr() as usize % 4096,
+        0,
+        "a file map starts on a page"
+    );
     // The digest names the bytes on disk.
     let on_disk = std::fs::read(store.backend().blob_location(&r.digest)).unwrap();
     assert_eq!(cycomatch_cache::Digest::of_bytes(&on_disk), r.digest);
@@ -56,7 +68,9 @@ fn wrong_dtype_or_shape_is_an_error() {
     let store = Store::open(dir.path()).unwrap();
     let r = store.put_array(&[1.0f64, 2.0], &[2]).unwrap();
     match store.open_array::<f32>(&r) {
-        Err(CacheError::DtypeMismatch { found, requested, .. }) => {
+        Err(CacheError::DtypeMismatch {
+            found, requested, ..
+        }) => {
             assert_eq!((found, requested), ("f64", "f32"))
         }
         other => panic!("expected a dtype mismatch, got {:?}", other.err()),

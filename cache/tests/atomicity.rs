@@ -92,18 +92,32 @@ fn killed_writer_never_leaves_a_corrupt_entry() {
         // Keep the store small: nothing is rooted, the killed writer's lease is dead.
         if k % 4 == 3 {
             temps_collected += store.gc(GcOptions::default()).unwrap().deleted_temp.len();
-            assert_eq!(store.list().unwrap().len(), 0, "gc kept entries of a dead writer");
+            assert_eq!(
+                store.list().unwrap().len(),
+                0,
+                "gc kept entries of a dead writer"
+            );
         }
     }
     // The kills really did interrupt writes (otherwise this test proves nothing).
-    assert!(stale_temps_seen >= kills as u64 / 4, "only {stale_temps_seen} interrupted writes");
+    assert!(
+        stale_temps_seen >= kills as u64 / 4,
+        "only {stale_temps_seen} interrupted writes"
+    );
 
-    assert!(temps_collected > 0, "gc must see the killed writers' temp files as stale");
+    assert!(
+        temps_collected > 0,
+        "gc must see the killed writers' temp files as stale"
+    );
     let store = Store::open(dir.path()).unwrap();
     let status = spawn_writer(dir.path(), true, 0).wait().unwrap();
     assert!(status.success(), "rerun failed: {status}");
     for i in 0..ENTRIES {
-        let m = store.lookup(&common::desc(i, 0, "w").key()).unwrap().hit().unwrap();
+        let m = store
+            .lookup(&common::desc(i, 0, "w").key())
+            .unwrap()
+            .hit()
+            .unwrap();
         common::check_entry(&store, &m, MAX_LEN);
     }
     store.record_run("writer", &[]).unwrap();

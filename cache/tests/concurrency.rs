@@ -15,8 +15,10 @@ const OWN: i64 = 8;
 #[test]
 #[ignore = "helper: run by `two_processes_share_one_store` in a child process"]
 fn child_sharer() {
-    let (Some(dir), Ok(who)) = (std::env::var_os("CYCO_TEST_SHARE"), std::env::var("CYCO_TEST_WHO"))
-    else {
+    let (Some(dir), Ok(who)) = (
+        std::env::var_os("CYCO_TEST_SHARE"),
+        std::env::var("CYCO_TEST_WHO"),
+    ) else {
         eprintln!("child_sharer is a helper for the concurrency test; nothing to do");
         return;
     };
@@ -78,5 +80,9 @@ fn two_processes_share_one_store() {
         let key = ActionKey::from_hex(line.split(' ').next().unwrap()).unwrap();
         assert!(store.lookup(&key).unwrap().hit().is_some());
     }
-    assert_eq!(store.du().unwrap().temp_count, 0, "a finished writer left a temp file");
+    assert_eq!(
+        store.du().unwrap().temp_count,
+        0,
+        "a finished writer left a temp file"
+    );
 }

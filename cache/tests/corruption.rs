@@ -11,8 +11,15 @@ use cycomatch_cache::{
     StoreOptions, VerifyIssue, HEADER_LEN,
 };
 
+/// Something done to a file's bytes.
+type Damage = Box<dyn Fn(&mut Vec<u8>)>;
+
 fn desc() -> KeyDescription {
-    KeyDescription::new("eigenbasis", 1, [("k".to_string(), ParamValue::Int(30))].into())
+    KeyDescription::new(
+        "eigenbasis",
+        1,
+        [("k".to_string(), ParamValue::Int(30))].into(),
+    )
 }
 
 fn data() -> Vec<f64> {
@@ -28,14 +35,24 @@ fn get_or_compute(store: &Store, computed: &mut u32) -> Manifest {
     let d = data();
     let r = store.put_array(&d, &[50, 100]).unwrap();
     store
-        .put_action(&desc(), "eigenbasis/s0", BTreeMap::from([("evecs".to_string(), r)]))
+        .put_action(
+            &desc(),
+            "eigenbasis/s0",
+            BTreeMap::from([("evecs".to_string(), r)]),
+        )
         .unwrap()
 }
 
 fn quarantined(dir: &std::path::Path) -> usize {
     std::fs::read_dir(dir.join("quarantine"))
         .unwrap()
-        .filter(|e| !e.as_ref().unwrap().path().to_string_lossy().ends_with(".why"))
+        .filter(|e| {
+            !e.as_ref()
+                .unwrap()
+                .path()
+                .to_string_lossy()
+                .ends_with(".why")
+        })
         .count()
 }
 
@@ -50,12 +67,23 @@ fn flipped_data_byte_is_found_by_verify_quarantined_and_recomputed() {
     common::tamper(&path, |b| b[HEADER_LEN + 1234] ^= 0x40);
 
     // The cheap check cannot see a data flip (size and header are intact)...
-    assert!(matches!(store.lookup(&desc().key()).unwrap(), Lookup::Hit(_)));
+    assert!(matches!(
+        store.lookup(&desc().key()).unwrap(),
+        Lookup::Hit(_)
+    ));
     // ...but reading with full verification does, and so does verify.
-    let strict = Store::open_with(dir.path(), StoreOptions { verify_on_read: true }).unwrap();
+    let strict = Store::open_with(
+        dir.path(),
+        StoreOptions {
+            verify_on_read: true,
+        },
+    )
+    .unwrap();
     let report = strict.verify(false).unwrap();
     assert_eq!(report.issues.len(), 1, "{:?}", report.issues);
-    assert!(matches!(&report.issues[0], VerifyIssue::CorruptBlob { digest, .. } if *digest == r.digest));
+    assert!(
+        matches!(&report.issues[0], VerifyIssue::CorruptBlob { digest, .. } if *digest == r.digest)
+    );
     assert!(path.exists(), "verify without repair changes nothing");
     match strict.open_array::<f64>(r) {
         Err(CacheError::CorruptBlob { digest, .. }) => assert_eq!(digest, r.digest),
@@ -71,10 +99,16 @@ fn flipped_data_byte_is_found_by_verify_quarantined_and_recomputed() {
     let report = store.verify(true).unwrap();
     assert_eq!(report.dropped_entries, vec![m.key]);
     assert!(!path.exists());
-    assert!(matches!(store.lookup(&desc().key()).unwrap(), Lookup::Miss(MissReason::NotFound)));
+    assert!(matches!(
+        store.lookup(&desc().key()).unwrap(),
+        Lookup::Miss(MissReason::NotFound)
+    ));
     let m3 = get_or_compute(&store, &mut computed);
     assert_eq!(computed, 3);
-    assert_eq!(&store.open_array::<f64>(&m3.outputs["evecs"]).unwrap()[..], &data()[..]);
+    assert_eq!(
+        &store.open_array::<f64>(&m3.outputs["evecs"]).unwrap()[..],
+        &data()[..]
+    );
     assert!(store.verify(false).unwrap().is_clean());
 }
 
@@ -84,7 +118,7 @@ fn header_and_size_damage_is_caught_by_the_cheap_check() {
     let store = Store::open(dir.path()).unwrap();
     let mut computed = 0;
     // (what to do to the blob, expected miss)
-    let damages: Vec<(&str, Box<dyn Fn(&mut Vec<u8>)>)> = vec![
+    let damages: Vec<(&str, Damage)> = vec![
         ("dtype byte", Box::new(|b| b[12] = 2 + (b[12] % 3))),
         ("shape", Box::new(|b| b[16] ^= 1)),
         ("magic", Box::new(|b| b[0] = b'X')),
@@ -97,7 +131,11 @@ fn header_and_size_damage_is_caught_by_the_cheap_check() {
         let path = store.backend().blob_location(&r.digest);
         common::tamper(&path, damage);
         match store.lookup(&desc().key()).unwrap() {
-            Lookup::Miss(MissReason::OutputCorrupt { output, digest, detail }) => {
+            Lookup::Miss(MissReason::OutputCorrupt {
+                output,
+                digest,
+                detail,
+            }) => {
                 assert_eq!((output.as_str(), digest), ("evecs", r.digest), "{what}");
                 assert!(!detail.is_empty());
             }
@@ -107,7 +145,10 @@ fn header_and_size_damage_is_caught_by_the_cheap_check() {
         let before = computed;
         let again = get_or_compute(&store, &mut computed);
         assert_eq!(computed, before + 1, "{what}: not recomputed");
-        assert_eq!(&store.open_array::<f64>(&again.outputs["evecs"]).unwrap()[..], &data()[..]);
+        assert_eq!(
+            &store.open_array::<f64>(&again.outputs["evecs"]).unwrap()[..],
+            &data()[..]
+        );
     }
     assert_eq!(quarantined(dir.path()), damages.len());
     assert!(store.verify(false).unwrap().is_clean());
@@ -123,7 +164,7 @@ fn corrupt_manifests_are_misses_not_panics() {
         .backend()
         .record_location(cycomatch_cache::Namespace::Action, &m.key.to_hex());
     let original = std::fs::read(&path).unwrap();
-    let damages: Vec<Box<dyn Fn(&mut Vec<u8>)>> = vec![
+    let damages: Vec<Damage> = vec![
         Box::new(|b| b.truncate(b.len() / 2)),
         Box::new(|b| b.truncate(3)),
         Box::new(|b| b.clear()),
@@ -142,10 +183,15 @@ fn corrupt_manifests_are_misses_not_panics() {
         common::tamper(&path, damage);
         let v = store.verify(false).unwrap();
         assert!(
-            v.issues.iter().any(|x| matches!(x, VerifyIssue::CorruptRecord { .. })),
+            v.issues
+                .iter()
+                .any(|x| matches!(x, VerifyIssue::CorruptRecord { .. })),
             "damage {i}: verify missed it"
         );
-        assert!(store.show(&m.key.to_hex()[..10]).is_err(), "damage {i}: show served it");
+        assert!(
+            store.show(&m.key.to_hex()[..10]).is_err(),
+            "damage {i}: show served it"
+        );
         assert!(!path.exists(), "damage {i}: show did not quarantine");
         // Damage it again for lookup.
         assert_eq!(get_or_compute(&store, &mut computed).key, m.key);

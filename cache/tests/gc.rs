@@ -9,12 +9,16 @@ use std::path::Path;
 use std::time::{Duration, SystemTime};
 
 use cycomatch_cache::{
-    ActionKey, Backend, BlobRef, Digest, GcOptions, KeyDescription, Manifest, Namespace, ParamValue,
-    Store,
+    ActionKey, Backend, BlobRef, Digest, GcOptions, KeyDescription, Manifest, Namespace,
+    ParamValue, Store,
 };
 
 fn entry(store: &Store, name: &str, blobs: &[&[f32]]) -> Manifest {
-    let d = KeyDescription::new("s", 1, [("n".to_string(), ParamValue::Str(name.into()))].into());
+    let d = KeyDescription::new(
+        "s",
+        1,
+        [("n".to_string(), ParamValue::Str(name.into()))].into(),
+    );
     let outputs: BTreeMap<String, BlobRef> = blobs
         .iter()
         .enumerate()
@@ -44,7 +48,9 @@ fn outputs_of(ms: &[&Manifest]) -> BTreeSet<Digest> {
 }
 
 fn set_last_use(store: &Store, key: &ActionKey, ago: Duration) {
-    let path = store.backend().record_location(Namespace::Action, &key.to_hex());
+    let path = store
+        .backend()
+        .record_location(Namespace::Action, &key.to_hex());
     File::open(path)
         .unwrap()
         .set_modified(SystemTime::now() - ago)
@@ -91,7 +97,12 @@ fn keeps_exactly_runs_pins_and_live_leases() {
     gc.record_run("pipeline-2", &[]).unwrap(); // pipeline-2's latest run no longer needs e
 
     let before_blobs = blobs_on_disk(&gc);
-    let plan = gc.gc(GcOptions { dry_run: true, ..Default::default() }).unwrap();
+    let plan = gc
+        .gc(GcOptions {
+            dry_run: true,
+            ..Default::default()
+        })
+        .unwrap();
     let planned: BTreeSet<String> = plan.deleted_entries.iter().map(|x| x.key.clone()).collect();
     assert_eq!(planned, BTreeSet::from([d.key.to_hex(), e.key.to_hex()]));
     assert_eq!(keys(&gc).len(), 5, "dry run deleted entries");
@@ -105,9 +116,16 @@ fn keeps_exactly_runs_pins_and_live_leases() {
     assert_eq!(done.bytes_freed, plan.bytes_freed);
     assert!(done.bytes_freed > 0);
     assert_eq!(keys(&gc), BTreeSet::from([a.key, b.key, c.key]));
-    assert_eq!(blobs_on_disk(&gc), outputs_of(&[&a, &b, &c]), "exactly the reachable blobs");
+    assert_eq!(
+        blobs_on_disk(&gc),
+        outputs_of(&[&a, &b, &c]),
+        "exactly the reachable blobs"
+    );
     assert!(!dir.path().join("tmp").join(&stale_tmp).exists());
-    assert!(dir.path().join("tmp").join(&live_tmp).exists(), "a live writer's temp file was deleted");
+    assert!(
+        dir.path().join("tmp").join(&live_tmp).exists(),
+        "a live writer's temp file was deleted"
+    );
     assert!(!dir.path().join("leases").join(&dead_lease).exists());
     for m in [&a, &b, &c] {
         assert!(gc.lookup(&m.key).unwrap().hit().is_some());
@@ -135,7 +153,8 @@ fn age_limit_evicts_old_run_entries_but_not_pins() {
         old = entry(&w, "old", &[&[1.0; 10]]);
         fresh = entry(&w, "fresh", &[&[2.0; 10]]);
         pinned_old = entry(&w, "pinned", &[&[3.0; 10]]);
-        w.record_run("p", &[old.key, fresh.key, pinned_old.key]).unwrap();
+        w.record_run("p", &[old.key, fresh.key, pinned_old.key])
+            .unwrap();
         w.pin_last_run("p", "release-1").unwrap();
         w.pin("just-one", &[pinned_old.key]).unwrap();
         w.unpin("release-1").unwrap();
@@ -146,7 +165,10 @@ fn age_limit_evicts_old_run_entries_but_not_pins() {
     }
     let gc = Store::open(dir.path()).unwrap();
     let r = gc
-        .gc(GcOptions { max_age: Some(Duration::from_secs(86400)), ..Default::default() })
+        .gc(GcOptions {
+            max_age: Some(Duration::from_secs(86400)),
+            ..Default::default()
+        })
         .unwrap();
     assert_eq!(r.deleted_entries.len(), 1);
     assert_eq!(r.deleted_entries[0].key, old.key.to_hex());
@@ -158,7 +180,10 @@ fn age_limit_evicts_old_run_entries_but_not_pins() {
     assert!(gc.lookup(&fresh.key).unwrap().hit().is_some());
     gc.release_leases().unwrap();
     let r = gc
-        .gc(GcOptions { max_age: Some(Duration::from_secs(86400)), ..Default::default() })
+        .gc(GcOptions {
+            max_age: Some(Duration::from_secs(86400)),
+            ..Default::default()
+        })
         .unwrap();
     assert!(r.deleted_entries.is_empty(), "{:?}", r.deleted_entries);
 }
@@ -175,7 +200,8 @@ fn size_limit_evicts_least_recently_used_first() {
             .map(|i| entry(&w, &format!("r{i}"), &[&vec![i as f32; n]]))
             .collect();
         pinned = entry(&w, "pinned", &[&[9.0; 10]]);
-        w.record_run("p", &ms.iter().map(|m| m.key).collect::<Vec<_>>()).unwrap();
+        w.record_run("p", &ms.iter().map(|m| m.key).collect::<Vec<_>>())
+            .unwrap();
         w.pin("pin", &[pinned.key]).unwrap();
         // r0 least recently used ... r3 most.
         for (i, m) in ms.iter().enumerate() {
@@ -188,9 +214,18 @@ fn size_limit_evicts_least_recently_used_first() {
     let blob = (64 + 4 * n) as u64;
     let limit = 2 * blob + 4000;
     let plan = gc
-        .gc(GcOptions { max_size: Some(limit), dry_run: true, ..Default::default() })
+        .gc(GcOptions {
+            max_size: Some(limit),
+            dry_run: true,
+            ..Default::default()
+        })
         .unwrap();
-    let r = gc.gc(GcOptions { max_size: Some(limit), ..Default::default() }).unwrap();
+    let r = gc
+        .gc(GcOptions {
+            max_size: Some(limit),
+            ..Default::default()
+        })
+        .unwrap();
     assert_eq!(plan.deleted_entries.len(), r.deleted_entries.len());
     let gone: Vec<String> = r.deleted_entries.iter().map(|x| x.key.clone()).collect();
     assert_eq!(gone, vec![ms[0].key.to_hex(), ms[1].key.to_hex()]);
@@ -199,10 +234,18 @@ fn size_limit_evicts_least_recently_used_first() {
     assert!(r.kept_bytes <= limit, "{} > {limit}", r.kept_bytes);
     let du = gc.du().unwrap();
     assert!(du.blobs + du.manifests <= limit);
-    assert_eq!(keys(&gc), BTreeSet::from([ms[2].key, ms[3].key, pinned.key]));
+    assert_eq!(
+        keys(&gc),
+        BTreeSet::from([ms[2].key, ms[3].key, pinned.key])
+    );
 
     // A limit below what pins hold: everything evictable goes, pins stay, and gc says so.
-    let r = gc.gc(GcOptions { max_size: Some(10), ..Default::default() }).unwrap();
+    let r = gc
+        .gc(GcOptions {
+            max_size: Some(10),
+            ..Default::default()
+        })
+        .unwrap();
     assert!(r.over_limit);
     assert_eq!(keys(&gc), BTreeSet::from([pinned.key]));
 }

@@ -52,7 +52,11 @@ pub fn ensure_entry(store: &Store, i: i64, round: i64, who: &str, max_len: i64) 
 pub fn check_entry(store: &Store, m: &Manifest, max_len: i64) {
     let (i, round) = (int_param(m, "i"), int_param(m, "round"));
     let arr = store.open_array::<f32>(&m.outputs["data"]).unwrap();
-    assert_eq!(&arr[..], &expected(i, round, max_len)[..], "entry {i}/{round} served wrong data");
+    assert_eq!(
+        &arr[..],
+        &expected(i, round, max_len)[..],
+        "entry {i}/{round} served wrong data"
+    );
     let meta: (i64, i64) = store.get_value(&m.outputs["meta"]).unwrap();
     assert_eq!(meta, (i, round));
 }
