@@ -1,0 +1,9 @@
+//! cycomatch: dense, cycle-consistent correspondences across collections of non-rigid shapes.
+//!
+//! This crate joins the numerical stages (`cycomatch-stages`, which know no files) and the
+//! content-addressed store (`cycomatch-cache`, which knows no geometry): it reads and writes
+//! files, builds pipelines and runs them.
+
+pub mod io;
+
+pub use cycomatch_stages as stages;
