@@ -4,6 +4,7 @@
 //! content-addressed store (`cycomatch-cache`, which knows no geometry): it reads and writes
 //! files, builds pipelines and runs them.
 
+pub mod data;
 pub mod io;
 
 pub use cycomatch_stages as stages;

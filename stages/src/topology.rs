@@ -19,6 +19,8 @@ pub struct TopologyReport {
     pub boundary_edges: usize,
     /// Edges used by three faces or more.
     pub non_manifold_edges: usize,
+    /// Vertices whose faces form more than one fan (a "bowtie": two sheets touch at a point).
+    pub non_manifold_vertices: usize,
     /// Faces with the same vertex set as an earlier face (either winding).
     pub duplicate_faces: usize,
     /// Faces with a repeated index or zero area.
@@ -45,6 +47,7 @@ impl TopologyReport {
         note(self.duplicate_faces, "duplicate faces");
         note(self.degenerate_faces, "degenerate faces");
         note(self.non_manifold_edges, "non-manifold edges");
+        note(self.non_manifold_vertices, "non-manifold vertices");
         note(self.boundary_edges, "boundary edges");
         note(self.flipped_edges, "edges with inconsistent winding");
         note(self.unreferenced_vertices, "unreferenced vertices");
@@ -180,6 +183,7 @@ pub fn report(mesh: &Mesh) -> TopologyReport {
         n_edges,
         boundary_edges,
         non_manifold_edges,
+        non_manifold_vertices: non_manifold_vertices(mesh),
         duplicate_faces,
         degenerate_faces,
         unreferenced_vertices,
@@ -187,6 +191,68 @@ pub fn report(mesh: &Mesh) -> TopologyReport {
         flipped_edges,
         euler_characteristic,
     }
+}
+
+/// Counts vertices whose incident faces, linked when they share an edge through the vertex,
+/// fall into more than one group.
+pub fn non_manifold_vertices(mesh: &Mesh) -> usize {
+    let n = mesh.n_vertices();
+    // Per vertex, the pairs of other corners of each incident face (its "link" edges).
+    let mut offsets = vec![0usize; n + 1];
+    for f in mesh.faces() {
+        for &v in f {
+            offsets[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        offsets[i + 1] += offsets[i];
+    }
+    let mut link = vec![(0u32, 0u32); offsets[n]];
+    let mut fill = offsets.clone();
+    for f in mesh.faces() {
+        for k in 0..3 {
+            let v = f[k] as usize;
+            link[fill[v]] = (f[(k + 1) % 3], f[(k + 2) % 3]);
+            fill[v] += 1;
+        }
+    }
+    let mut count = 0;
+    let mut parent: HashMap<u32, u32> = HashMap::new();
+    for v in 0..n {
+        let edges = &link[offsets[v]..offsets[v + 1]];
+        if edges.is_empty() {
+            continue;
+        }
+        // Union-find over the link's vertices: a manifold fan is one connected path or cycle.
+        parent.clear();
+        fn find(p: &mut HashMap<u32, u32>, x: u32) -> u32 {
+            let mut r = x;
+            while let Some(&q) = p.get(&r) {
+                if q == r {
+                    break;
+                }
+                r = q;
+            }
+            p.insert(x, r);
+            r
+        }
+        for &(a, b) in edges {
+            parent.entry(a).or_insert(a);
+            parent.entry(b).or_insert(b);
+            let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+            if ra != rb {
+                parent.insert(ra, rb);
+            }
+        }
+        let keys: Vec<u32> = parent.keys().copied().collect();
+        let mut roots: Vec<u32> = keys.into_iter().map(|k| find(&mut parent, k)).collect();
+        roots.sort_unstable();
+        roots.dedup();
+        if roots.len() > 1 {
+            count += 1;
+        }
+    }
+    count
 }
 
 /// Faces below this area count as degenerate: a tiny fraction of the mean face area,
@@ -316,8 +382,19 @@ mod tests {
         let (v2, f2) = a.into_parts();
         v.extend(v2.iter().map(|p| [p[0] + 3.0, p[1], p[2]]));
         f.extend(f2.iter().map(|t| t.map(|i| i + n)));
-        let r = report(&Mesh::new(v, f).unwrap());
+        let r = report(&Mesh::new(v.clone(), f.clone()).unwrap());
         assert_eq!(r.components, 2);
         assert_eq!(r.euler_characteristic, 4);
+        assert_eq!(r.non_manifold_vertices, 0);
+        // Glue the two spheres at one point: a bowtie vertex.
+        let (a, b) = (f[0][0], f[f.len() - 1][0]);
+        let f: Vec<[u32; 3]> = f
+            .into_iter()
+            .map(|t| t.map(|i| if i == b { a } else { i }))
+            .collect();
+        let r = report(&Mesh::new(v, f).unwrap());
+        assert_eq!(r.non_manifold_vertices, 1);
+        assert_eq!(r.components, 1);
+        assert_eq!(r.euler_characteristic, 3, "two spheres sharing one vertex");
     }
 }
