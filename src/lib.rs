@@ -4,6 +4,8 @@
 //! content-addressed store (`cycomatch-cache`, which knows no geometry): it reads and writes
 //! files, builds pipelines and runs them.
 
+pub mod cli;
+pub mod collection;
 pub mod data;
 pub mod io;
 

@@ -12,7 +12,9 @@ fn tmp() -> tempfile::TempDir {
 
 fn sample_mesh() -> Mesh {
     // Irrational coordinates exercise full-precision round trips.
-    primitives::icosphere(2).map_vertices(|p| [p[0] * 1.7 + 0.1, p[1] / 3.0, p[2] - 2.5]).unwrap()
+    primitives::icosphere(2)
+        .map_vertices(|p| [p[0] * 1.7 + 0.1, p[1] / 3.0, p[2] - 2.5])
+        .unwrap()
 }
 
 #[test]
@@ -30,19 +32,28 @@ fn round_trip_every_format() {
     let coloured = dir.path().join("c.ply");
     let colours: Vec<[u8; 3]> = (0..mesh.n_vertices()).map(|i| [i as u8, 7, 200]).collect();
     io::write_coloured_ply(&coloured, &mesh, &colours).unwrap();
-    assert_eq!(io::read_mesh(&coloured).unwrap(), mesh, "colour properties are skipped");
+    assert_eq!(
+        io::read_mesh(&coloured).unwrap(),
+        mesh,
+        "colour properties are skipped"
+    );
     let map: Vec<u32> = (0..100).rev().collect();
     let mp = dir.path().join(io::groundtruth::map_file_name("a", "b"));
     io::write_map(&mp, &map, "a", "b").unwrap();
     assert!(mp.to_string_lossy().ends_with("a-to-b.map.txt"));
-    assert_eq!(io::read_map(&mp, io::IndexBase::Zero, Some(100), Some(100)).unwrap(), map);
+    assert_eq!(
+        io::read_map(&mp, io::IndexBase::Zero, Some(100), Some(100)).unwrap(),
+        map
+    );
 }
 
 fn error_of(name: &str, bytes: &[u8]) -> String {
     let dir = tmp();
     let path = dir.path().join(name);
     std::fs::write(&path, bytes).unwrap();
-    let e = io::read_mesh(&path).expect_err("malformed input must be rejected").to_string();
+    let e = io::read_mesh(&path)
+        .expect_err("malformed input must be rejected")
+        .to_string();
     assert!(e.contains(name), "the error names the file: {e}");
     e
 }
@@ -98,7 +109,10 @@ fn empty_files() {
 #[test]
 fn binary_garbage() {
     let garbage: Vec<u8> = (0..200u32).map(|i| (i * 37 + 11) as u8 | 0x80).collect();
-    assert_mentions(&error_of("g.off", &garbage), &["not a text OFF file", "byte 0"]);
+    assert_mentions(
+        &error_of("g.off", &garbage),
+        &["not a text OFF file", "byte 0"],
+    );
     assert_mentions(&error_of("g.obj", &garbage), &["not a text OBJ file"]);
     assert_mentions(&error_of("g.ply", &garbage), &["line 1"]);
 }
@@ -123,32 +137,71 @@ fn ply_malformed() {
     assert_eq!(io::read_mesh(&p).unwrap().n_faces(), 1);
 
     let e = error_of("trunc.ply", &good[..good.len() - 3]);
-    assert_mentions(&e, &["truncated", &format!("byte {}", header.len() + 36 + 1 + 8)]);
+    assert_mentions(
+        &e,
+        &["truncated", &format!("byte {}", header.len() + 36 + 1 + 8)],
+    );
     let mut bad = good.clone();
     let last = bad.len() - 4;
     bad[last..].copy_from_slice(&9i32.to_le_bytes());
     assert_mentions(&error_of("idx.ply", &bad), &["index 9", "out of range"]);
     let mut nan = good.clone();
     nan[header.len() + 4..header.len() + 8].copy_from_slice(&f32::NAN.to_le_bytes());
-    assert_mentions(&error_of("nan.ply", &nan), &[&format!("byte {}", header.len() + 4), "not finite"]);
-    assert_mentions(&error_of("fmt.ply", header.replace("binary_little_endian", "binary_middle").as_bytes()), &["line 2", "unknown format"]);
-    assert_mentions(&error_of("type.ply", header.replace("property float y", "property quad y").as_bytes()), &["line 5", "unknown property type"]);
-    assert_mentions(&error_of("noend.ply", b"ply\nformat ascii 1.0\nelement vertex 3\n"), &["end_header"]);
+    assert_mentions(
+        &error_of("nan.ply", &nan),
+        &[&format!("byte {}", header.len() + 4), "not finite"],
+    );
+    assert_mentions(
+        &error_of(
+            "fmt.ply",
+            header
+                .replace("binary_little_endian", "binary_middle")
+                .as_bytes(),
+        ),
+        &["line 2", "unknown format"],
+    );
+    assert_mentions(
+        &error_of(
+            "type.ply",
+            header
+                .replace("property float y", "property quad y")
+                .as_bytes(),
+        ),
+        &["line 5", "unknown property type"],
+    );
+    assert_mentions(
+        &error_of("noend.ply", b"ply\nformat ascii 1.0\nelement vertex 3\n"),
+        &["end_header"],
+    );
     let ascii = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1\n3 0 1 2\n";
-    assert_mentions(&error_of("ascii.ply", ascii.as_bytes()), &["line 12", "vertex 2"]);
+    assert_mentions(
+        &error_of("ascii.ply", ascii.as_bytes()),
+        &["line 12", "vertex 2"],
+    );
 }
 
 #[test]
 fn obj_malformed() {
     let obj = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
-    assert_mentions(&error_of("i.obj", obj.replace("f 1 2 3", "f 1 2 4").as_bytes()), &["line 4", "index 4", "out of range"]);
-    assert_mentions(&error_of("v.obj", obj.replace("v 1 0 0", "v 1 x 0").as_bytes()), &["line 2", "3 numbers"]);
-    assert_mentions(&error_of("n.obj", obj.replace("v 1 0 0", "v 1 nan 0").as_bytes()), &["line 2", "non-finite"]);
+    assert_mentions(
+        &error_of("i.obj", obj.replace("f 1 2 3", "f 1 2 4").as_bytes()),
+        &["line 4", "index 4", "out of range"],
+    );
+    assert_mentions(
+        &error_of("v.obj", obj.replace("v 1 0 0", "v 1 x 0").as_bytes()),
+        &["line 2", "3 numbers"],
+    );
+    assert_mentions(
+        &error_of("n.obj", obj.replace("v 1 0 0", "v 1 nan 0").as_bytes()),
+        &["line 2", "non-finite"],
+    );
 }
 
 #[test]
 fn missing_file_and_unknown_extension() {
-    let e = io::read_mesh("/nonexistent/dir/shape.off").unwrap_err().to_string();
+    let e = io::read_mesh("/nonexistent/dir/shape.off")
+        .unwrap_err()
+        .to_string();
     assert_mentions(&e, &["/nonexistent/dir/shape.off", "No such file"]);
     let e = io::read_mesh("shape.stl").unwrap_err().to_string();
     assert_mentions(&e, &["shape.stl", "unsupported", ".off"]);
@@ -158,7 +211,10 @@ fn missing_file_and_unknown_extension() {
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         self.0 >> 33
     }
 }
@@ -192,7 +248,16 @@ fn fuzz_parsers_never_panic() {
         let real = std::fs::read(data.join("FAUST_r/off/tr_reg_000.off")).unwrap();
         seeds.push(real[..real.len().min(20_000)].to_vec());
     }
-    let tokens: [&[u8]; 8] = [b"-1", b"nan", b"4294967296", b"\n", b" ", b"99999999999999999999", b"3", b"#"];
+    let tokens: [&[u8]; 8] = [
+        b"-1",
+        b"nan",
+        b"4294967296",
+        b"\n",
+        b" ",
+        b"99999999999999999999",
+        b"3",
+        b"#",
+    ];
     for seed in &seeds {
         for _ in 0..300 {
             let mut b = seed.clone();

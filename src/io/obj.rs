@@ -40,7 +40,6 @@ pub fn parse(bytes: &[u8]) -> Result<RawMesh, ParseError> {
         ignore_lines: true,
         ignore_points: false,
         single_index: false,
-        ..Default::default()
     };
     let (models, _) = tobj::load_obj_buf(&mut prepared.as_bytes(), &options, |_| {
         Err(tobj::LoadError::OpenFileFailed)

@@ -6,6 +6,7 @@
 pub mod mesh;
 pub mod primitives;
 pub mod stage;
+pub mod synth;
 pub mod topology;
 
 pub use mesh::{Mesh, MeshError};
