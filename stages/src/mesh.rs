@@ -16,9 +16,18 @@ pub enum MeshError {
     #[error("the mesh has no faces")]
     NoFaces,
     #[error("vertex {vertex} has a non-finite coordinate ({x}, {y}, {z})")]
-    NonFinite { vertex: usize, x: f64, y: f64, z: f64 },
+    NonFinite {
+        vertex: usize,
+        x: f64,
+        y: f64,
+        z: f64,
+    },
     #[error("face {face} refers to vertex {index}, but the mesh has only {n_vertices} vertices (valid: 0..{n_vertices})")]
-    IndexOutOfRange { face: usize, index: u32, n_vertices: usize },
+    IndexOutOfRange {
+        face: usize,
+        index: u32,
+        n_vertices: usize,
+    },
     #[error("the mesh has {0} vertices, more than the 2^32 - 1 a u32 index can address")]
     TooManyVertices(usize),
 }
@@ -44,13 +53,22 @@ impl Mesh {
         }
         for (vertex, p) in vertices.iter().enumerate() {
             if !p.iter().all(|c| c.is_finite()) {
-                return Err(MeshError::NonFinite { vertex, x: p[0], y: p[1], z: p[2] });
+                return Err(MeshError::NonFinite {
+                    vertex,
+                    x: p[0],
+                    y: p[1],
+                    z: p[2],
+                });
             }
         }
         let n_vertices = vertices.len();
         for (face, f) in faces.iter().enumerate() {
             if let Some(&index) = f.iter().find(|&&i| i as usize >= n_vertices) {
-                return Err(MeshError::IndexOutOfRange { face, index, n_vertices });
+                return Err(MeshError::IndexOutOfRange {
+                    face,
+                    index,
+                    n_vertices,
+                });
             }
         }
         Ok(Self { vertices, faces })
@@ -75,7 +93,11 @@ impl Mesh {
     /// The three corner positions of face `f`.
     pub fn corners(&self, f: usize) -> [[f64; 3]; 3] {
         let [a, b, c] = self.faces[f];
-        [self.vertices[a as usize], self.vertices[b as usize], self.vertices[c as usize]]
+        [
+            self.vertices[a as usize],
+            self.vertices[b as usize],
+            self.vertices[c as usize],
+        ]
     }
 
     /// Area of every face (zero for degenerate faces).
@@ -136,13 +158,20 @@ impl Mesh {
         for (old, &new) in new_index.iter().enumerate() {
             vertices[new as usize] = self.vertices[old];
         }
-        let faces = self.faces.iter().map(|f| f.map(|i| new_index[i as usize])).collect();
+        let faces = self
+            .faces
+            .iter()
+            .map(|f| f.map(|i| new_index[i as usize]))
+            .collect();
         Mesh { vertices, faces }
     }
 
     /// The same mesh with every vertex mapped through `f` (a rigid motion, a deformation).
     pub fn map_vertices(&self, f: impl Fn([f64; 3]) -> [f64; 3]) -> Result<Mesh, MeshError> {
-        Mesh::new(self.vertices.iter().map(|&p| f(p)).collect(), self.faces.clone())
+        Mesh::new(
+            self.vertices.iter().map(|&p| f(p)).collect(),
+            self.faces.clone(),
+        )
     }
 
     /// Takes the mesh apart.
@@ -168,7 +197,11 @@ pub fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 pub fn norm(a: [f64; 3]) -> f64 {
@@ -181,7 +214,12 @@ mod tests {
 
     fn tetra() -> Mesh {
         Mesh::new(
-            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ],
             vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
         )
         .unwrap()

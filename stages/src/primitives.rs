@@ -113,7 +113,11 @@ mod tests {
         assert!((area - 4.0 * std::f64::consts::PI).abs() / (4.0 * std::f64::consts::PI) < 2e-3);
         // Counter-clockwise seen from outside: normals point outward.
         let n = m.vertex_normals();
-        assert!(m.vertices().iter().zip(&n).all(|(p, n)| crate::mesh::dot(*p, *n) > 0.9));
+        assert!(m
+            .vertices()
+            .iter()
+            .zip(&n)
+            .all(|(p, n)| crate::mesh::dot(*p, *n) > 0.9));
     }
 
     #[test]

@@ -69,7 +69,13 @@ pub fn unique_edges(mesh: &Mesh) -> Vec<(u32, u32)> {
     let mut edges: Vec<(u32, u32)> = mesh
         .faces()
         .iter()
-        .flat_map(|f| [edge_key(f[0], f[1]), edge_key(f[1], f[2]), edge_key(f[2], f[0])])
+        .flat_map(|f| {
+            [
+                edge_key(f[0], f[1]),
+                edge_key(f[1], f[2]),
+                edge_key(f[2], f[0]),
+            ]
+        })
         .filter(|(a, b)| a != b)
         .collect();
     edges.sort_unstable();
@@ -239,7 +245,10 @@ pub fn clean(mesh: &Mesh) -> Result<Cleaned, crate::mesh::MeshError> {
             to_original.push(old as u32);
         }
     }
-    let vertices = to_original.iter().map(|&o| mesh.vertices()[o as usize]).collect();
+    let vertices = to_original
+        .iter()
+        .map(|&o| mesh.vertices()[o as usize])
+        .collect();
     let faces = faces
         .into_iter()
         .map(|f| f.map(|i| from_original[i as usize].expect("referenced vertex kept")))

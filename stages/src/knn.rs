@@ -1,0 +1,511 @@
+//! Exact nearest neighbours between two point sets in 1–1000 dimensions: the matcher's hot loop
+//! (SHOT initial maps in 352-d, spectral point maps in 30–500-d).
+//!
+//! # Method
+//!
+//! k-d trees lose to brute force above ~30 dimensions (NUMERICS.md), so this is brute force
+//! organised as a matrix product: `‖q − t‖² = ‖q‖² − 2 q·t + ‖t‖²`, and `‖q‖²` is constant per
+//! query, so the nearest target minimises `s(t) = ‖t‖² − 2 q·t`. The dot products of a block of
+//! queries with all targets are one f32 GEMM (faer, sequential inside); the blocks run in
+//! parallel with rayon.
+//!
+//! Layout: targets are packed as an `n × d` column-major f32 matrix `T` and the queries as the
+//! transposed `d × m` matrix `Qᵀ`; a block of `b` queries is then `b` *contiguous* columns of
+//! `Qᵀ`, and the product `T · Qᵀ[:, block]` is `n × b` column-major, so the scores of one query
+//! against all targets are one contiguous column: the scan below streams it.
+//!
+//! # Exactness
+//!
+//! f32 rounds, so the GEMM's argmin can differ from the true one when two targets are nearly
+//! equidistant. The answer is made *exact* — equal to [`nearest_neighbors_brute_force`], the
+//! naive loop over f64 direct distances `Σ_k (q_k − t_k)²` with the smallest index winning
+//! ties — by a certified candidate filter:
+//!
+//! * the f32 data are centred at the targets' mean (distances are translation invariant, and
+//!   the f32 error scales with the norms, so centring matters for data far from the origin);
+//! * every f32 score is within `E = c · (‖q‖ + max_t ‖t‖)²` (centred norms) of the exact one,
+//!   with `c = 4 (d + 4) u`, `u = 2⁻²⁴`: rounding the inputs to f32 moves `‖q − t‖²` by at most
+//!   `≈ 2u (‖q‖ + ‖t‖)²`, an f32 dot product of length `d` errs by at most `γ_d ‖q‖ ‖t‖`
+//!   (`γ_d ≈ d u`), the norm and subtraction by a few `u (‖q‖ + ‖t‖)²`; `c` is twice the sum.
+//!   The f64 arithmetic (centring, and the brute force's own rounding) adds the same bound
+//!   with `u = 2⁻⁵²` on the raw norms;
+//! * so the brute-force winner's f32 score is at most `min s + 2E`; every target with an f32
+//!   score in `[min s, min s + 2E]` is a candidate, and the candidates (typically 1–3) are
+//!   re-ranked by the same f64 direct distance, in the same summation order, as the naive loop.
+//!
+//! The result is therefore identical to the naive loop, bit for bit in the returned distance.
+
+use faer::{Accum, Mat, MatRef, Par};
+use rayon::prelude::*;
+use thiserror::Error;
+
+/// Queries per GEMM block: large enough for the GEMM to run at full speed, small enough that
+/// the `n × b` score block of each thread stays a few MB.
+const BLOCK: usize = 128;
+
+/// Unit round-off of f32.
+const U32: f64 = 1.0 / (1u64 << 24) as f64;
+
+/// Why a nearest-neighbour search cannot run.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum KnnError {
+    #[error("queries have {query_dim} columns but targets have {target_dim}: both must be points of the same dimension")]
+    DimensionMismatch { query_dim: usize, target_dim: usize },
+    #[error("there are no targets to search: the target matrix has 0 rows")]
+    NoTargets,
+    #[error("the mask `allowed` has {mask_len} entries but there are {n_targets} targets: pass one bool per target row")]
+    MaskLength { mask_len: usize, n_targets: usize },
+    #[error(
+        "the mask `allowed` allows no target: at least one of its {n_targets} entries must be true"
+    )]
+    EmptyMask { n_targets: usize },
+    #[error(
+        "{which} row {row} has a non-finite entry (NaN or infinite): distances to it are undefined"
+    )]
+    NonFinite { which: &'static str, row: usize },
+    #[error("{0} targets is more than a u32 index can address")]
+    TooManyTargets(usize),
+}
+
+/// The scalar types the search accepts (f32 and f64).
+pub trait KnnScalar: Copy + Send + Sync + 'static {
+    fn to_f64(self) -> f64;
+}
+
+impl KnnScalar for f32 {
+    fn to_f64(self) -> f64 {
+        self as f64
+    }
+}
+
+impl KnnScalar for f64 {
+    fn to_f64(self) -> f64 {
+        self
+    }
+}
+
+/// One query's nearest target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbor {
+    /// Row of the target matrix (the smallest such row when several are equally near).
+    pub index: u32,
+    /// Squared Euclidean distance `Σ_k (q_k − t_k)²`, summed in f64 in index order.
+    pub squared_distance: f64,
+}
+
+/// For each row of `queries` (m × d), the index of the nearest row of `targets` (n × d).
+///
+/// Exact: equal to [`nearest_neighbors_brute_force`] (see the module documentation).
+pub fn nearest_neighbors<T: KnnScalar>(
+    queries: MatRef<'_, T>,
+    targets: MatRef<'_, T>,
+) -> Result<Vec<u32>, KnnError> {
+    Ok(search(queries, targets, None)?
+        .into_iter()
+        .map(|nb| nb.index)
+        .collect())
+}
+
+/// Like [`nearest_neighbors`], with the squared distance of each match.
+pub fn nearest_neighbors_with_distances<T: KnnScalar>(
+    queries: MatRef<'_, T>,
+    targets: MatRef<'_, T>,
+) -> Result<Vec<Neighbor>, KnnError> {
+    search(queries, targets, None)
+}
+
+/// Nearest neighbours among the targets whose `allowed` entry is true (one entry per target
+/// row); the returned indices are rows of the full `targets` matrix.
+///
+/// This is Algorithm 1's re-matching of non-landmarks among the targets not already taken by
+/// landmarks.
+pub fn nearest_neighbors_masked<T: KnnScalar>(
+    queries: MatRef<'_, T>,
+    targets: MatRef<'_, T>,
+    allowed: &[bool],
+) -> Result<Vec<Neighbor>, KnnError> {
+    search(queries, targets, Some(allowed))
+}
+
+/// The reference the fast search must equal: for each query, a plain loop over the (allowed)
+/// targets computing `Σ_k (q_k − t_k)²` in f64, keeping the first minimum. Parallel over
+/// queries only. Used by the tests and as the benchmarks' baseline.
+pub fn nearest_neighbors_brute_force<T: KnnScalar>(
+    queries: MatRef<'_, T>,
+    targets: MatRef<'_, T>,
+    allowed: Option<&[bool]>,
+) -> Result<Vec<Neighbor>, KnnError> {
+    let ids = validate(queries, targets, allowed)?;
+    let t = RowMajor::from_rows(targets, &ids);
+    let q = RowMajor::from_rows(queries, &(0..queries.nrows() as u32).collect::<Vec<_>>());
+    Ok((0..q.n)
+        .into_par_iter()
+        .map(|i| {
+            let qi = q.row(i);
+            let mut best = Neighbor {
+                index: 0,
+                squared_distance: f64::INFINITY,
+            };
+            for (k, &id) in ids.iter().enumerate() {
+                let d2 = squared_distance(qi, t.row(k));
+                if d2 < best.squared_distance {
+                    best = Neighbor {
+                        index: id,
+                        squared_distance: d2,
+                    };
+                }
+            }
+            best
+        })
+        .collect())
+}
+
+/// The f64 distance both the brute force and the fast search's re-check use (same order of
+/// summation, hence the same bits).
+fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+fn norm(a: &[f64]) -> f64 {
+    a.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Checks shapes, mask and finiteness; returns the allowed target rows in ascending order.
+fn validate<T: KnnScalar>(
+    queries: MatRef<'_, T>,
+    targets: MatRef<'_, T>,
+    allowed: Option<&[bool]>,
+) -> Result<Vec<u32>, KnnError> {
+    let n = targets.nrows();
+    if queries.ncols() != targets.ncols() {
+        return Err(KnnError::DimensionMismatch {
+            query_dim: queries.ncols(),
+            target_dim: targets.ncols(),
+        });
+    }
+    if n == 0 {
+        return Err(KnnError::NoTargets);
+    }
+    if n > u32::MAX as usize {
+        return Err(KnnError::TooManyTargets(n));
+    }
+    for (which, m) in [("query", queries), ("target", targets)] {
+        for j in 0..m.ncols() {
+            for i in 0..m.nrows() {
+                if !m[(i, j)].to_f64().is_finite() {
+                    return Err(KnnError::NonFinite { which, row: i });
+                }
+            }
+        }
+    }
+    match allowed {
+        None => Ok((0..n as u32).collect()),
+        Some(mask) => {
+            if mask.len() != n {
+                return Err(KnnError::MaskLength {
+                    mask_len: mask.len(),
+                    n_targets: n,
+                });
+            }
+            let ids: Vec<u32> = (0..n as u32).filter(|&i| mask[i as usize]).collect();
+            if ids.is_empty() {
+                return Err(KnnError::EmptyMask { n_targets: n });
+            }
+            Ok(ids)
+        }
+    }
+}
+
+/// Selected rows of a matrix, copied row-major in f64 (contiguous rows for the exact re-check).
+struct RowMajor {
+    data: Vec<f64>,
+    n: usize,
+    d: usize,
+}
+
+impl RowMajor {
+    fn from_rows<T: KnnScalar>(m: MatRef<'_, T>, rows: &[u32]) -> Self {
+        let d = m.ncols();
+        let mut data = vec![0.0; rows.len() * d];
+        for j in 0..d {
+            let col = m.col(j);
+            for (k, &r) in rows.iter().enumerate() {
+                data[k * d + j] = col[r as usize].to_f64();
+            }
+        }
+        Self {
+            data,
+            n: rows.len(),
+            d,
+        }
+    }
+
+    fn row(&self, i: usize) -> &[f64] {
+        &self.data[i * self.d..(i + 1) * self.d]
+    }
+}
+
+fn search<T: KnnScalar>(
+    queries: MatRef<'_, T>,
+    targets: MatRef<'_, T>,
+    allowed: Option<&[bool]>,
+) -> Result<Vec<Neighbor>, KnnError> {
+    let ids = validate(queries, targets, allowed)?;
+    let (m, d, n) = (queries.nrows(), queries.ncols(), ids.len());
+    let t64 = RowMajor::from_rows(targets, &ids);
+    let q64 = RowMajor::from_rows(queries, &(0..m as u32).collect::<Vec<_>>());
+
+    // The f32 GEMM works on data centred at the targets' mean: distances do not change, and
+    // the f32 error, proportional to (‖q‖ + ‖t‖)², shrinks when the data sit far from 0.
+    let mut mean = vec![0.0f64; d];
+    for i in 0..n {
+        for (mu, &x) in mean.iter_mut().zip(t64.row(i)) {
+            *mu += x;
+        }
+    }
+    mean.iter_mut().for_each(|mu| *mu /= n as f64);
+    // n × d column-major f32 targets, d × m column-major f32 transposed queries.
+    let t32 = Mat::<f32>::from_fn(n, d, |i, j| (t64.data[i * d + j] - mean[j]) as f32);
+    let qt32 = Mat::<f32>::from_fn(d, m, |j, i| (q64.data[i * d + j] - mean[j]) as f32);
+    // ‖t‖² of the centred f32 targets, in f32 (the score's own precision).
+    let t_sq: Vec<f32> = (0..n)
+        .map(|i| (0..d).map(|j| (t32[(i, j)] as f64).powi(2)).sum::<f64>() as f32)
+        .collect();
+    let t_norm_max = t_sq.iter().fold(0f64, |a, &b| a.max((b as f64).sqrt()));
+    let t_raw_max = (0..n).map(|i| norm(t64.row(i))).fold(0f64, f64::max);
+    // Error constants of the f32 scores and of the f64 arithmetic (centring, brute force).
+    let c = 4.0 * (d as f64 + 4.0) * U32;
+    let c64 = 4.0 * (d as f64 + 4.0) * f64::EPSILON;
+
+    let starts: Vec<usize> = (0..m).step_by(BLOCK).collect();
+    let blocks: Vec<Vec<Neighbor>> = starts
+        .par_iter()
+        .map_init(
+            || (Mat::<f32>::zeros(n, BLOCK), Vec::<usize>::new()),
+            |(scores, cand), &start| {
+                let b = BLOCK.min(m - start);
+                let mut s = scores.as_mut().subcols_mut(0, b);
+                faer::linalg::matmul::matmul(
+                    s.as_mut(),
+                    Accum::Replace,
+                    t32.as_ref(),
+                    qt32.as_ref().subcols(start, b),
+                    1.0f32,
+                    Par::Seq,
+                );
+                (0..b)
+                    .map(|jb| {
+                        let qi = q64.row(start + jb);
+                        let q_norm = (0..d)
+                            .map(|j| (qt32[(j, start + jb)] as f64).powi(2))
+                            .sum::<f64>()
+                            .sqrt();
+                        let col = s.as_ref().col(jb).try_as_col_major().map(|c| c.as_slice());
+                        let col = col.expect("a column of a column-major Mat is contiguous");
+                        // Pass 1: the smallest f32 score ‖t‖² − 2 q·t.
+                        let mut best = f32::INFINITY;
+                        for (&ts, &g) in t_sq.iter().zip(col) {
+                            best = best.min(ts - 2.0 * g);
+                        }
+                        // Pass 2: every target whose score may hide the exact minimum.
+                        let slack = 2.0 * c * (q_norm + t_norm_max).powi(2)
+                            + 2.0 * c64 * (norm(qi) + t_raw_max).powi(2);
+                        // Rounded up to f32 (and a hair more) so the cut never shrinks.
+                        let slack = (slack * (1.0 + 4.0 * U32)) as f32;
+                        let cut = best + slack;
+                        cand.clear();
+                        cand.extend(
+                            t_sq.iter()
+                                .zip(col)
+                                .enumerate()
+                                .filter(|(_, (&ts, &g))| ts - 2.0 * g <= cut)
+                                .map(|(k, _)| k),
+                        );
+                        // Exact re-check in the naive loop's arithmetic, smallest index first.
+                        let mut winner = Neighbor {
+                            index: 0,
+                            squared_distance: f64::INFINITY,
+                        };
+                        for &k in cand.iter() {
+                            let d2 = squared_distance(qi, t64.row(k));
+                            if d2 < winner.squared_distance {
+                                winner = Neighbor {
+                                    index: ids[k],
+                                    squared_distance: d2,
+                                };
+                            }
+                        }
+                        winner
+                    })
+                    .collect()
+            },
+        )
+        .collect();
+    Ok(blocks.into_iter().flatten().collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// SplitMix64: a tiny deterministic generator, so the tests need no `rand`.
+    struct Rng(u64);
+    impl Rng {
+        fn next_u64(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+        fn uniform(&mut self) -> f64 {
+            (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    fn random(rng: &mut Rng, rows: usize, cols: usize) -> Mat<f64> {
+        Mat::from_fn(rows, cols, |_, _| rng.uniform() * 2.0 - 1.0)
+    }
+
+    fn check<T: KnnScalar>(q: MatRef<'_, T>, t: MatRef<'_, T>) {
+        let fast = nearest_neighbors_with_distances(q, t).unwrap();
+        let slow = nearest_neighbors_brute_force(q, t, None).unwrap();
+        assert_eq!(fast, slow);
+        assert_eq!(
+            nearest_neighbors(q, t).unwrap(),
+            slow.iter().map(|nb| nb.index).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn equals_brute_force_on_random_data() {
+        let mut rng = Rng(1);
+        for &(m, n, d) in &[
+            (1, 1, 3),
+            (7, 300, 50),
+            (300, 7, 50),
+            (257, 513, 100),
+            (130, 400, 352),
+            (200, 300, 500),
+        ] {
+            let q = random(&mut rng, m, d);
+            let t = random(&mut rng, n, d);
+            check(q.as_ref(), t.as_ref());
+            let q32 = Mat::<f32>::from_fn(m, d, |i, j| q[(i, j)] as f32);
+            let t32 = Mat::<f32>::from_fn(n, d, |i, j| t[(i, j)] as f32);
+            check(q32.as_ref(), t32.as_ref());
+        }
+    }
+
+    /// Near-ties that f32 cannot resolve: targets that differ from each other by 1e-9, queries
+    /// that are targets plus 1e-9 noise, duplicated targets (the smallest index must win), and
+    /// large common offsets (cancellation in ‖q‖² − 2q·t + ‖t‖²).
+    #[test]
+    fn resolves_near_ties_and_duplicates_exactly() {
+        let mut rng = Rng(2);
+        let (n, d) = (400, 64);
+        let base = random(&mut rng, 40, d);
+        let t = Mat::<f64>::from_fn(n, d, |i, j| {
+            100.0 + base[(i % 40, j)] + 1e-9 * (i / 40) as f64 * (j % 3) as f64
+        });
+        let q = Mat::<f64>::from_fn(300, d, |i, j| {
+            t[((i * 7) % n, j)] + 1e-9 * (rng.uniform() - 0.5)
+        });
+        check(q.as_ref(), t.as_ref());
+        // The test is only meaningful if f32 alone gets some of these wrong: check it does.
+        let exact = nearest_neighbors(q.as_ref(), t.as_ref()).unwrap();
+        let f32_argmin = |i: usize| {
+            let d2 = |k: usize| {
+                (0..d)
+                    .map(|j| (q[(i, j)] as f32 - t[(k, j)] as f32).powi(2))
+                    .sum::<f32>()
+            };
+            (0..n).min_by(|&a, &b| d2(a).total_cmp(&d2(b))).unwrap() as u32
+        };
+        let wrong = (0..q.nrows())
+            .filter(|&i| f32_argmin(i) != exact[i])
+            .count();
+        assert!(
+            wrong > 0,
+            "f32 arithmetic alone resolved every near-tie: the test is too easy"
+        );
+        // Exact duplicates: every target appears 3 times; the first copy must be returned.
+        let t = Mat::<f64>::from_fn(90, d, |i, j| base[(i % 30, j)]);
+        let q = Mat::<f64>::from_fn(30, d, |i, j| base[(i, j)]);
+        let nn = nearest_neighbors(q.as_ref(), t.as_ref()).unwrap();
+        assert_eq!(nn, (0..30).collect::<Vec<u32>>());
+        check(q.as_ref(), t.as_ref());
+    }
+
+    #[test]
+    fn dimension_one_and_integer_ties() {
+        // Points on a line at integers; the query 2.5 is equidistant from 2 and 3: 2 wins.
+        let t = Mat::<f64>::from_fn(6, 1, |i, _| [5.0, 3.0, 2.0, 0.0, 4.0, 1.0][i]);
+        let q = Mat::<f64>::from_fn(4, 1, |i, _| [2.5, -7.0, 4.4, 0.5][i]);
+        let nn = nearest_neighbors(q.as_ref(), t.as_ref()).unwrap();
+        assert_eq!(nn, vec![1, 3, 4, 3]); // 2.5 → 3.0 (row 1) ties with 2.0 (row 2): row 1 first
+        check(q.as_ref(), t.as_ref());
+    }
+
+    #[test]
+    fn masked_search_uses_only_allowed_targets() {
+        let mut rng = Rng(3);
+        let (m, n, d) = (150, 500, 30);
+        let q = random(&mut rng, m, d);
+        let t = random(&mut rng, n, d);
+        let allowed: Vec<bool> = (0..n).map(|_| rng.uniform() < 0.3).collect();
+        let fast = nearest_neighbors_masked(q.as_ref(), t.as_ref(), &allowed).unwrap();
+        let slow = nearest_neighbors_brute_force(q.as_ref(), t.as_ref(), Some(&allowed)).unwrap();
+        assert_eq!(fast, slow);
+        assert!(fast.iter().all(|nb| allowed[nb.index as usize]));
+        // A query equal to a forbidden target must not get it.
+        let forbidden = allowed.iter().position(|&a| !a).unwrap();
+        let q1 = Mat::<f64>::from_fn(1, d, |_, j| t[(forbidden, j)]);
+        let nb = nearest_neighbors_masked(q1.as_ref(), t.as_ref(), &allowed).unwrap()[0];
+        assert_ne!(nb.index as usize, forbidden);
+        assert!(nb.squared_distance > 0.0);
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let q = Mat::<f64>::zeros(3, 4);
+        let t = Mat::<f64>::zeros(5, 4);
+        let e = nearest_neighbors_masked(q.as_ref(), t.as_ref(), &[false; 5]).unwrap_err();
+        assert_eq!(e, KnnError::EmptyMask { n_targets: 5 });
+        assert!(e.to_string().contains("allowed"), "{e}");
+        let e = nearest_neighbors_masked(q.as_ref(), t.as_ref(), &[true; 4]).unwrap_err();
+        assert_eq!(
+            e,
+            KnnError::MaskLength {
+                mask_len: 4,
+                n_targets: 5
+            }
+        );
+        let e = nearest_neighbors(q.as_ref(), Mat::<f64>::zeros(5, 3).as_ref()).unwrap_err();
+        assert_eq!(
+            e,
+            KnnError::DimensionMismatch {
+                query_dim: 4,
+                target_dim: 3
+            }
+        );
+        let e = nearest_neighbors(q.as_ref(), Mat::<f64>::zeros(0, 4).as_ref()).unwrap_err();
+        assert_eq!(e, KnnError::NoTargets);
+        let mut bad = Mat::<f64>::zeros(5, 4);
+        bad[(2, 1)] = f64::NAN;
+        let e = nearest_neighbors(q.as_ref(), bad.as_ref()).unwrap_err();
+        assert_eq!(
+            e,
+            KnnError::NonFinite {
+                which: "target",
+                row: 2
+            }
+        );
+        // No queries is not an error: no answers.
+        assert!(
+            nearest_neighbors(Mat::<f64>::zeros(0, 4).as_ref(), t.as_ref())
+                .unwrap()
+                .is_empty()
+        );
+    }
+}
