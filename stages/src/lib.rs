@@ -3,6 +3,7 @@
 //! This crate knows nothing of files or caches: the `cycomatch` crate loads meshes, derives
 //! cache keys and stores what these functions return.
 
+pub mod geodesic;
 pub mod mesh;
 pub mod primitives;
 pub mod stage;

@@ -1,0 +1,139 @@
+//! Marching from a set of sources: the hot loop of the whole stage.
+//!
+//! A `Workspace` holds the per-thread scratch (accepted flags and the heap) so that the
+//! all-pairs matrix allocates nothing per source: only O(n) per thread, reset in O(n).
+
+use super::heap::MinHeap;
+use super::solver::{GeodesicSolver, Incidence};
+use super::GeodesicError;
+
+/// Reusable scratch for one thread marching one source set at a time.
+#[derive(Debug, Clone, Default)]
+pub struct Workspace {
+    pub(crate) accepted: Vec<bool>,
+    pub(crate) heap: MinHeap,
+    /// Distances in f64 when the caller wants f32 output (the matrix rows).
+    pub(crate) dist: Vec<f64>,
+}
+
+impl Workspace {
+    pub fn new(n_vertices: usize) -> Self {
+        Self {
+            accepted: vec![false; n_vertices],
+            heap: MinHeap::with_capacity(n_vertices),
+            dist: vec![f64::INFINITY; n_vertices],
+        }
+    }
+
+    pub(crate) fn reset(&mut self, n: usize) {
+        self.accepted.clear();
+        self.accepted.resize(n, false);
+        self.heap.clear();
+    }
+}
+
+/// Checks the source list: non-empty, every index a vertex.
+pub(crate) fn check_sources(n: usize, sources: &[u32]) -> Result<(), GeodesicError> {
+    if sources.is_empty() {
+        return Err(GeodesicError::NoSources);
+    }
+    if let Some(&s) = sources.iter().find(|&&s| s as usize >= n) {
+        return Err(GeodesicError::SourceOutOfRange { vertex: s, n_vertices: n });
+    }
+    Ok(())
+}
+
+/// Planar first-order update of the target from two accepted supports at distances `da`
+/// (the vertex just accepted) and `db`; `None` when the wave would not arrive from inside the
+/// angle. Distances are shifted by their minimum first, so the quadratic works on numbers of
+/// the size of an edge rather than of the whole distance (no cancellation far from the source).
+#[inline(always)]
+fn two_point(inc: &Incidence, da: f64, db: f64) -> Option<f64> {
+    let (qa, qc, qb) = (inc.q_self, inc.q_cross, inc.q_other);
+    let s = qa + 2.0 * qc + qb;
+    if !(s > 0.0) {
+        return None;
+    }
+    let m = da.min(db);
+    let (ta, tb) = (da - m, db - m);
+    let qta = qa * ta + qc * tb;
+    let qtb = qc * ta + qb * tb;
+    let p = qta + qtb;
+    let r = ta * qta + tb * qtb;
+    let disc = p * p - s * (r - 1.0);
+    if !(disc >= 0.0) {
+        return None;
+    }
+    let d = (p + disc.sqrt()) / s;
+    // Causality: the upwind direction -g = Eᵀλ with λ = Q (d 1 - t) ≥ 0 lies in the angle;
+    // and the value is not below a support's (which the obtuse fallback could otherwise give).
+    let (ua, ub) = (d - ta, d - tb);
+    if qa * ua + qc * ub >= 0.0 && qc * ua + qb * ub >= 0.0 && ua >= 0.0 && ub >= 0.0 {
+        Some(m + d)
+    } else {
+        None
+    }
+}
+
+impl GeodesicSolver {
+    /// Marches from `sources` (already checked) into `dist` (length n, overwritten).
+    pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]) {
+        let n = self.n;
+        debug_assert_eq!(dist.len(), n);
+        dist.fill(f64::INFINITY);
+        ws.reset(n);
+        let accepted = &mut ws.accepted;
+        let heap = &mut ws.heap;
+        for &s in sources {
+            dist[s as usize] = 0.0;
+            heap.push(0.0, s);
+        }
+        while let Some((dv, v)) = heap.pop() {
+            let vi = v as usize;
+            if accepted[vi] || dv > dist[vi] {
+                continue; // stale entry (lazy deletion)
+            }
+            accepted[vi] = true;
+            for inc in &self.incidences[self.offsets[vi]..self.offsets[vi + 1]] {
+                let w = inc.target as usize;
+                if accepted[w] {
+                    continue;
+                }
+                let mut cand = dv + inc.len;
+                let o = inc.other as usize;
+                if accepted[o] && o != w {
+                    if let Some(c) = two_point(inc, dv, dist[o]) {
+                        cand = cand.min(c);
+                    }
+                }
+                if cand < dist[w] {
+                    dist[w] = cand;
+                    heap.push(cand, inc.target);
+                }
+            }
+        }
+    }
+
+    /// Geodesic distance from the nearest of `sources` to every vertex (`+inf` if unreachable).
+    pub fn distances_from(&self, sources: &[u32]) -> Result<Vec<f64>, GeodesicError> {
+        let mut out = vec![0.0; self.n];
+        self.distances_from_into(sources, &mut Workspace::new(self.n), &mut out)?;
+        Ok(out)
+    }
+
+    /// As [`GeodesicSolver::distances_from`], into `out` (length n) with caller-owned scratch,
+    /// for callers that query many source sets and want no allocation per query.
+    pub fn distances_from_into(
+        &self,
+        sources: &[u32],
+        ws: &mut Workspace,
+        out: &mut [f64],
+    ) -> Result<(), GeodesicError> {
+        check_sources(self.n, sources)?;
+        if out.len() != self.n {
+            return Err(GeodesicError::OutputLength { expected: self.n, got: out.len() });
+        }
+        self.march(sources, ws, out);
+        Ok(())
+    }
+}

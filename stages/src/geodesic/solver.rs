@@ -1,0 +1,184 @@
+//! The prepared fast-marching solver: per-vertex update stencils, built once per mesh.
+//!
+//! Everything geometric is precomputed so that marching from a source touches only flat
+//! arrays. For each triangle corner `w` with neighbours `(a, b)` (real, or virtual after an
+//! obtuse unfolding) the two-point update needs the inverse Gram matrix `Q = (E Eᵀ)⁻¹` of the
+//! edge vectors `E = [a − w; b − w]`: the plane wave `d(x) = d_w + g·(x − w)` with `|g| = 1`
+//! through `d_a`, `d_b` satisfies `(t − d_w 1)ᵀ Q (t − d_w 1) = 1`, `t = (d_a, d_b)`, and it
+//! arrives from inside the angle iff `Q (d_w 1 − t) ≥ 0` componentwise.
+//!
+//! Each stencil is stored twice, once under each of `a` and `b` (an *incidence*), so that when
+//! the march accepts a vertex it walks exactly the stencils that vertex can now complete.
+
+use super::adjacency::Adjacency;
+use super::unfold::{find_section_vertex, layout};
+use crate::mesh::{norm, sub, Mesh};
+
+/// One stencil seen from one of its two support vertices (`self`, the accepted one).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Incidence {
+    /// The vertex this stencil updates.
+    pub target: u32,
+    /// The other support vertex; equal to `target` for an edge-only incidence.
+    pub other: u32,
+    /// Length of the real edge `self`–`target`; `+inf` for a virtual (unfolded) edge, which
+    /// serves the two-point update only.
+    pub len: f64,
+    /// Inverse Gram entries `(Q_self,self, Q_self,other, Q_other,other)`; all zero when the
+    /// triangle is degenerate (edge updates only).
+    pub q_self: f64,
+    pub q_cross: f64,
+    pub q_other: f64,
+}
+
+/// What the preparation found, for logs and tests.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SolverStats {
+    /// Triangles marched on (distinct vertex sets with three distinct indices).
+    pub faces: usize,
+    /// Input faces dropped as repeats of an earlier vertex set (either winding).
+    pub duplicate_faces: usize,
+    /// Faces whose two-point update is disabled because they have (numerically) no area, or
+    /// that repeat an index; their edges still propagate distance.
+    pub degenerate_faces: usize,
+    /// Corners with an angle above 90°.
+    pub obtuse_corners: usize,
+    /// Obtuse corners split by unfolding into two virtual triangles.
+    pub unfolded_corners: usize,
+}
+
+/// Fast-marching geodesic distances on one mesh, prepared once and reusable across sources.
+///
+/// Distances are those of the first-order Kimmel–Sethian scheme with obtuse unfolding.
+/// Vertices that no path of edges links to a source (other components, unreferenced
+/// vertices) get `f64::INFINITY`.
+#[derive(Debug, Clone)]
+pub struct GeodesicSolver {
+    pub(crate) n: usize,
+    pub(crate) offsets: Vec<usize>,
+    pub(crate) incidences: Vec<Incidence>,
+    stats: SolverStats,
+}
+
+/// `sin²` of the corner angle under which a triangle is treated as degenerate: its two-point
+/// update would divide by a vanishing Gram determinant.
+const DEGENERATE_SIN2: f64 = 1e-12;
+
+/// Inverse Gram matrix of two edge vectors, `None` when (nearly) parallel or zero.
+fn inverse_gram(ea: [f64; 3], eb: [f64; 3]) -> Option<(f64, f64, f64)> {
+    let g11 = crate::mesh::dot(ea, ea);
+    let g12 = crate::mesh::dot(ea, eb);
+    let g22 = crate::mesh::dot(eb, eb);
+    let det = g11 * g22 - g12 * g12;
+    if !(det > DEGENERATE_SIN2 * g11 * g22) {
+        return None;
+    }
+    Some((g22 / det, -g12 / det, g11 / det))
+}
+
+struct Builder {
+    per_vertex: Vec<Vec<Incidence>>,
+}
+
+impl Builder {
+    /// Adds stencil `w ← (a, b)` with edge vectors `ea`, `eb` (from `w`) and real-edge lengths.
+    fn stencil(&mut self, w: u32, a: u32, b: u32, ea: [f64; 3], eb: [f64; 3], la: f64, lb: f64) {
+        let (qaa, qab, qbb) = inverse_gram(ea, eb).unwrap_or((0.0, 0.0, 0.0));
+        self.per_vertex[a as usize].push(Incidence {
+            target: w,
+            other: b,
+            len: la,
+            q_self: qaa,
+            q_cross: qab,
+            q_other: qbb,
+        });
+        self.per_vertex[b as usize].push(Incidence {
+            target: w,
+            other: a,
+            len: lb,
+            q_self: qbb,
+            q_cross: qab,
+            q_other: qaa,
+        });
+    }
+
+    fn edge(&mut self, from: u32, to: u32, len: f64) {
+        self.per_vertex[from as usize].push(Incidence {
+            target: to,
+            other: to,
+            len,
+            q_self: 0.0,
+            q_cross: 0.0,
+            q_other: 0.0,
+        });
+    }
+}
+
+impl GeodesicSolver {
+    /// Prepares the stencils of `mesh`: O(faces) work, done once per mesh.
+    pub fn new(mesh: &Mesh) -> Self {
+        let n = mesh.n_vertices();
+        let pos = mesh.vertices();
+        let adjacency = Adjacency::new(n, mesh.faces());
+        let mut stats = SolverStats {
+            faces: adjacency.faces.len(),
+            duplicate_faces: adjacency.duplicate_faces,
+            ..SolverStats::default()
+        };
+        let mut b = Builder { per_vertex: vec![Vec::new(); n] };
+        let d = |x: u32, y: u32| norm(sub(pos[y as usize], pos[x as usize]));
+        for (fi, f) in adjacency.faces.iter().enumerate() {
+            let [x, y, z] = *f;
+            let ex = |from: u32, to: u32| sub(pos[to as usize], pos[from as usize]);
+            if inverse_gram(ex(x, y), ex(x, z)).is_none() {
+                stats.degenerate_faces += 1;
+            }
+            for (w, v, u) in [(x, y, z), (y, z, x), (z, x, y)] {
+                let (ev, eu) = (ex(w, v), ex(w, u));
+                let (lv, lu) = (d(w, v), d(w, u));
+                let obtuse = crate::mesh::dot(ev, eu) < 0.0 && inverse_gram(ev, eu).is_some();
+                if obtuse {
+                    stats.obtuse_corners += 1;
+                    if let Some(c) = find_section_vertex(pos, &adjacency, fi as u32, w, v, u) {
+                        stats.unfolded_corners += 1;
+                        let (pv, pu) = layout(pos, w, v, u);
+                        let (v2, u2, c2) = ([pv[0], pv[1], 0.0], [pu[0], pu[1], 0.0], [c.at[0], c.at[1], 0.0]);
+                        b.stencil(w, v, c.vertex, v2, c2, lv, f64::INFINITY);
+                        b.stencil(w, c.vertex, u, c2, u2, f64::INFINITY, lu);
+                        continue;
+                    }
+                }
+                b.stencil(w, v, u, ev, eu, lv, lu);
+            }
+        }
+        let mut degenerate_index_faces = 0;
+        for f in mesh.faces() {
+            if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
+                degenerate_index_faces += 1;
+            }
+        }
+        stats.degenerate_faces += degenerate_index_faces;
+        for &(p, q) in &adjacency.degenerate_edges {
+            let l = d(p, q);
+            b.edge(p, q, l);
+            b.edge(q, p, l);
+        }
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0);
+        let total: usize = b.per_vertex.iter().map(Vec::len).sum();
+        let mut incidences = Vec::with_capacity(total);
+        for list in b.per_vertex {
+            incidences.extend(list);
+            offsets.push(incidences.len());
+        }
+        Self { n, offsets, incidences, stats }
+    }
+
+    pub fn n_vertices(&self) -> usize {
+        self.n
+    }
+
+    pub fn stats(&self) -> SolverStats {
+        self.stats
+    }
+}
