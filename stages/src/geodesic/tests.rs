@@ -124,3 +124,201 @@ fn sheared_grid_with_obtuse_triangles_matches_euclidean() {
     assert!(max < 0.08 && mean < 0.02, "jittered: max {max}, mean {mean}");
 }
 
+
+/// An irregular closed surface with no symmetry (so no exact ties): a jittered icosphere(3).
+fn irregular_sphere() -> Mesh {
+    jitter(&icosphere(3), 0.03, 11, true)
+}
+
+#[test]
+fn matrix_is_symmetric_metric_like_and_zero_on_the_diagonal() {
+    let mesh = irregular_sphere();
+    let n = mesh.n_vertices();
+    let m = distance_matrix(&mesh).unwrap();
+    let h = longest_edge(&mesh) as f32;
+    for i in 0..n {
+        assert_eq!(m[i * n + i], 0.0);
+        for j in 0..n {
+            assert_eq!(m[i * n + j], m[j * n + i]);
+            assert!(m[i * n + j].is_finite() && (i == j || m[i * n + j] > 0.0));
+        }
+    }
+    // The triangle inequality holds up to the scheme's error (a fraction of an edge).
+    let mut rng = Lcg(3);
+    let mut worst = f32::NEG_INFINITY;
+    for _ in 0..20000 {
+        let [a, b, c] = [0; 3].map(|_| (rng.next_f64() * n as f64) as usize);
+        worst = worst.max(m[a * n + c] - m[a * n + b] - m[b * n + c]);
+    }
+    eprintln!("worst triangle-inequality excess {worst} (longest edge {h})");
+    assert!(worst < 0.25 * h, "triangle inequality violated by {worst}");
+    // The diameter of a unit sphere is π; the jitter and the scheme change it a little.
+    let diam = diameter(&m);
+    assert!((diam - std::f32::consts::PI).abs() < 0.05 * std::f32::consts::PI, "{diam}");
+    // Against the single-source queries: the matrix is their symmetrised f32 rounding.
+    let solver = GeodesicSolver::new(&mesh);
+    let (r0, r1) = (solver.distances_from(&[5]).unwrap(), solver.distances_from(&[77]).unwrap());
+    let expected = ((r0[77] as f32 as f64 + r1[5] as f32 as f64) * 0.5) as f32;
+    assert_eq!(m[5 * n + 77], expected);
+}
+
+#[test]
+fn permuted_mesh_gives_the_permuted_matrix() {
+    let mesh = irregular_sphere();
+    let n = mesh.n_vertices();
+    let mut rng = Lcg(5);
+    let mut perm: Vec<u32> = (0..n as u32).collect();
+    for i in (1..n).rev() {
+        perm.swap(i, (rng.next_f64() * (i + 1) as f64) as usize);
+    }
+    let permuted = mesh.permuted(&perm);
+    let (a, b) = (distance_matrix(&mesh).unwrap(), distance_matrix(&permuted).unwrap());
+    let mut worst = 0.0f32;
+    for i in 0..n {
+        for j in 0..n {
+            let (x, y) = (a[i * n + j], b[perm[i] as usize * n + perm[j] as usize]);
+            worst = worst.max((x - y).abs() / x.max(1e-3));
+        }
+    }
+    eprintln!("worst relative difference under permutation {worst}");
+    assert!(worst < 1e-6, "{worst}");
+}
+
+#[test]
+fn matrix_is_bit_identical_whatever_the_thread_count() {
+    let mesh = irregular_sphere();
+    let run = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| distance_matrix(&mesh).unwrap())
+    };
+    let one = run(1);
+    assert!(one.iter().zip(&run(3)).all(|(a, b)| a.to_bits() == b.to_bits()));
+}
+
+#[test]
+fn unreachable_components_are_infinite() {
+    // Two grids side by side, not connected, plus one vertex no face uses.
+    let (va, fa) = grid(6, 6, 0.1).into_parts();
+    let (vb, fb) = grid(4, 4, 0.1).into_parts();
+    let offset = va.len() as u32;
+    let mut vertices = va.clone();
+    vertices.extend(vb.iter().map(|&[x, y, z]| [x + 5.0, y, z]));
+    vertices.push([9.0, 9.0, 9.0]);
+    let mut faces = fa;
+    faces.extend(fb.iter().map(|f| f.map(|i| i + offset)));
+    let mesh = Mesh::new(vertices, faces).unwrap();
+    let n = mesh.n_vertices();
+    let lonely = n - 1;
+    let m = distance_matrix(&mesh).unwrap();
+    let within_a = m[1]; // (0, 1)
+    assert!(within_a.is_finite());
+    assert_eq!(m[offset as usize], f32::INFINITY);
+    assert_eq!(m[offset as usize * n], f32::INFINITY);
+    assert_eq!(m[lonely * n + lonely], 0.0);
+    assert_eq!(m[lonely], f32::INFINITY);
+    // The diameter is the largest finite entry: the first grid's diagonal.
+    let d = diameter(&m);
+    assert!((d - 0.6 * 2f32.sqrt()).abs() < 0.02, "{d}");
+    // Both components from two sources at once.
+    let both = distances_from(&mesh, &[0, offset]).unwrap();
+    assert!(both[..lonely].iter().all(|d| d.is_finite()) && both[lonely].is_infinite());
+}
+
+#[test]
+fn duplicate_non_manifold_and_degenerate_faces_are_harmless() {
+    let base = jitter(&grid(12, 12, 0.1), 0.03, 9, false);
+    let clean = distances_from(&base, &[0]).unwrap();
+    let (mut vertices, faces) = base.clone().into_parts();
+    let mut dirty = faces.clone();
+    // A duplicate with opposite winding, a face repeating an index, and a zero-area face
+    // (three collinear points: an edge midpoint of an existing edge).
+    let [a, b, c] = faces[40];
+    dirty.push([a, c, b]);
+    dirty.push([a, a, b]);
+    let (pa, pb) = (vertices[a as usize], vertices[b as usize]);
+    vertices.push([(pa[0] + pb[0]) / 2.0, (pa[1] + pb[1]) / 2.0, 0.0]);
+    let mid = (vertices.len() - 1) as u32;
+    dirty.push([a, mid, b]);
+    // A non-manifold fin: a third face on edge (a, b), standing out of the plane.
+    vertices.push([(pa[0] + pb[0]) / 2.0, (pa[1] + pb[1]) / 2.0, 0.5]);
+    let fin = (vertices.len() - 1) as u32;
+    dirty.push([a, b, fin]);
+    let mesh = Mesh::new(vertices, dirty).unwrap();
+    let solver = GeodesicSolver::new(&mesh);
+    let stats = solver.stats();
+    assert_eq!((stats.duplicate_faces, stats.degenerate_faces), (1, 2), "{stats:?}");
+    let d = solver.distances_from(&[0]).unwrap();
+    assert!(d.iter().all(|x| x.is_finite()));
+    // The extra faces add no shortcut: the grid's vertices keep their distances (the fin
+    // and the collinear face only offer paths that are no shorter in the plane).
+    let worst = clean.iter().zip(&d).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-9, "{worst}");
+    // The midpoint is about halfway between its endpoints' distances.
+    let expect = 0.5 * (d[a as usize] + d[b as usize]);
+    assert!((d[mid as usize] - expect).abs() < 0.06, "{} vs {expect}", d[mid as usize]);
+}
+
+#[test]
+fn multi_source_is_the_minimum_of_single_sources() {
+    let mesh = irregular_sphere();
+    let solver = GeodesicSolver::new(&mesh);
+    let sources = [3u32, 200, 555];
+    let multi = solver.distances_from(&sources).unwrap();
+    let singles: Vec<Vec<f64>> = sources.iter().map(|&s| solver.distances_from(&[s]).unwrap()).collect();
+    let h = longest_edge(&mesh);
+    for (v, &d) in multi.iter().enumerate() {
+        let min = singles.iter().map(|s| s[v]).fold(f64::INFINITY, f64::min);
+        // Fronts meeting interact only where they meet; never by more than an edge fraction.
+        assert!((d - min).abs() < 0.3 * h, "vertex {v}: {d} vs {min}");
+    }
+    for &s in &sources {
+        assert_eq!(multi[s as usize], 0.0);
+    }
+    // Dijkstra's multi-source distance is exactly the minimum.
+    let graph = EdgeGraph::new(&mesh);
+    let gm = graph.distances_from(&sources).unwrap();
+    let gs: Vec<Vec<f64>> = sources.iter().map(|&s| graph.distances_from(&[s]).unwrap()).collect();
+    assert!(gm.iter().enumerate().all(|(v, &d)| d == gs.iter().map(|s| s[v]).fold(f64::INFINITY, f64::min)));
+}
+
+#[test]
+fn approximate_diameter_is_close_and_below_the_exact_one() {
+    let mesh = irregular_sphere();
+    let solver = GeodesicSolver::new(&mesh);
+    let exact = diameter(&solver.distance_matrix().unwrap()) as f64;
+    let approx = solver.approximate_diameter(0, 3).unwrap();
+    eprintln!("diameter {exact}, three sweeps {approx}");
+    assert!(approx <= exact * (1.0 + 1e-6) && approx > 0.97 * exact, "{approx} vs {exact}");
+}
+
+#[test]
+fn bad_arguments_are_reported() {
+    let mesh = grid(2, 2, 1.0);
+    let solver = GeodesicSolver::new(&mesh);
+    assert_eq!(solver.distances_from(&[]), Err(GeodesicError::NoSources));
+    let e = solver.distances_from(&[9]).unwrap_err();
+    assert_eq!(e, GeodesicError::SourceOutOfRange { vertex: 9, n_vertices: 9 });
+    assert!(e.to_string().contains("valid: 0..9"), "{e}");
+    let mut small = vec![0.0f32; 80];
+    let e = solver.distance_matrix_into(&mut small).unwrap_err();
+    assert_eq!(e, GeodesicError::MatrixLength { n: 9, expected: 81, got: 80 });
+    let mut ws = Workspace::new(9);
+    let e = solver.distances_from_into(&[0], &mut ws, &mut [0.0; 3]).unwrap_err();
+    assert_eq!(e, GeodesicError::OutputLength { expected: 9, got: 3 });
+    assert!(solver.approximate_diameter(100, 2).is_err());
+}
+
+#[test]
+fn symmetrize_averages_in_place() {
+    let n = 131; // not a multiple of the block size
+    let mut rng = Lcg(1);
+    let original: Vec<f32> = (0..n * n).map(|_| rng.next_f64() as f32).collect();
+    let mut m = original.clone();
+    symmetrize_in_place(&mut m, n);
+    for i in 0..n {
+        for j in 0..n {
+            let e = ((original[i * n + j] as f64 + original[j * n + i] as f64) * 0.5) as f32;
+            assert_eq!(m[i * n + j], e);
+        }
+    }
+}
