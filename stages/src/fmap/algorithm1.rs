@@ -1,0 +1,183 @@
+//! Algorithm 1 of the paper: pairwise refinement through landmarks (ALGORITHM.md §5–10).
+//!
+//! Each outer iteration: the local mapping distortion of the current map picks landmarks
+//! (distortion below ε); their orthogonal Procrustes map `C^l` (all k functions) and its
+//! singular values give the landmark space's dimension k*; non-landmarks are re-matched with
+//! the k*-dimensional Procrustes map among the targets landmarks have not taken; the wavelet
+//! reconstruction refines that at dimension k*; and the blend `α C^l + (1 − α) pad(C^r)` gives
+//! the map for the next iteration. Nothing looks at vertex indices except through the map
+//! itself, so the result is invariant to shuffling either mesh (tested).
+
+use super::convert::{fmap_to_pointmap, fmap_to_pointmap_rows, Spectrum};
+use super::lmd::{local_mapping_distortion, DistanceMatrix, LmdVariant};
+use super::{landmarks, mwp, FmapError};
+use crate::stage::Stage;
+use faer::Mat;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Algorithm1Params {
+    /// Eigenfunctions used by the landmark map and the final map.
+    pub k: usize,
+    /// LMD thresholds, one per outer iteration (MaxIt = their number).
+    pub epsilons: Vec<f64>,
+    /// Weight of the landmark map in the blend (Eq. 8).
+    pub alpha: f64,
+    pub lmd: LmdVariant,
+    /// Threshold on the windowed normalised singular values that ends the landmark space.
+    pub dimension_threshold: f64,
+    /// Floor on the extracted dimension (a safety net; the reference has none).
+    pub min_dimension: usize,
+    /// Rounds of wavelet reconstruction per outer iteration.
+    pub wavelet_iterations: usize,
+    /// Floor on the number of landmarks (the least distorted vertices make up the count).
+    pub min_landmarks: usize,
+}
+
+impl Default for Algorithm1Params {
+    fn default() -> Self {
+        Algorithm1Params {
+            k: 500,
+            epsilons: vec![0.12, 0.10],
+            alpha: 0.3,
+            lmd: LmdVariant::Whole,
+            dimension_threshold: 0.1,
+            min_dimension: 5,
+            wavelet_iterations: 7,
+            min_landmarks: 10,
+        }
+    }
+}
+
+/// The stage: an initial point map in, the refined functional and point maps out.
+pub struct Algorithm1;
+
+impl Stage for Algorithm1 {
+    const NAME: &'static str = "algorithm1";
+    const VERSION: u32 = 1;
+    type Params = Algorithm1Params;
+}
+
+/// What one outer iteration did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IterationReport {
+    pub epsilon: f64,
+    pub landmarks: usize,
+    pub dimension: usize,
+    pub mean_distortion: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct RefineReport {
+    /// `k × k`, source → target in the module's convention.
+    pub fmap: Mat<f64>,
+    pub map: Vec<u32>,
+    pub iterations: Vec<IterationReport>,
+}
+
+fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
+    let bad = |name, value: String, expected| {
+        Err(FmapError::Parameter {
+            name,
+            value,
+            expected,
+        })
+    };
+    if params.epsilons.is_empty() || params.epsilons.iter().any(|e| !(*e > 0.0)) {
+        return bad(
+            "refine.epsilons",
+            format!("{:?}", params.epsilons),
+            "a non-empty list of positive thresholds, e.g. [0.12, 0.1]",
+        );
+    }
+    if !(0.0..=1.0).contains(&params.alpha) {
+        return bad(
+            "refine.alpha",
+            params.alpha.to_string(),
+            "a weight between 0 and 1",
+        );
+    }
+    if params.k == 0 {
+        return bad(
+            "refine.k",
+            "0".into(),
+            "a positive number of eigenfunctions",
+        );
+    }
+    Ok(())
+}
+
+/// Refines `initial` (source → target).
+pub fn refine(
+    source: &Spectrum,
+    target: &Spectrum,
+    source_distances: DistanceMatrix,
+    target_distances: DistanceMatrix,
+    initial: &[u32],
+    params: &Algorithm1Params,
+) -> Result<RefineReport, FmapError> {
+    check(params)?;
+    let k = params.k;
+    source.basis(k)?;
+    target.basis(k)?;
+    super::convert::check_map(initial, source.n_vertices(), target.n_vertices())?;
+    let mut map = initial.to_vec();
+    let mut fmap = Mat::zeros(k, k);
+    let mut iterations = Vec::new();
+    for &epsilon in &params.epsilons {
+        let lmd = local_mapping_distortion(
+            source_distances,
+            target_distances,
+            source.mass,
+            &map,
+            params.lmd,
+        )?;
+        let chosen = landmarks::select(&lmd, epsilon, params.min_landmarks);
+        let images: Vec<u32> = chosen.iter().map(|&v| map[v as usize]).collect();
+        let (c_landmark, sigma) = landmarks::procrustes(source, target, &chosen, &images, k)?;
+        let dim =
+            landmarks::extract_dimension(&sigma, params.dimension_threshold, params.min_dimension);
+
+        // Re-match the non-landmarks among the targets the landmarks left free.
+        let (c_dim, _) = landmarks::procrustes(source, target, &chosen, &images, dim)?;
+        let mut is_landmark = vec![false; source.n_vertices()];
+        chosen.iter().for_each(|&v| is_landmark[v as usize] = true);
+        let mut free = vec![true; target.n_vertices()];
+        images.iter().for_each(|&t| free[t as usize] = false);
+        let others: Vec<u32> = (0..source.n_vertices() as u32)
+            .filter(|&v| !is_landmark[v as usize])
+            .collect();
+        if !others.is_empty() {
+            let mask = free.iter().any(|&f| f).then_some(free.as_slice());
+            let rematched =
+                fmap_to_pointmap_rows(source, target, c_dim.as_ref(), Some(&others), mask)?;
+            for (&v, t) in others.iter().zip(rematched) {
+                map[v as usize] = t;
+            }
+        }
+
+        let (c_wavelet, _) = mwp::reconstruct(source, target, map, dim, params.wavelet_iterations)?;
+        fmap = Mat::from_fn(k, k, |a, b| {
+            let r = if a < dim && b < dim {
+                c_wavelet[(a, b)]
+            } else {
+                0.0
+            };
+            params.alpha * c_landmark[(a, b)] + (1.0 - params.alpha) * r
+        });
+        map = fmap_to_pointmap(source, target, fmap.as_ref(), None)?;
+        let finite: Vec<f64> = lmd.iter().copied().filter(|d| d.is_finite()).collect();
+        iterations.push(IterationReport {
+            epsilon,
+            landmarks: chosen.len(),
+            dimension: dim,
+            mean_distortion: finite.iter().sum::<f64>() / finite.len().max(1) as f64,
+        });
+    }
+    Ok(RefineReport {
+        fmap,
+        map,
+        iterations,
+    })
+}

@@ -1,0 +1,176 @@
+//! Local mapping distortion (paper Eq. 2, with the indexing done right).
+//!
+//! `D(x_k) = Σ_m a_i(m) |d_i(m, k) − d_j(T(m), T(k))| / (ρ_k Σ_m a_i(m))`.
+//!
+//! The reference code compares `d_i(m, k)` with `d_j(m, T(k))`: on collections whose vertex
+//! order is the ground truth (FAUST, SCAPE, TOSCA originals) that reads the answer off the
+//! indices. Here the target distance is always taken between the *images* `T(m)` and `T(k)`,
+//! so the result depends on the map only, and is invariant to shuffling either mesh.
+
+use super::FmapError;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// A dense symmetric geodesic distance matrix, f32 row-major n × n (a view: it may be a
+/// memory map of a cache blob).
+#[derive(Debug, Clone, Copy)]
+pub struct DistanceMatrix<'a> {
+    n: usize,
+    data: &'a [f32],
+}
+
+impl<'a> DistanceMatrix<'a> {
+    pub fn new(n: usize, data: &'a [f32]) -> Result<Self, FmapError> {
+        if data.len() != n * n {
+            return Err(FmapError::DistanceMatrix { n, got: data.len() });
+        }
+        Ok(DistanceMatrix { n, data })
+    }
+
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    pub fn row(&self, i: usize) -> &'a [f32] {
+        &self.data[i * self.n..(i + 1) * self.n]
+    }
+
+    pub fn get(&self, i: usize, j: usize) -> f32 {
+        self.data[i * self.n + j]
+    }
+
+    /// The largest finite entry.
+    pub fn diameter(&self) -> f64 {
+        self.data
+            .iter()
+            .copied()
+            .filter(|d| d.is_finite())
+            .fold(0.0f32, f32::max) as f64
+    }
+}
+
+/// Which neighbourhood the distortion is averaged over.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum LmdVariant {
+    /// The whole shape, normalised by the eccentricity `ρ_k = max_m d_i(m, k)` (the reference
+    /// code's choice; the default thresholds ε = 0.12, 0.10 were tuned for it).
+    Whole,
+    /// The geodesic ball of radius γ = `radius` × (source diameter), normalised by γ (the paper's Eq. 2).
+    Ball { radius: f64 },
+}
+
+impl Default for LmdVariant {
+    fn default() -> Self {
+        LmdVariant::Whole
+    }
+}
+
+/// The distortion of `map` (source → target) at every source vertex.
+pub fn local_mapping_distortion(
+    source: DistanceMatrix,
+    target: DistanceMatrix,
+    source_area: &[f64],
+    map: &[u32],
+    variant: LmdVariant,
+) -> Result<Vec<f64>, FmapError> {
+    super::convert::check_map(map, source.n(), target.n())?;
+    let gamma = match variant {
+        LmdVariant::Whole => None,
+        LmdVariant::Ball { radius } if radius > 0.0 && radius.is_finite() => {
+            Some(radius * source.diameter())
+        }
+        LmdVariant::Ball { radius } => {
+            return Err(FmapError::Parameter {
+                name: "lmd.radius",
+                value: radius.to_string(),
+                expected: "a positive fraction of the source's geodesic diameter, e.g. 0.1",
+            })
+        }
+    };
+    Ok((0..source.n())
+        .into_par_iter()
+        .map(|k| {
+            let di = source.row(k);
+            let dj = target.row(map[k] as usize);
+            let (mut num, mut den, mut ecc) = (0.0f64, 0.0f64, 0.0f64);
+            for m in 0..di.len() {
+                let d = di[m] as f64;
+                if !d.is_finite() || gamma.is_some_and(|g| d > g) {
+                    continue;
+                }
+                let e = dj[map[m] as usize] as f64;
+                let e = if e.is_finite() { e } else { continue };
+                let a = source_area[m];
+                num += a * (d - e).abs();
+                den += a;
+                ecc = ecc.max(d);
+            }
+            let rho = gamma.unwrap_or(ecc);
+            if den > 0.0 && rho > 0.0 {
+                num / (rho * den)
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line_distances(x: &[f64]) -> Vec<f32> {
+        x.iter()
+            .flat_map(|a| x.iter().map(move |b| (a - b).abs() as f32))
+            .collect()
+    }
+
+    #[test]
+    fn isometry_has_zero_distortion_and_swaps_do_not() {
+        let xs: Vec<f64> = (0..20).map(|i| i as f64 * 0.5).collect();
+        let d = line_distances(&xs);
+        let dm = DistanceMatrix::new(20, &d).unwrap();
+        let area = vec![1.0; 20];
+        let identity: Vec<u32> = (0..20).collect();
+        let lmd = local_mapping_distortion(dm, dm, &area, &identity, LmdVariant::Whole).unwrap();
+        assert!(lmd.iter().all(|&v| v == 0.0));
+        // The reflection x -> L - x is an isometry too.
+        let flip: Vec<u32> = (0..20).rev().collect();
+        let lmd = local_mapping_distortion(dm, dm, &area, &flip, LmdVariant::Whole).unwrap();
+        assert!(lmd.iter().all(|&v| v < 1e-6));
+        // Swapping two far vertices distorts exactly those two most.
+        let mut bad = identity.clone();
+        bad.swap(2, 17);
+        let lmd = local_mapping_distortion(dm, dm, &area, &bad, LmdVariant::Whole).unwrap();
+        let worst = lmd.iter().cloned().fold(0.0, f64::max);
+        assert!(lmd[2] == worst || lmd[17] == worst);
+        assert!(lmd[10] > 0.0 && lmd[10] < lmd[2]);
+        let ball = local_mapping_distortion(dm, dm, &area, &bad, LmdVariant::Ball { radius: 0.2 })
+            .unwrap();
+        assert_eq!(ball[10], 0.0, "vertex 10 is far from both swapped vertices");
+        assert!(ball[2] > 0.5);
+    }
+
+    #[test]
+    fn invariant_to_relabelling_the_target() {
+        // Target = source with shuffled labels; the map composes with the shuffle.
+        let xs: Vec<f64> = (0..12).map(|i| (i as f64).powf(1.3)).collect();
+        let d = line_distances(&xs);
+        let perm: Vec<usize> = vec![5, 3, 11, 0, 7, 1, 9, 2, 10, 4, 8, 6]; // old -> new
+        let mut dp = vec![0f32; 144];
+        for a in 0..12 {
+            for b in 0..12 {
+                dp[perm[a] * 12 + perm[b]] = d[a * 12 + b];
+            }
+        }
+        let src = DistanceMatrix::new(12, &d).unwrap();
+        let tgt = DistanceMatrix::new(12, &dp).unwrap();
+        let map: Vec<u32> = vec![0, 1, 2, 3, 5, 4, 6, 7, 8, 9, 11, 10];
+        let shuffled: Vec<u32> = map.iter().map(|&t| perm[t as usize] as u32).collect();
+        let area: Vec<f64> = (0..12).map(|i| 1.0 + i as f64 * 0.1).collect();
+        let a = local_mapping_distortion(src, src, &area, &map, LmdVariant::Whole).unwrap();
+        let b = local_mapping_distortion(src, tgt, &area, &shuffled, LmdVariant::Whole).unwrap();
+        assert_eq!(a, b);
+    }
+}

@@ -1,0 +1,54 @@
+//! Functional maps: conversions, Algorithm 1 (landmarks, dimension, wavelet reconstruction)
+//! and ZoomOut.
+//!
+//! # Convention (ALGORITHM.md, the ZoomOut convention)
+//!
+//! For a directed edge i → j with a point map `T` (one vertex of S_j per vertex of S_i), the
+//! functional map `C_ij` is `k_i × k_j` with `Φ_i C_ij ≈ Φ_j[T, :]`: it pulls S_j's spectral
+//! coefficients back to S_i's. The point map is recovered from a map by nearest neighbours:
+//! `T(x) = argmin_y ‖Φ_j(y) C_ijᵀ − Φ_i(x)‖`, exact for an orthogonal `C` and a perfect map.
+//!
+//! | piece | file |
+//! |---|---|
+//! | spectral views and the two conversions | `convert.rs` |
+//! | local mapping distortion (both variants) | `lmd.rs` |
+//! | landmark Procrustes map, dimension extraction | `landmarks.rs` |
+//! | Meyer filter bank, wavelet (MWP) reconstruction | `mwp.rs` |
+//! | Algorithm 1 | `algorithm1.rs` |
+//! | ZoomOut (Melzi et al. 2019) | `zoomout.rs` |
+
+pub mod algorithm1;
+pub mod convert;
+pub mod landmarks;
+pub mod lmd;
+pub mod mwp;
+pub mod zoomout;
+
+pub use algorithm1::{refine, Algorithm1Params, RefineReport};
+pub use convert::{fmap_to_pointmap, pointmap_to_fmap, pointmap_to_fmap_lstsq, Spectrum};
+pub use lmd::{DistanceMatrix, LmdVariant};
+pub use zoomout::{zoomout, ZoomOutParams};
+
+use thiserror::Error;
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum FmapError {
+    #[error("the eigenbasis has {available} functions but {requested} are needed: compute more eigenpairs (eigenbasis.k) or lower the parameter")]
+    TooFewEigenfunctions { requested: usize, available: usize },
+    #[error("the point map has {got} entries but the source has {expected} vertices")]
+    MapLength { expected: usize, got: usize },
+    #[error("the point map sends a vertex to {index}, but the target has only {n} vertices")]
+    MapIndex { index: u32, n: usize },
+    #[error("the distance matrix has {got} entries, but {n} vertices need {n} × {n}")]
+    DistanceMatrix { n: usize, got: usize },
+    #[error("invalid parameter {name} = {value}: {expected}")]
+    Parameter {
+        name: &'static str,
+        value: String,
+        expected: &'static str,
+    },
+    #[error("nearest-neighbour search failed: {0}")]
+    Knn(#[from] crate::knn::KnnError),
+    #[error("singular value decomposition failed to converge")]
+    Svd,
+}

@@ -1,0 +1,129 @@
+//! Multiscale wavelet reconstruction of a functional map (MWP, Hu et al. 2021; paper Eqs. 5–7).
+//!
+//! A Meyer filter bank `{g_s}` forms a Parseval frame (`Σ_s g_s(λ)² = 1`), which turns the
+//! multiscale least-squares problem into one: `C = C_f ∘ K` with the kernel
+//! `K_ab = Σ_s g_s(λ^i_a) g_s(λ^j_b)` applied entrywise to the least-squares map `C_f`.
+
+use super::convert::{fmap_to_pointmap, lstsq_with, Spectrum};
+use super::FmapError;
+use faer::Mat;
+use std::f64::consts::FRAC_PI_2;
+
+const L1: f64 = 2.0 / 3.0;
+const L2: f64 = 4.0 / 3.0;
+const L3: f64 = 8.0 / 3.0;
+
+/// Meyer's auxiliary polynomial, rising smoothly from 0 at 0 to 1 at 1.
+fn meyer_v(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x.powi(4) * (35.0 - 84.0 * x + 70.0 * x * x - 20.0 * x * x * x)
+}
+
+/// The scaling function: 1 below l1, falling to 0 at l2.
+pub fn scaling(x: f64) -> f64 {
+    if x < L1 {
+        1.0
+    } else if x < L2 {
+        (FRAC_PI_2 * meyer_v(x / L1 - 1.0)).cos()
+    } else {
+        0.0
+    }
+}
+
+/// The wavelet: rising on [l1, l2), falling on [l2, l3), zero elsewhere.
+pub fn wavelet(x: f64) -> f64 {
+    if (L1..L2).contains(&x) {
+        (FRAC_PI_2 * meyer_v(x / L1 - 1.0)).sin()
+    } else if (L2..L3).contains(&x) {
+        (FRAC_PI_2 * meyer_v(x / L2 - 1.0)).cos()
+    } else {
+        0.0
+    }
+}
+
+/// The six filters at eigenvalue `lambda` for a shape whose band edge is `lambda_max`:
+/// scales `t = 4 / (3 λ_max) · [16, 8, 4, 2, 1]`, `g_1 = sf(t_1 λ)`, `g_{s+1} = wav(t_s λ)`.
+pub fn filter_bank(lambda: f64, lambda_max: f64) -> [f64; 6] {
+    let base = 4.0 / (3.0 * lambda_max);
+    let t = [16.0, 8.0, 4.0, 2.0, 1.0].map(|m| m * base);
+    [
+        scaling(t[0] * lambda),
+        wavelet(t[0] * lambda),
+        wavelet(t[1] * lambda),
+        wavelet(t[2] * lambda),
+        wavelet(t[3] * lambda),
+        wavelet(t[4] * lambda),
+    ]
+}
+
+/// `K_ab = Σ_s g_s(λ^i_a) g_s(λ^j_b)` for the first `k` eigenvalues of each shape, band edges
+/// `λ_k` of each.
+pub fn kernel(values_i: &[f64], values_j: &[f64], k: usize) -> Mat<f64> {
+    let (mi, mj) = (
+        values_i[k - 1].max(f64::MIN_POSITIVE),
+        values_j[k - 1].max(f64::MIN_POSITIVE),
+    );
+    let gi: Vec<[f64; 6]> = values_i[..k]
+        .iter()
+        .map(|&l| filter_bank(l.max(0.0), mi))
+        .collect();
+    let gj: Vec<[f64; 6]> = values_j[..k]
+        .iter()
+        .map(|&l| filter_bank(l.max(0.0), mj))
+        .collect();
+    Mat::from_fn(k, k, |a, b| (0..6).map(|s| gi[a][s] * gj[b][s]).sum())
+}
+
+/// `iterations` rounds of: `C = lstsq(Φ_i[:, :k], Φ_j[T, :k]) ∘ K`, then `T` from `C`.
+/// Returns the last map and point map.
+pub fn reconstruct(
+    source: &Spectrum,
+    target: &Spectrum,
+    mut map: Vec<u32>,
+    k: usize,
+    iterations: usize,
+) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
+    let qr = source.basis(k)?.qr();
+    let _ = target.basis(k)?;
+    let kern = kernel(source.values, target.values, k);
+    let mut c = Mat::zeros(k, k);
+    for _ in 0..iterations {
+        let cf = lstsq_with(&qr, target, &map, k)?;
+        c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
+        map = fmap_to_pointmap(source, target, c.as_ref(), None)?;
+    }
+    Ok((c, map))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parseval_on_the_band() {
+        for i in 0..=1000 {
+            let lambda = i as f64 / 1000.0;
+            let g = filter_bank(lambda, 1.0);
+            let sum: f64 = g.iter().map(|x| x * x).sum();
+            assert!((sum - 1.0).abs() < 1e-12, "λ = {lambda}: Σ g² = {sum}");
+        }
+        // Beyond 2 λ_max every filter is off.
+        assert_eq!(filter_bank(2.01, 1.0), [0.0; 6]);
+    }
+
+    #[test]
+    fn filters_are_continuous() {
+        let mut prev = filter_bank(0.0, 1.0);
+        for i in 1..=20000 {
+            let g = filter_bank(i as f64 / 10000.0, 1.0);
+            for s in 0..6 {
+                assert!(
+                    (g[s] - prev[s]).abs() < 0.02,
+                    "filter {s} jumps near {}",
+                    i as f64 / 10000.0
+                );
+            }
+            prev = g;
+        }
+    }
+}
