@@ -16,9 +16,12 @@
 //! | Meyer filter bank, wavelet (MWP) reconstruction | `mwp.rs` |
 //! | Algorithm 1 | `algorithm1.rs` |
 //! | ZoomOut (Melzi et al. 2019) | `zoomout.rs` |
+//! | WKS / HKS descriptors, the descriptor-preserving fit | `descriptors.rs`, `fit.rs` |
 
 pub mod algorithm1;
 pub mod convert;
+pub mod descriptors;
+pub mod fit;
 pub mod landmarks;
 pub mod lmd;
 pub mod mwp;
@@ -26,6 +29,7 @@ pub mod zoomout;
 
 pub use algorithm1::{refine, Algorithm1Params, RefineReport};
 pub use convert::{fmap_to_pointmap, pointmap_to_fmap, pointmap_to_fmap_lstsq, Spectrum};
+pub use fit::{descriptor_fit, DescriptorFitParams};
 pub use lmd::{DistanceMatrix, LmdVariant};
 pub use zoomout::{zoomout, ZoomOutParams};
 
