@@ -6,6 +6,7 @@
 pub mod knn;
 pub mod mesh;
 pub mod primitives;
+pub mod shot;
 pub mod stage;
 pub mod topology;
 
