@@ -3,11 +3,13 @@
 //! This crate knows nothing of files or caches: the `cycomatch` crate loads meshes, derives
 //! cache keys and stores what these functions return.
 
+pub mod geodesic;
 pub mod knn;
 pub mod mesh;
 pub mod primitives;
 pub mod shot;
 pub mod stage;
+pub mod synth;
 pub mod topology;
 
 pub use mesh::{Mesh, MeshError};
