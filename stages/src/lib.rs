@@ -9,6 +9,7 @@ pub mod geodesic;
 pub mod knn;
 pub mod mesh;
 pub mod primitives;
+pub mod shot;
 pub mod stage;
 pub mod synth;
 pub mod topology;
