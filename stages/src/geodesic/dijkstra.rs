@@ -47,24 +47,25 @@ impl EdgeGraph {
         self.n
     }
 
-    pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]) {
-        dist.fill(f64::INFINITY);
+    /// Marches from `sources` (checked) into `ws.dist` (input vertex order).
+    pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace) {
         ws.reset(self.n);
+        let Workspace { accepted, heap, dist } = ws;
         for &s in sources {
             dist[s as usize] = 0.0;
-            ws.heap.push(0.0, s);
+            heap.push(0.0, s);
         }
-        while let Some((dv, v)) = ws.heap.pop() {
+        while let Some((dv, v)) = heap.pop() {
             let vi = v as usize;
-            if ws.accepted[vi] || dv > dist[vi] {
+            if accepted[vi] || dv > dist[vi] {
                 continue;
             }
-            ws.accepted[vi] = true;
+            accepted[vi] = true;
             for &(w, l) in &self.neighbours[self.offsets[vi]..self.offsets[vi + 1]] {
                 let cand = dv + l;
                 if cand < dist[w as usize] {
                     dist[w as usize] = cand;
-                    ws.heap.push(cand, w);
+                    heap.push(cand, w);
                 }
             }
         }
@@ -73,8 +74,8 @@ impl EdgeGraph {
     /// Edge-path distance from the nearest of `sources` to every vertex (`+inf` if unreachable).
     pub fn distances_from(&self, sources: &[u32]) -> Result<Vec<f64>, GeodesicError> {
         check_sources(self.n, sources)?;
-        let mut out = vec![0.0; self.n];
-        self.march(sources, &mut Workspace::new(self.n), &mut out);
-        Ok(out)
+        let mut ws = Workspace::new(self.n);
+        self.march(sources, &mut ws);
+        Ok(ws.dist)
     }
 }

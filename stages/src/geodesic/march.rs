@@ -3,7 +3,7 @@
 //! A `Workspace` holds the per-thread scratch (accepted flags and the heap) so that the
 //! all-pairs matrix allocates nothing per source: only O(n) per thread, reset in O(n).
 
-use super::heap::MinHeap;
+use super::heap::RadixHeap;
 use super::solver::{GeodesicSolver, Incidence};
 use super::GeodesicError;
 
@@ -11,8 +11,8 @@ use super::GeodesicError;
 #[derive(Debug, Clone, Default)]
 pub struct Workspace {
     pub(crate) accepted: Vec<bool>,
-    pub(crate) heap: MinHeap,
-    /// Distances in f64 when the caller wants f32 output (the matrix rows).
+    pub(crate) heap: RadixHeap,
+    /// Distances of the current march, in the marcher's internal vertex order.
     pub(crate) dist: Vec<f64>,
 }
 
@@ -20,14 +20,17 @@ impl Workspace {
     pub fn new(n_vertices: usize) -> Self {
         Self {
             accepted: vec![false; n_vertices],
-            heap: MinHeap::with_capacity(n_vertices),
+            heap: RadixHeap::default(),
             dist: vec![f64::INFINITY; n_vertices],
         }
     }
 
+    /// Prepares for a march over `n` vertices: all far, nothing queued.
     pub(crate) fn reset(&mut self, n: usize) {
         self.accepted.clear();
         self.accepted.resize(n, false);
+        self.dist.clear();
+        self.dist.resize(n, f64::INFINITY);
         self.heap.clear();
     }
 }
@@ -49,7 +52,7 @@ pub(crate) fn check_sources(n: usize, sources: &[u32]) -> Result<(), GeodesicErr
 /// the size of an edge rather than of the whole distance (no cancellation far from the source).
 #[inline(always)]
 fn two_point(inc: &Incidence, da: f64, db: f64) -> Option<f64> {
-    let (qa, qc, qb) = (inc.q_self, inc.q_cross, inc.q_other);
+    let (qa, qc, qb) = (inc.q_self as f64, inc.q_cross as f64, inc.q_other as f64);
     let s = qa + 2.0 * qc + qb;
     if !(s > 0.0) {
         return None;
@@ -69,22 +72,20 @@ fn two_point(inc: &Incidence, da: f64, db: f64) -> Option<f64> {
     // and the value is not below a support's (which the obtuse fallback could otherwise give).
     let (ua, ub) = (d - ta, d - tb);
     if qa * ua + qc * ub >= 0.0 && qc * ua + qb * ub >= 0.0 && ua >= 0.0 && ub >= 0.0 {
-        Some(m + d)
+        // Never below the accepted value, even by rounding: keeps the queue monotone.
+        Some((m + d).max(da))
     } else {
         None
     }
 }
 
 impl GeodesicSolver {
-    /// Marches from `sources` (already checked) into `dist` (length n, overwritten).
-    pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]) {
-        let n = self.n;
-        debug_assert_eq!(dist.len(), n);
-        dist.fill(f64::INFINITY);
-        ws.reset(n);
-        let accepted = &mut ws.accepted;
-        let heap = &mut ws.heap;
+    /// Marches from `sources` (input indices, already checked) into `ws.dist`, in internal order.
+    pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace) {
+        ws.reset(self.n);
+        let Workspace { accepted, heap, dist } = ws;
         for &s in sources {
+            let s = self.rank[s as usize];
             dist[s as usize] = 0.0;
             heap.push(0.0, s);
         }
@@ -99,7 +100,7 @@ impl GeodesicSolver {
                 if accepted[w] {
                     continue;
                 }
-                let mut cand = dv + inc.len;
+                let mut cand = dv + inc.len as f64;
                 let o = inc.other as usize;
                 if accepted[o] && o != w {
                     if let Some(c) = two_point(inc, dv, dist[o]) {
@@ -111,6 +112,14 @@ impl GeodesicSolver {
                     heap.push(cand, inc.target);
                 }
             }
+        }
+    }
+
+    /// The last march's distances in input vertex order, converted by `f`, into `out`.
+    #[inline]
+    pub(crate) fn gather<T>(&self, ws: &Workspace, out: &mut [T], f: impl Fn(f64) -> T) {
+        for (o, &r) in out.iter_mut().zip(&self.rank) {
+            *o = f(ws.dist[r as usize]);
         }
     }
 
@@ -133,7 +142,8 @@ impl GeodesicSolver {
         if out.len() != self.n {
             return Err(GeodesicError::OutputLength { expected: self.n, got: out.len() });
         }
-        self.march(sources, ws, out);
+        self.march(sources, ws);
+        self.gather(ws, out, |d| d);
         Ok(())
     }
 }

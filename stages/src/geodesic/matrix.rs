@@ -25,15 +25,17 @@ const BLOCK: usize = 64;
 /// Something that marches from a source set: fast marching or the edge-graph baseline.
 pub(crate) trait Marcher: Sync {
     fn n(&self) -> usize;
-    fn march_into(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]);
+    /// Marches from `source` and writes the distances (input vertex order) as f32 into `row`.
+    fn row(&self, source: u32, ws: &mut Workspace, row: &mut [f32]);
 }
 
 impl Marcher for GeodesicSolver {
     fn n(&self) -> usize {
         self.n
     }
-    fn march_into(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]) {
-        self.march(sources, ws, dist)
+    fn row(&self, source: u32, ws: &mut Workspace, row: &mut [f32]) {
+        self.march(&[source], ws);
+        self.gather(ws, row, |d| d as f32);
     }
 }
 
@@ -41,8 +43,11 @@ impl Marcher for EdgeGraph {
     fn n(&self) -> usize {
         self.n_vertices()
     }
-    fn march_into(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]) {
-        self.march(sources, ws, dist)
+    fn row(&self, source: u32, ws: &mut Workspace, row: &mut [f32]) {
+        self.march(&[source], ws);
+        for (o, &d) in row.iter_mut().zip(&ws.dist) {
+            *o = d as f32;
+        }
     }
 }
 
@@ -61,16 +66,9 @@ pub(crate) fn fill_matrix<M: Marcher>(m: &M, out: &mut [f32]) -> Result<(), Geod
     out.par_chunks_mut(ROWS_PER_TASK * n).enumerate().for_each_init(
         || Workspace::new(n),
         |ws, (task, rows)| {
-            let mut dist = std::mem::take(&mut ws.dist);
-            dist.resize(n, f64::INFINITY);
             for (r, row) in rows.chunks_mut(n).enumerate() {
-                let source = (task * ROWS_PER_TASK + r) as u32;
-                m.march_into(&[source], ws, &mut dist);
-                for (o, &d) in row.iter_mut().zip(&dist) {
-                    *o = d as f32;
-                }
+                m.row((task * ROWS_PER_TASK + r) as u32, ws, row);
             }
-            ws.dist = dist;
         },
     );
     symmetrize_in_place(out, n);
@@ -163,7 +161,8 @@ impl GeodesicSolver {
         let mut dist = vec![0.0; self.n];
         let (mut from, mut best) = (start, 0.0f64);
         for _ in 0..sweeps.max(1) {
-            self.march(&[from], &mut ws, &mut dist);
+            self.march(&[from], &mut ws);
+            self.gather(&ws, &mut dist, |d| d);
             let (far, d) = dist
                 .iter()
                 .enumerate()

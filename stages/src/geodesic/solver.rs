@@ -15,6 +15,10 @@ use super::unfold::{find_section_vertex, layout};
 use crate::mesh::{norm, sub, Mesh};
 
 /// One stencil seen from one of its two support vertices (`self`, the accepted one).
+///
+/// Stored in f32 (24 bytes, not 40): the march streams these from memory for every source,
+/// and their rounding (relative 6e-8) is far below the scheme's O(h) error; the arithmetic
+/// is done in f64.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Incidence {
     /// The vertex this stencil updates.
@@ -23,12 +27,12 @@ pub(crate) struct Incidence {
     pub other: u32,
     /// Length of the real edge `self`–`target`; `+inf` for a virtual (unfolded) edge, which
     /// serves the two-point update only.
-    pub len: f64,
+    pub len: f32,
     /// Inverse Gram entries `(Q_self,self, Q_self,other, Q_other,other)`; all zero when the
     /// triangle is degenerate (edge updates only).
-    pub q_self: f64,
-    pub q_cross: f64,
-    pub q_other: f64,
+    pub q_self: f32,
+    pub q_cross: f32,
+    pub q_other: f32,
 }
 
 /// What the preparation found, for logs and tests.
@@ -55,6 +59,11 @@ pub struct SolverStats {
 #[derive(Debug, Clone)]
 pub struct GeodesicSolver {
     pub(crate) n: usize,
+    /// `rank[v]` is the internal index of input vertex `v`. Internally vertices are in
+    /// Morton (Z-curve) order of their positions, so that the vertices a front sweeps over
+    /// together are near each other in memory: on FAUST_r, whose file order is scattered
+    /// (mean index gap along an edge ≈ 470), this alone makes the march much faster.
+    pub(crate) rank: Vec<u32>,
     pub(crate) offsets: Vec<usize>,
     pub(crate) incidences: Vec<Incidence>,
     stats: SolverStats,
@@ -62,7 +71,7 @@ pub struct GeodesicSolver {
 
 /// `sin²` of the corner angle under which a triangle is treated as degenerate: its two-point
 /// update would divide by a vanishing Gram determinant.
-const DEGENERATE_SIN2: f64 = 1e-12;
+const DEGENERATE_SIN2: f64 = 1e-10;
 
 /// Inverse Gram matrix of two edge vectors, `None` when (nearly) parallel or zero.
 fn inverse_gram(ea: [f64; 3], eb: [f64; 3]) -> Option<(f64, f64, f64)> {
@@ -84,6 +93,8 @@ impl Builder {
     /// Adds stencil `w ← (a, b)` with edge vectors `ea`, `eb` (from `w`) and real-edge lengths.
     fn stencil(&mut self, w: u32, a: u32, b: u32, ea: [f64; 3], eb: [f64; 3], la: f64, lb: f64) {
         let (qaa, qab, qbb) = inverse_gram(ea, eb).unwrap_or((0.0, 0.0, 0.0));
+        let (la, lb) = (la as f32, lb as f32);
+        let (qaa, qab, qbb) = (qaa as f32, qab as f32, qbb as f32);
         self.per_vertex[a as usize].push(Incidence {
             target: w,
             other: b,
@@ -106,7 +117,7 @@ impl Builder {
         self.per_vertex[from as usize].push(Incidence {
             target: to,
             other: to,
-            len,
+            len: len as f32,
             q_self: 0.0,
             q_cross: 0.0,
             q_other: 0.0,
@@ -118,8 +129,14 @@ impl GeodesicSolver {
     /// Prepares the stencils of `mesh`: O(faces) work, done once per mesh.
     pub fn new(mesh: &Mesh) -> Self {
         let n = mesh.n_vertices();
-        let pos = mesh.vertices();
-        let adjacency = Adjacency::new(n, mesh.faces());
+        let rank = morton_rank(mesh.vertices());
+        let mut internal = vec![[0.0; 3]; n];
+        for (v, &r) in rank.iter().enumerate() {
+            internal[r as usize] = mesh.vertices()[v];
+        }
+        let pos = &internal[..];
+        let faces: Vec<[u32; 3]> = mesh.faces().iter().map(|f| f.map(|v| rank[v as usize])).collect();
+        let adjacency = Adjacency::new(n, &faces);
         let mut stats = SolverStats {
             faces: adjacency.faces.len(),
             duplicate_faces: adjacency.duplicate_faces,
@@ -152,7 +169,7 @@ impl GeodesicSolver {
             }
         }
         let mut degenerate_index_faces = 0;
-        for f in mesh.faces() {
+        for f in &faces {
             if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
                 degenerate_index_faces += 1;
             }
@@ -171,7 +188,7 @@ impl GeodesicSolver {
             incidences.extend(list);
             offsets.push(incidences.len());
         }
-        Self { n, offsets, incidences, stats }
+        Self { n, rank, offsets, incidences, stats }
     }
 
     pub fn n_vertices(&self) -> usize {
@@ -181,4 +198,42 @@ impl GeodesicSolver {
     pub fn stats(&self) -> SolverStats {
         self.stats
     }
+}
+
+/// Internal index of every vertex: its rank in Morton order of the positions quantised to
+/// 2^21 cells per axis of the bounding box (ties by input index).
+fn morton_rank(positions: &[[f64; 3]]) -> Vec<u32> {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in positions {
+        for d in 0..3 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    let extent = (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max);
+    let scale = if extent > 0.0 { ((1u64 << 21) - 1) as f64 / extent } else { 0.0 };
+    let spread = |x: u64| {
+        // Spreads the low 21 bits of x to every third bit.
+        let mut x = x & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f00000000ffff;
+        x = (x | x << 16) & 0x1f0000ff0000ff;
+        x = (x | x << 8) & 0x100f00f00f00f00f;
+        x = (x | x << 4) & 0x10c30c30c30c30c3;
+        (x | x << 2) & 0x1249249249249249
+    };
+    let mut keyed: Vec<(u64, u32)> = positions
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = |d: usize| ((p[d] - lo[d]) * scale) as u64;
+            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, i as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    let mut rank = vec![0u32; positions.len()];
+    for (r, &(_, i)) in keyed.iter().enumerate() {
+        rank[i as usize] = r as u32;
+    }
+    rank
 }
