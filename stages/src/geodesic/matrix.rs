@@ -25,15 +25,17 @@ const BLOCK: usize = 64;
 /// Something that marches from a source set: fast marching or the edge-graph baseline.
 pub(crate) trait Marcher: Sync {
     fn n(&self) -> usize;
-    fn march_into(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]);
+    /// Marches from `source` and writes the distances (input vertex order) as f32 into `row`.
+    fn row(&self, source: u32, ws: &mut Workspace, row: &mut [f32]);
 }
 
 impl Marcher for GeodesicSolver {
     fn n(&self) -> usize {
         self.n
     }
-    fn march_into(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]) {
-        self.march(sources, ws, dist)
+    fn row(&self, source: u32, ws: &mut Workspace, row: &mut [f32]) {
+        self.march(&[source], ws);
+        self.gather(ws, row, |d| d as f32);
     }
 }
 
@@ -41,8 +43,11 @@ impl Marcher for EdgeGraph {
     fn n(&self) -> usize {
         self.n_vertices()
     }
-    fn march_into(&self, sources: &[u32], ws: &mut Workspace, dist: &mut [f64]) {
-        self.march(sources, ws, dist)
+    fn row(&self, source: u32, ws: &mut Workspace, row: &mut [f32]) {
+        self.march(&[source], ws);
+        for (o, &d) in row.iter_mut().zip(&ws.dist) {
+            *o = d as f32;
+        }
     }
 }
 
@@ -56,29 +61,16 @@ pub(crate) fn fill_matrix<M: Marcher>(m: &M, out: &mut [f32]) -> Result<(), Geod
     let n = m.n();
     let expected = matrix_len(n)?;
     if out.len() != expected {
-        return Err(GeodesicError::MatrixLength {
-            n,
-            expected,
-            got: out.len(),
-        });
+        return Err(GeodesicError::MatrixLength { n, expected, got: out.len() });
     }
-    out.par_chunks_mut(ROWS_PER_TASK * n)
-        .enumerate()
-        .for_each_init(
-            || Workspace::new(n),
-            |ws, (task, rows)| {
-                let mut dist = std::mem::take(&mut ws.dist);
-                dist.resize(n, f64::INFINITY);
-                for (r, row) in rows.chunks_mut(n).enumerate() {
-                    let source = (task * ROWS_PER_TASK + r) as u32;
-                    m.march_into(&[source], ws, &mut dist);
-                    for (o, &d) in row.iter_mut().zip(&dist) {
-                        *o = d as f32;
-                    }
-                }
-                ws.dist = dist;
-            },
-        );
+    out.par_chunks_mut(ROWS_PER_TASK * n).enumerate().for_each_init(
+        || Workspace::new(n),
+        |ws, (task, rows)| {
+            for (r, row) in rows.chunks_mut(n).enumerate() {
+                m.row((task * ROWS_PER_TASK + r) as u32, ws, row);
+            }
+        },
+    );
     symmetrize_in_place(out, n);
     Ok(())
 }
@@ -138,12 +130,7 @@ pub fn symmetrize_in_place(m: &mut [f32], n: usize) {
 pub fn diameter(matrix: &[f32]) -> f32 {
     matrix
         .par_chunks(4096)
-        .map(|c| {
-            c.iter()
-                .copied()
-                .filter(|d| d.is_finite())
-                .fold(0.0f32, f32::max)
-        })
+        .map(|c| c.iter().copied().filter(|d| d.is_finite()).fold(0.0f32, f32::max))
         .reduce(|| 0.0, f32::max)
 }
 
@@ -174,11 +161,13 @@ impl GeodesicSolver {
         let mut dist = vec![0.0; self.n];
         let (mut from, mut best) = (start, 0.0f64);
         for _ in 0..sweeps.max(1) {
-            self.march(&[from], &mut ws, &mut dist);
-            let (far, d) = dist.iter().enumerate().filter(|(_, d)| d.is_finite()).fold(
-                (from as usize, 0.0f64),
-                |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc },
-            );
+            self.march(&[from], &mut ws);
+            self.gather(&ws, &mut dist, |d| d);
+            let (far, d) = dist
+                .iter()
+                .enumerate()
+                .filter(|(_, d)| d.is_finite())
+                .fold((from as usize, 0.0f64), |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc });
             best = best.max(d);
             from = far as u32;
         }
