@@ -3,9 +3,15 @@
 //! This crate knows nothing of files or caches: the `cycomatch` crate loads meshes, derives
 //! cache keys and stores what these functions return.
 
+pub mod eval;
+pub mod fmap;
+pub mod geodesic;
+pub mod knn;
 pub mod mesh;
 pub mod primitives;
+pub mod shot;
 pub mod stage;
+pub mod synth;
 pub mod topology;
 
 pub use mesh::{Mesh, MeshError};
