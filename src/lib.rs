@@ -7,6 +7,10 @@
 pub mod cli;
 pub mod collection;
 pub mod data;
+pub mod engine;
+pub mod evaluation;
 pub mod io;
+pub mod pipeline;
+pub mod scheduler;
 
 pub use cycomatch_stages as stages;

@@ -2,6 +2,8 @@
 //! `--json` and then prints exactly one JSON document on stdout.
 
 pub mod inspect;
+pub mod match_pair;
+pub mod run;
 pub mod synth;
 
 use clap::{Parser, Subcommand};
@@ -24,15 +26,21 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
+    /// Run a pipeline (the built-in demo when none is given), incrementally through the cache.
+    Run(run::Args),
     /// Generate the built-in synthetic collection (meshes plus exact ground truth).
     Synth(synth::Args),
     /// Report counts, topology and defects of mesh files.
     Inspect(inspect::Args),
+    /// Match one pair of meshes end to end (with ground truth: print the geodesic error).
+    Match(match_pair::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
     match cli.command {
+        Command::Run(a) => run::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Inspect(a) => inspect::run(a),
+        Command::Match(a) => match_pair::run(a),
     }
 }

@@ -3,10 +3,12 @@
 //! This crate knows nothing of files or caches: the `cycomatch` crate loads meshes, derives
 //! cache keys and stores what these functions return.
 
+pub mod eigen;
 pub mod eval;
 pub mod fmap;
 pub mod geodesic;
 pub mod knn;
+pub mod laplacian;
 pub mod mesh;
 pub mod primitives;
 pub mod shot;

@@ -84,7 +84,7 @@ fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
             expected,
         })
     };
-    if params.epsilons.is_empty() || params.epsilons.iter().any(|e| !(*e > 0.0)) {
+    if params.epsilons.is_empty() || params.epsilons.iter().any(|e| e.is_nan() || *e <= 0.0) {
         return bad(
             "refine.epsilons",
             format!("{:?}", params.epsilons),

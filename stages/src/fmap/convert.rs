@@ -89,7 +89,7 @@ pub fn pointmap_to_fmap_lstsq(
 ) -> Result<Mat<f64>, FmapError> {
     check_map(map, source.n_vertices(), target.n_vertices())?;
     let qr = source.basis(k)?.qr();
-    Ok(lstsq_with(&qr, target, map, k)?)
+    lstsq_with(&qr, target, map, k)
 }
 
 /// Least squares against a prefactored `Φ_i[:, :k]` (Algorithm 1 solves 7 times per QR).

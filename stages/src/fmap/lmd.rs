@@ -50,20 +50,15 @@ impl<'a> DistanceMatrix<'a> {
 }
 
 /// Which neighbourhood the distortion is averaged over.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum LmdVariant {
     /// The whole shape, normalised by the eccentricity `ρ_k = max_m d_i(m, k)` (the reference
     /// code's choice; the default thresholds ε = 0.12, 0.10 were tuned for it).
+    #[default]
     Whole,
     /// The geodesic ball of radius γ = `radius` × (source diameter), normalised by γ (the paper's Eq. 2).
     Ball { radius: f64 },
-}
-
-impl Default for LmdVariant {
-    fn default() -> Self {
-        LmdVariant::Whole
-    }
 }
 
 /// The distortion of `map` (source → target) at every source vertex.

@@ -1,0 +1,285 @@
+//! `cycomatch match A B`: one pair end to end, through the cache.
+
+use crate::engine::edge_stages::EdgeName;
+use crate::engine::{Engine, MapArtifact, ShapeInput};
+use crate::io;
+use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
+use crate::pipeline::load::apply_overrides;
+use crate::stages::eval;
+use anyhow::Context;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+#[command(
+    long_about = "Match mesh A to mesh B: one vertex of B for each vertex of A. Computes the \
+eigenbasis, geodesic distances and SHOT descriptors of both shapes, an initial map, and refines it \
+(Algorithm 1 of CyCoMatch by default), all through the cache, so a rerun with other refinement \
+parameters reuses the per-shape work. With ground truth it prints the mean geodesic error, \
+normalised by B's geodesic diameter and by the square root of B's area.\n\n\
+Examples:\n  cycomatch match a.off b.off --gt identity\n  cycomatch match a.off b.off --gt-vts a.vts b.vts --out a-to-b.map.txt\n  cycomatch match a.off b.off --refiner zoomout --set zoomout.k_end=80"
+)]
+pub struct Args {
+    /// Source mesh A.
+    pub a: PathBuf,
+    /// Target mesh B.
+    pub b: PathBuf,
+    /// Ground truth given by vertex order: vertex i of A is vertex i of B.
+    #[arg(long, value_parser = ["identity"])]
+    pub gt: Option<String>,
+    /// Ground truth as two .vts files (1-based template indices, line k of each the same point).
+    #[arg(long, num_args = 2, value_names = ["A_VTS", "B_VTS"], conflicts_with = "gt")]
+    pub gt_vts: Option<Vec<PathBuf>>,
+    /// Symmetric ground truth for B (`B.sym.vts`), to report the symmetric-flip rate.
+    #[arg(long, requires = "gt_vts")]
+    pub gt_sym_vts: Option<PathBuf>,
+    /// Write the map here (0-based, one line per vertex of A).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Initial map.
+    #[arg(long, value_enum, default_value = "shot")]
+    pub init: InitArg,
+    /// Refinement.
+    #[arg(long, value_enum, default_value = "algorithm1")]
+    pub refiner: RefinerArg,
+    /// Override any stage parameter, as in pipeline files: --set refine.alpha=0.4 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Cache folder (default: .cycomatch-cache in the working directory; CYCOMATCH_CACHE overrides).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Print one JSON document.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum InitArg {
+    Shot,
+    DescriptorFit,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
+pub enum RefinerArg {
+    Algorithm1,
+    Zoomout,
+    None,
+}
+
+#[derive(Serialize)]
+struct MatchReport {
+    source: String,
+    target: String,
+    init: String,
+    refiner: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mean_error_diameter: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mean_error_sqrt_area: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    initial_mean_error_diameter: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    flip_rate: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    map_file: Option<String>,
+    seconds: f64,
+    stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
+}
+
+/// Stage settings from defaults and `--set`, checked like a pipeline file.
+fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
+    let text = apply_overrides(
+        "[collection]\nsynthetic = {}\n",
+        overrides,
+        Path::new("--set"),
+    )?;
+    let config: PipelineConfig =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("--set: {e}"))?;
+    Ok(config)
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let started = std::time::Instant::now();
+    let mut config = settings(&a.set)?;
+    let needs_k = match a.refiner {
+        RefinerArg::Algorithm1 => config.refine.k,
+        RefinerArg::Zoomout => config.zoomout.k_end,
+        RefinerArg::None => config.descriptor_fit.k,
+    };
+    config.eigenbasis.k = config
+        .eigenbasis
+        .k
+        .max(needs_k)
+        .max(config.descriptor_fit.descriptor_k);
+    let load = |p: &Path| -> anyhow::Result<ShapeInput> {
+        let mesh = io::read_mesh(p)?;
+        let name = p
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("shape")
+            .to_string();
+        Ok(ShapeInput::new(name, mesh))
+    };
+    let (sa, sb) = (load(&a.a)?, load(&a.b)?);
+    let store_dir = cycomatch_cache::resolve_store_dir(
+        a.cache.as_deref().unwrap_or(Path::new(".cycomatch-cache")),
+    );
+    let engine = Engine::new(
+        cycomatch_cache::Store::open(&store_dir)
+            .with_context(|| format!("opening the cache at {}", store_dir.display()))?,
+    );
+    let edge = EdgeName {
+        source: sa.name.clone(),
+        target: sb.name.clone(),
+    };
+
+    let truth = ground_truth(&a, &sa, &sb)?;
+    let (ea, eb) = (
+        engine.eigenbasis(&sa, &config.eigenbasis)?,
+        engine.eigenbasis(&sb, &config.eigenbasis)?,
+    );
+    let needs_geodesics = a.refiner == RefinerArg::Algorithm1 || truth.is_some();
+    let geo = if needs_geodesics {
+        Some((
+            engine.geodesics(&sa, &config.geodesics)?,
+            engine.geodesics(&sb, &config.geodesics)?,
+        ))
+    } else {
+        None
+    };
+    let initial: MapArtifact = match a.init {
+        InitArg::Shot => {
+            let (ha, hb) = (
+                engine.shot(&sa, &config.shot)?,
+                engine.shot(&sb, &config.shot)?,
+            );
+            engine.initial_map_shot(&edge, &ha, &hb)?
+        }
+        InitArg::DescriptorFit => {
+            engine.initial_map_fit(&edge, &ea, &eb, &config.descriptor_fit)?
+        }
+    };
+    let refined = match a.refiner {
+        RefinerArg::Algorithm1 => {
+            let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
+            Some(engine.algorithm1(&edge, &initial, &ea, &eb, ga, gb, &config.refine)?)
+        }
+        RefinerArg::Zoomout => Some(engine.zoomout(&edge, &initial, &ea, &eb, &config.zoomout)?),
+        RefinerArg::None => None,
+    };
+    let final_map = refined.as_ref().unwrap_or(&initial).map();
+
+    let mut report = MatchReport {
+        source: a.a.display().to_string(),
+        target: a.b.display().to_string(),
+        init: format!("{:?}", a.init).to_lowercase(),
+        refiner: format!("{:?}", a.refiner).to_lowercase(),
+        mean_error_diameter: None,
+        mean_error_sqrt_area: None,
+        initial_mean_error_diameter: None,
+        flip_rate: None,
+        map_file: None,
+        seconds: 0.0,
+        stages: Default::default(),
+    };
+    if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
+        let area = sb.mesh.total_area();
+        let e = eval::geodesic_error(
+            final_map,
+            &truth.pairs,
+            sa.mesh.n_vertices(),
+            gb.matrix(),
+            gb.diameter,
+            area,
+        )?;
+        let e0 = eval::geodesic_error(
+            initial.map(),
+            &truth.pairs,
+            sa.mesh.n_vertices(),
+            gb.matrix(),
+            gb.diameter,
+            area,
+        )?;
+        report.mean_error_diameter = Some(e.mean_error_diameter);
+        report.mean_error_sqrt_area = Some(e.mean_error_sqrt_area);
+        report.initial_mean_error_diameter = Some(e0.mean_error_diameter);
+        if let Some(sym) = &truth.symmetric {
+            let s = eval::geodesic_error(
+                final_map,
+                sym,
+                sa.mesh.n_vertices(),
+                gb.matrix(),
+                gb.diameter,
+                area,
+            )?;
+            report.flip_rate = Some(eval::flip_rate(&e.per_point, &s.per_point));
+        }
+    }
+    if let Some(out) = &a.out {
+        io::write_map(out, final_map, &sa.name, &sb.name)?;
+        report.map_file = Some(out.display().to_string());
+    }
+    report.seconds = started.elapsed().as_secs_f64();
+    report.stages = engine.counts.snapshot();
+    let _ = (InitKind::Shot, RefinerKind::Algorithm1);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} -> {} ({} init, {} refinement), {:.2} s",
+            report.source, report.target, report.init, report.refiner, report.seconds
+        );
+        if let (Some(d), Some(s), Some(d0)) = (
+            report.mean_error_diameter,
+            report.mean_error_sqrt_area,
+            report.initial_mean_error_diameter,
+        ) {
+            println!("  mean geodesic error: {d:.5} (diameter-normalised), {s:.5} (sqrt-area-normalised); initial map {d0:.5}");
+        }
+        if let Some(f) = report.flip_rate {
+            println!("  symmetric-flip rate: {:.1} %", 100.0 * f);
+        }
+        if let Some(m) = &report.map_file {
+            println!("  map written to {m}");
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+struct Truth {
+    pairs: Vec<(u32, u32)>,
+    symmetric: Option<Vec<(u32, u32)>>,
+}
+
+fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Option<Truth>> {
+    let (na, nb) = (sa.mesh.n_vertices(), sb.mesh.n_vertices());
+    if a.gt.is_some() {
+        anyhow::ensure!(
+            na == nb,
+            "--gt identity needs meshes with the same vertex count ({} has {na}, {} has {nb})",
+            a.a.display(),
+            a.b.display()
+        );
+        return Ok(Some(Truth {
+            pairs: (0..na as u32).map(|i| (i, i)).collect(),
+            symmetric: None,
+        }));
+    }
+    let Some(v) = &a.gt_vts else { return Ok(None) };
+    let va = io::read_vts(&v[0], Some(na))?;
+    let vb = io::read_vts(&v[1], Some(nb))?;
+    let pairs = io::groundtruth::vts_pairs(&va, &vb)
+        .map_err(|e| anyhow::anyhow!("{} and {}: {e}", v[0].display(), v[1].display()))?;
+    let symmetric = match &a.gt_sym_vts {
+        Some(p) => {
+            let vs = io::read_vts(p, Some(nb))?;
+            Some(
+                io::groundtruth::vts_pairs(&va, &vs)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    Ok(Some(Truth { pairs, symmetric }))
+}

@@ -1,0 +1,213 @@
+//! `cycomatch run [PIPELINE]`: the whole pipeline, incrementally.
+
+use crate::collection::{load_collection, Collection};
+use crate::engine::{Engine, MapArtifact};
+use crate::evaluation::{evaluate, MethodMaps, RunEvaluation};
+use crate::io;
+use crate::pipeline::config::{GraphKind, RefinerKind};
+use crate::pipeline::Pipeline;
+use crate::scheduler::{self, Plan, Progress};
+use anyhow::Context;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+#[derive(clap::Args, Debug)]
+#[command(
+    long_about = "Run a pipeline: per-shape stages (eigenbasis, geodesics, SHOT), per-edge \
+matching (initial map, Algorithm 1 or ZoomOut), evaluation against ground truth when the \
+collection has it, and export of the maps. Every stage goes through the cache, so a rerun \
+computes only what a change invalidated, and a run killed half-way resumes where it stopped.\n\n\
+Without PIPELINE it runs the built-in demo on a synthetic collection.\n\n\
+Examples:\n  cycomatch run\n  cycomatch run pipelines/faust_r_subject.toml --set collection.glob='tr_reg_01*'\n  cycomatch run pipelines/faust_r_subject.toml --set refine.alpha=0.4 --json"
+)]
+pub struct Args {
+    /// Pipeline file (TOML). Default: the built-in demo.
+    pub pipeline: Option<PathBuf>,
+    /// Override a key of the pipeline: --set refine.alpha=0.4 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// No progress bars.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Print one JSON document (summary, per stage computed and cached counts, errors).
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct RunSummary {
+    pipeline: String,
+    collection: String,
+    shapes: usize,
+    edges: usize,
+    store: String,
+    output: String,
+    seconds: f64,
+    stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    evaluation: Option<RunEvaluation>,
+}
+
+/// The directed edges of the pipeline's graph.
+pub fn graph_edges(p: &Pipeline, c: &Collection) -> anyhow::Result<Vec<(usize, usize)>> {
+    let n = c.shapes.len();
+    match p.config.graph.kind {
+        GraphKind::Complete => Ok((0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .collect()),
+        GraphKind::Edges => {
+            let find = |name: &str| {
+                c.shapes
+                    .iter()
+                    .position(|s| s.name == name)
+                    .with_context(|| {
+                        format!("graph.edges names {name:?}, which is not in the collection")
+                    })
+            };
+            p.config
+                .graph
+                .edges
+                .iter()
+                .map(|[a, b]| Ok((find(a)?, find(b)?)))
+                .collect()
+        }
+    }
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let started = std::time::Instant::now();
+    let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
+    let collection = load_collection(&pipeline)?;
+    let edges = graph_edges(&pipeline, &collection)?;
+    let store_dir = pipeline.store_dir();
+    let store = cycomatch_cache::Store::open(&store_dir)
+        .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
+    let engine = Engine::new(store);
+    let config = &pipeline.config;
+    let geodesics =
+        config.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
+    let plan = Plan {
+        shapes: &collection.shapes,
+        edges: &edges,
+        config,
+        geodesics,
+    };
+    let workers = config
+        .run
+        .workers
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
+    let progress = Progress::new(!a.quiet && !a.json);
+    let outputs = scheduler::run(&plan, &engine, workers, &progress)?;
+
+    let initial: Vec<Arc<MapArtifact>> = outputs
+        .initial
+        .iter()
+        .map(|s| s.get().expect("finished").clone())
+        .collect();
+    let mut methods = vec![MethodMaps {
+        name: "initial".into(),
+        maps: initial,
+    }];
+    for (k, (r, slots)) in outputs.refined.iter().enumerate() {
+        let name = if k == 0 {
+            "pairwise".to_string()
+        } else {
+            r.name().to_string()
+        };
+        methods.push(MethodMaps {
+            name,
+            maps: slots
+                .iter()
+                .map(|s| s.get().expect("finished").clone())
+                .collect(),
+        });
+    }
+    let evaluation = if collection.truth.is_known() || geodesics {
+        Some(evaluate(&collection, &edges, &methods, &outputs.geodesics)?)
+    } else {
+        None
+    };
+
+    let out_dir = pipeline.export_dir();
+    if config.export.maps {
+        for m in &methods {
+            let dir = out_dir.join("maps").join(&m.name);
+            for (e, &(i, j)) in edges.iter().enumerate() {
+                let (s, t) = (&collection.shapes[i].name, &collection.shapes[j].name);
+                io::write_map(
+                    dir.join(io::groundtruth::map_file_name(s, t)),
+                    m.maps[e].map(),
+                    s,
+                    t,
+                )?;
+            }
+        }
+    }
+    engine
+        .store
+        .record_run(&pipeline.name, &engine.used_keys())?;
+    let summary = RunSummary {
+        pipeline: pipeline
+            .file
+            .as_ref()
+            .map_or("<built-in demo>".into(), |p| p.display().to_string()),
+        collection: collection.source.clone(),
+        shapes: collection.shapes.len(),
+        edges: edges.len(),
+        store: store_dir.display().to_string(),
+        output: out_dir.display().to_string(),
+        seconds: started.elapsed().as_secs_f64(),
+        stages: engine.counts.snapshot(),
+        evaluation,
+    };
+    io::write_atomically(
+        &out_dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print_summary(&summary);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary(s: &RunSummary) {
+    println!(
+        "pipeline {} on {} ({} shapes, {} directed edges) in {:.2} s",
+        s.pipeline, s.collection, s.shapes, s.edges, s.seconds
+    );
+    println!(
+        "  {:<14} {:>9} {:>7} {:>10}",
+        "stage", "computed", "cached", "seconds"
+    );
+    for (name, c) in &s.stages {
+        println!(
+            "  {:<14} {:>9} {:>7} {:>10.2}",
+            name, c.computed, c.cached, c.compute_seconds
+        );
+    }
+    if let Some(e) = &s.evaluation {
+        println!(
+            "  {:<14} {:>12} {:>12} {:>10} {:>12}",
+            "method", "err/diam", "err/sqrtA", "flips", "cycle err"
+        );
+        for (name, m) in &e.methods {
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.5}"));
+            println!(
+                "  {:<14} {:>12} {:>12} {:>10} {:>12}",
+                name,
+                f(m.mean_error_diameter),
+                f(m.mean_error_sqrt_area),
+                f(m.flip_rate),
+                f(m.cycle_error)
+            );
+        }
+    }
+    println!(
+        "results: {} (maps/, summary.json); cache: {}",
+        s.output, s.store
+    );
+}

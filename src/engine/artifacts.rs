@@ -1,0 +1,238 @@
+//! Stage outputs as they live in the store: typed views over memory-mapped blobs.
+//!
+//! Layouts (all little-endian, row-major as the store writes them):
+//! * eigenbasis: `values` f64 [k]; `vectors` f64 [k, n] — row-major [k, n] is column-major
+//!   n × k, faer's own layout, so the basis is viewed in place; `mass` f64 [n].
+//! * geodesics: `distances` f32 [n, n]; `diameter` f64 [1].
+//! * shot: `descriptors` f32 [n, 352].
+//! * maps: `map` u32 [n_source] (one target vertex per source vertex); `fmap` f64 [k_i, k_j].
+
+use cycomatch_cache::{ArrayBlob, Digest, Manifest, Store};
+use cycomatch_stages::fmap::{DistanceMatrix, Spectrum};
+use faer::MatRef;
+
+/// Errors reading an artifact: the store's, or a manifest missing an output it should have.
+#[derive(Debug, thiserror::Error)]
+pub enum ArtifactError {
+    #[error(transparent)]
+    Cache(#[from] cycomatch_cache::CacheError),
+    #[error("cache entry {key} (stage {stage}) has no output named {output:?}: the store was written by another version; run `cycomatch cache verify --repair`")]
+    MissingOutput {
+        key: String,
+        stage: String,
+        output: &'static str,
+    },
+    #[error("cache entry {key}: output {output:?} has shape {shape:?}, expected {expected}")]
+    Shape {
+        key: String,
+        output: &'static str,
+        shape: Vec<usize>,
+        expected: String,
+    },
+}
+
+fn output<T: cycomatch_cache::Element>(
+    store: &Store,
+    m: &Manifest,
+    name: &'static str,
+) -> Result<ArrayBlob<T>, ArtifactError> {
+    let r = m
+        .outputs
+        .get(name)
+        .ok_or_else(|| ArtifactError::MissingOutput {
+            key: m.key.to_hex(),
+            stage: m.description.stage.clone(),
+            output: name,
+        })?;
+    Ok(store.open_array::<T>(r)?)
+}
+
+fn shape_error(
+    m: &Manifest,
+    output: &'static str,
+    shape: &[usize],
+    expected: String,
+) -> ArtifactError {
+    ArtifactError::Shape {
+        key: m.key.to_hex(),
+        output,
+        shape: shape.to_vec(),
+        expected,
+    }
+}
+
+/// A digest of everything an entry produced: downstream keys use it, so a recomputation that
+/// gives the same bytes leaves them unchanged.
+pub fn outputs_digest(m: &Manifest) -> Digest {
+    let mut bytes = Vec::new();
+    for (name, r) in &m.outputs {
+        bytes.extend_from_slice(&(name.len() as u64).to_le_bytes());
+        bytes.extend_from_slice(name.as_bytes());
+        bytes.extend_from_slice(r.digest.to_hex().as_bytes());
+    }
+    Digest::of_bytes(&bytes)
+}
+
+pub struct EigenArtifact {
+    pub digest: Digest,
+    values: ArrayBlob<f64>,
+    vectors: ArrayBlob<f64>,
+    mass: ArrayBlob<f64>,
+    n: usize,
+    k: usize,
+}
+
+impl EigenArtifact {
+    pub fn open(store: &Store, m: &Manifest) -> Result<Self, ArtifactError> {
+        let values = output::<f64>(store, m, "values")?;
+        let vectors = output::<f64>(store, m, "vectors")?;
+        let mass = output::<f64>(store, m, "mass")?;
+        let &[k, n] = vectors.shape() else {
+            return Err(shape_error(m, "vectors", vectors.shape(), "[k, n]".into()));
+        };
+        if values.len() != k || mass.len() != n {
+            return Err(shape_error(
+                m,
+                "values",
+                values.shape(),
+                format!("[{k}] with mass [{n}]"),
+            ));
+        }
+        Ok(EigenArtifact {
+            digest: outputs_digest(m),
+            values,
+            vectors,
+            mass,
+            n,
+            k,
+        })
+    }
+
+    pub fn spectrum(&self) -> Spectrum<'_> {
+        Spectrum {
+            values: self.values.as_slice(),
+            vectors: MatRef::from_column_major_slice(self.vectors.as_slice(), self.n, self.k),
+            mass: self.mass.as_slice(),
+        }
+    }
+
+    pub fn area(&self) -> f64 {
+        self.mass.as_slice().iter().sum()
+    }
+}
+
+pub struct GeodesicArtifact {
+    pub digest: Digest,
+    distances: ArrayBlob<f32>,
+    pub diameter: f64,
+    n: usize,
+}
+
+impl GeodesicArtifact {
+    pub fn open(store: &Store, m: &Manifest) -> Result<Self, ArtifactError> {
+        let distances = output::<f32>(store, m, "distances")?;
+        let diameter = output::<f64>(store, m, "diameter")?;
+        let &[n, n2] = distances.shape() else {
+            return Err(shape_error(
+                m,
+                "distances",
+                distances.shape(),
+                "[n, n]".into(),
+            ));
+        };
+        if n != n2 || diameter.len() != 1 {
+            return Err(shape_error(
+                m,
+                "distances",
+                distances.shape(),
+                "a square matrix and one diameter".into(),
+            ));
+        }
+        Ok(GeodesicArtifact {
+            digest: outputs_digest(m),
+            diameter: diameter[0],
+            distances,
+            n,
+        })
+    }
+
+    pub fn matrix(&self) -> DistanceMatrix<'_> {
+        DistanceMatrix::new(self.n, self.distances.as_slice()).expect("shape checked on open")
+    }
+}
+
+pub struct ShotArtifact {
+    pub digest: Digest,
+    descriptors: ArrayBlob<f32>,
+    n: usize,
+    dim: usize,
+}
+
+impl ShotArtifact {
+    pub fn open(store: &Store, m: &Manifest) -> Result<Self, ArtifactError> {
+        let descriptors = output::<f32>(store, m, "descriptors")?;
+        let &[n, dim] = descriptors.shape() else {
+            return Err(shape_error(
+                m,
+                "descriptors",
+                descriptors.shape(),
+                "[n, dim]".into(),
+            ));
+        };
+        Ok(ShotArtifact {
+            digest: outputs_digest(m),
+            descriptors,
+            n,
+            dim,
+        })
+    }
+
+    pub fn matrix(&self) -> MatRef<'_, f32> {
+        MatRef::from_row_major_slice(self.descriptors.as_slice(), self.n, self.dim)
+    }
+}
+
+/// A point map, and the functional map behind it when there is one.
+pub struct MapArtifact {
+    pub digest: Digest,
+    map: ArrayBlob<u32>,
+    fmap: Option<ArrayBlob<f64>>,
+}
+
+impl MapArtifact {
+    pub fn open(store: &Store, m: &Manifest) -> Result<Self, ArtifactError> {
+        let map = output::<u32>(store, m, "map")?;
+        let fmap = match m.outputs.contains_key("fmap") {
+            true => Some(output::<f64>(store, m, "fmap")?),
+            false => None,
+        };
+        Ok(MapArtifact {
+            digest: outputs_digest(m),
+            map,
+            fmap,
+        })
+    }
+
+    pub fn map(&self) -> &[u32] {
+        self.map.as_slice()
+    }
+
+    /// The functional map as a k_i × k_j view (stored row-major, so viewed transposed-free by rows).
+    pub fn fmap(&self) -> Option<MatRef<'_, f64>> {
+        self.fmap.as_ref().map(|f| {
+            let s = f.shape();
+            MatRef::from_row_major_slice(f.as_slice(), s[0], s[1])
+        })
+    }
+}
+
+/// A faer matrix as row-major data for `put_array` with shape [rows, cols].
+pub fn row_major(m: MatRef<'_, f64>) -> Vec<f64> {
+    let mut out = Vec::with_capacity(m.nrows() * m.ncols());
+    for r in 0..m.nrows() {
+        for c in 0..m.ncols() {
+            out.push(m[(r, c)]);
+        }
+    }
+    out
+}

@@ -1,0 +1,174 @@
+//! Per-edge stages through the cache: the initial map and the refiners.
+
+use super::artifacts::{row_major, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
+use super::{describe, Engine, EngineError};
+use crate::pipeline::config::InitKind;
+use cycomatch_cache::{BlobRef, Store};
+use cycomatch_stages::fmap::{
+    self, algorithm1::Algorithm1, fit::DescriptorFit, zoomout::ZoomOut, Algorithm1Params,
+    DescriptorFitParams, ZoomOutParams,
+};
+use cycomatch_stages::knn;
+use faer::Mat;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// A directed edge's two shape names, for labels and error messages.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct EdgeName {
+    pub source: String,
+    pub target: String,
+}
+
+impl std::fmt::Display for EdgeName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}->{}", self.source, self.target)
+    }
+}
+
+/// The initial-map stage: SHOT nearest neighbours, or the descriptor fit.
+pub struct InitialMap;
+
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, Default)]
+pub struct InitialMapParams {
+    pub method: InitKind,
+    pub descriptor_fit: Option<DescriptorFitParams>,
+}
+
+impl cycomatch_stages::Stage for InitialMap {
+    const NAME: &'static str = "initial_map";
+    const VERSION: u32 = 1;
+    type Params = InitialMapParams;
+}
+
+fn map_outputs(
+    store: &Store,
+    map: &[u32],
+    fmap: Option<&Mat<f64>>,
+) -> Result<BTreeMap<String, BlobRef>, EngineError> {
+    let mut out = BTreeMap::from([("map".to_string(), store.put_array(map, &[map.len()])?)]);
+    if let Some(c) = fmap {
+        out.insert(
+            "fmap".to_string(),
+            store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?,
+        );
+    }
+    Ok(out)
+}
+
+impl Engine {
+    /// SHOT nearest neighbours (each source vertex to the target vertex with the nearest descriptor).
+    pub fn initial_map_shot(
+        &self,
+        edge: &EdgeName,
+        source: &ShotArtifact,
+        target: &ShotArtifact,
+    ) -> Result<MapArtifact, EngineError> {
+        let stage = InitialMap::NAME_FOR_COUNTS;
+        let params = InitialMapParams {
+            method: InitKind::Shot,
+            descriptor_fit: None,
+        };
+        let desc = describe::<InitialMap>(&params)?
+            .input("source_shot", source.digest)
+            .input("target_shot", target.digest);
+        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
+            let map = knn::nearest_neighbors(source.matrix(), target.matrix())
+                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+            map_outputs(store, &map, None)
+        })?;
+        Ok(MapArtifact::open(&self.store, &m)?)
+    }
+
+    /// The descriptor-preserving fit (WKS + Laplacian commutativity).
+    pub fn initial_map_fit(
+        &self,
+        edge: &EdgeName,
+        source: &EigenArtifact,
+        target: &EigenArtifact,
+        fit: &DescriptorFitParams,
+    ) -> Result<MapArtifact, EngineError> {
+        let stage = InitialMap::NAME_FOR_COUNTS;
+        let params = InitialMapParams {
+            method: InitKind::DescriptorFit,
+            descriptor_fit: Some(fit.clone()),
+        };
+        let desc = describe::<InitialMap>(&params)?
+            .input("source_eigen", source.digest)
+            .input("target_eigen", target.digest);
+        let _ = DescriptorFit;
+        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
+            let (c, map) = fmap::descriptor_fit(&source.spectrum(), &target.spectrum(), fit)
+                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+            map_outputs(store, &map, Some(&c))
+        })?;
+        Ok(MapArtifact::open(&self.store, &m)?)
+    }
+
+    /// Algorithm 1 from an initial map.
+    #[allow(clippy::too_many_arguments)]
+    pub fn algorithm1(
+        &self,
+        edge: &EdgeName,
+        initial: &MapArtifact,
+        source: &EigenArtifact,
+        target: &EigenArtifact,
+        source_geo: &GeodesicArtifact,
+        target_geo: &GeodesicArtifact,
+        params: &Algorithm1Params,
+    ) -> Result<MapArtifact, EngineError> {
+        let stage = <Algorithm1 as cycomatch_stages::Stage>::NAME;
+        let desc = describe::<Algorithm1>(params)?
+            .input("initial", initial.digest)
+            .input("source_eigen", source.digest)
+            .input("target_eigen", target.digest)
+            .input("source_geodesics", source_geo.digest)
+            .input("target_geodesics", target_geo.digest);
+        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
+            let r = fmap::refine(
+                &source.spectrum(),
+                &target.spectrum(),
+                source_geo.matrix(),
+                target_geo.matrix(),
+                initial.map(),
+                params,
+            )
+            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+            let mut out = map_outputs(store, &r.map, Some(&r.fmap))?;
+            out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
+            Ok(out)
+        })?;
+        Ok(MapArtifact::open(&self.store, &m)?)
+    }
+
+    /// ZoomOut from an initial map.
+    pub fn zoomout(
+        &self,
+        edge: &EdgeName,
+        initial: &MapArtifact,
+        source: &EigenArtifact,
+        target: &EigenArtifact,
+        params: &ZoomOutParams,
+    ) -> Result<MapArtifact, EngineError> {
+        let stage = <ZoomOut as cycomatch_stages::Stage>::NAME;
+        let desc = describe::<ZoomOut>(params)?
+            .input("initial", initial.digest)
+            .input("source_eigen", source.digest)
+            .input("target_eigen", target.digest);
+        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
+            let (c, map) = fmap::zoomout(
+                &source.spectrum(),
+                &target.spectrum(),
+                initial.map(),
+                params,
+            )
+            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+            map_outputs(store, &map, Some(&c))
+        })?;
+        Ok(MapArtifact::open(&self.store, &m)?)
+    }
+}
+
+impl InitialMap {
+    const NAME_FOR_COUNTS: &'static str = <InitialMap as cycomatch_stages::Stage>::NAME;
+}

@@ -1,0 +1,148 @@
+//! Cached execution of stages: each stage instance's key is derived from its name, version,
+//! parameters and the digests of its inputs; a hit opens the stored outputs in place, a miss
+//! computes them, stores them and records the entry under a readable label.
+//!
+//! | what | file |
+//! |---|---|
+//! | typed views of stored outputs | `artifacts.rs` |
+//! | per-shape stages (eigenbasis, geodesics, SHOT) | `shape_stages.rs` |
+//! | per-edge stages (initial map, Algorithm 1, ZoomOut) | `edge_stages.rs` |
+//! | counting what ran and what was reused | `counters.rs` |
+
+pub mod artifacts;
+pub mod counters;
+pub mod edge_stages;
+pub mod shape_stages;
+
+pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
+pub use counters::{StageCounts, StageEvent};
+
+use cycomatch_cache::{BlobRef, Digest, KeyDescription, Lookup, Manifest, Store};
+use cycomatch_stages::Mesh;
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+/// A failed stage: which one, on what, and why.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error("{stage} on {target}: {message}")]
+    Stage {
+        stage: &'static str,
+        target: String,
+        message: String,
+    },
+    #[error("{0}")]
+    Artifact(#[from] ArtifactError),
+    #[error("cache: {0}")]
+    Cache(#[from] cycomatch_cache::CacheError),
+}
+
+impl EngineError {
+    pub fn stage(stage: &'static str, target: &str, e: impl std::fmt::Display) -> Self {
+        EngineError::Stage {
+            stage,
+            target: target.to_string(),
+            message: e.to_string(),
+        }
+    }
+}
+
+/// A shape as the stages see it: its name, its mesh, and the digest of the mesh's content
+/// (not of the file: reformatting a file does not invalidate anything).
+#[derive(Debug, Clone)]
+pub struct ShapeInput {
+    pub name: String,
+    pub mesh: Arc<Mesh>,
+    pub digest: Digest,
+}
+
+impl ShapeInput {
+    pub fn new(name: impl Into<String>, mesh: Mesh) -> Self {
+        let digest = mesh_digest(&mesh);
+        ShapeInput {
+            name: name.into(),
+            mesh: Arc::new(mesh),
+            digest,
+        }
+    }
+}
+
+/// Canonical bytes of a mesh: counts, coordinates (f64 LE), triangles (u32 LE).
+pub fn mesh_digest(mesh: &Mesh) -> Digest {
+    let mut bytes = Vec::with_capacity(16 + mesh.n_vertices() * 24 + mesh.n_faces() * 12);
+    bytes.extend_from_slice(&(mesh.n_vertices() as u64).to_le_bytes());
+    bytes.extend_from_slice(&(mesh.n_faces() as u64).to_le_bytes());
+    for p in mesh.vertices() {
+        for c in p {
+            bytes.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    for f in mesh.faces() {
+        for i in f {
+            bytes.extend_from_slice(&i.to_le_bytes());
+        }
+    }
+    Digest::of_bytes(&bytes)
+}
+
+/// The store plus the bookkeeping every stage call shares.
+pub struct Engine {
+    pub store: Store,
+    pub counts: StageCounts,
+    /// Every entry this engine used or made: the run's roots for garbage collection.
+    used: std::sync::Mutex<Vec<cycomatch_cache::ActionKey>>,
+}
+
+impl Engine {
+    pub fn new(store: Store) -> Self {
+        Engine {
+            store,
+            counts: StageCounts::default(),
+            used: Default::default(),
+        }
+    }
+
+    /// Looks `description` up; on a miss runs `compute` (which stores its outputs and returns
+    /// their references) and records the entry under `label`.
+    pub fn cached(
+        &self,
+        stage: &'static str,
+        label: &str,
+        description: &KeyDescription,
+        compute: impl FnOnce(&Store) -> Result<BTreeMap<String, BlobRef>, EngineError>,
+    ) -> Result<Manifest, EngineError> {
+        let key = description.key();
+        self.used
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(key);
+        if let Lookup::Hit(m) = self.store.lookup(&key)? {
+            self.counts.record(stage, StageEvent::Cached);
+            return Ok(m);
+        }
+        let started = std::time::Instant::now();
+        let outputs = compute(&self.store)?;
+        let manifest = self.store.put_action(description, label, outputs)?;
+        self.counts
+            .record(stage, StageEvent::Computed(started.elapsed()));
+        Ok(manifest)
+    }
+}
+
+impl Engine {
+    /// The keys of every entry used so far, deduplicated.
+    pub fn used_keys(&self) -> Vec<cycomatch_cache::ActionKey> {
+        let mut keys = self.used.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        keys.sort_by_key(|k| k.to_hex());
+        keys.dedup();
+        keys
+    }
+}
+
+/// The key description of a stage from its static identity and typed parameters.
+pub fn describe<S: cycomatch_stages::Stage>(
+    params: &S::Params,
+) -> Result<KeyDescription, EngineError> {
+    KeyDescription::from_serialize(S::NAME, S::VERSION, params)
+        .map_err(|e| EngineError::stage(S::NAME, "parameters", e))
+}

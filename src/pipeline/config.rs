@@ -1,0 +1,195 @@
+//! Pipeline files: TOML, every section optional except `[collection]`, every key checked.
+//!
+//! Unknown keys and bad values are errors that name the key, the line and the allowed values
+//! (serde's `deny_unknown_fields` through the `toml` crate, which reports the span). Any key can
+//! be overridden from the command line with `--set section.key=value` (the value is TOML, and a
+//! bare word is taken as a string), applied to the document before it is checked, so one
+//! pipeline file serves many collections.
+
+use crate::stages::fmap::{Algorithm1Params, DescriptorFitParams, ZoomOutParams};
+use crate::stages::geodesic::GeodesicParams;
+use crate::stages::synth::SynthParams;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// A name for reports and for the cache's run records (default: the file's stem).
+    #[serde(default)]
+    pub name: Option<String>,
+    pub collection: CollectionConfig,
+    #[serde(default)]
+    pub graph: GraphConfig,
+    #[serde(default)]
+    pub eigenbasis: crate::stages::eigen::EigenParams,
+    #[serde(default)]
+    pub geodesics: GeodesicParams,
+    #[serde(default)]
+    pub shot: crate::stages::shot::ShotParams,
+    #[serde(default)]
+    pub pairwise: PairwiseConfig,
+    #[serde(default)]
+    pub descriptor_fit: DescriptorFitParams,
+    /// Algorithm 1's parameters.
+    #[serde(default)]
+    pub refine: Algorithm1Params,
+    #[serde(default)]
+    pub zoomout: ZoomOutParams,
+    #[serde(default)]
+    pub export: ExportConfig,
+    #[serde(default)]
+    pub cache: CacheConfig,
+    #[serde(default)]
+    pub run: RunConfig,
+}
+
+/// Which shapes, and their ground truth.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectionConfig {
+    /// Folder of the collection, relative to the pipeline file. Meshes are read from its `off/`
+    /// subfolder when there is one, else from the folder itself.
+    #[serde(default)]
+    pub dir: Option<PathBuf>,
+    /// Generate the built-in synthetic collection instead of reading `dir`.
+    #[serde(default)]
+    pub synthetic: Option<SynthParams>,
+    /// Only these shapes (file names without extension), in this order.
+    #[serde(default)]
+    pub shapes: Option<Vec<String>>,
+    /// Only shapes whose name matches this pattern (`*` and `?` wildcards).
+    #[serde(default)]
+    pub glob: Option<String>,
+    #[serde(default)]
+    pub ground_truth: GroundTruthKind,
+    /// Folder of `.vts` files, relative to `dir` (default `corres`).
+    #[serde(default)]
+    pub corres: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GroundTruthKind {
+    /// `.vts` files when the collection has them, else none.
+    #[default]
+    Auto,
+    /// `<corres>/<shape>.vts` (1-based template indices).
+    Vts,
+    /// Same vertex count and order: vertex i ↔ vertex i.
+    Identity,
+    None,
+}
+
+/// Which directed edges are matched.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraphConfig {
+    #[serde(default)]
+    pub kind: GraphKind,
+    /// For `kind = "edges"`: explicit directed edges `[["a", "b"], ...]`.
+    #[serde(default)]
+    pub edges: Vec<[String; 2]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GraphKind {
+    /// Every ordered pair (n(n − 1) edges), as the reference.
+    #[default]
+    Complete,
+    /// The edges listed in `edges`.
+    Edges,
+}
+
+/// How each edge is matched.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairwiseConfig {
+    /// The initial map: SHOT nearest neighbours (the paper) or the descriptor fit.
+    #[serde(default)]
+    pub init: InitKind,
+    /// The refiners to run on each edge; the first is the pipeline's pairwise result.
+    #[serde(default = "default_refiners")]
+    pub refiners: Vec<RefinerKind>,
+}
+
+impl Default for PairwiseConfig {
+    fn default() -> Self {
+        PairwiseConfig {
+            init: InitKind::default(),
+            refiners: default_refiners(),
+        }
+    }
+}
+
+fn default_refiners() -> Vec<RefinerKind> {
+    vec![RefinerKind::Algorithm1]
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitKind {
+    #[default]
+    Shot,
+    DescriptorFit,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefinerKind {
+    Algorithm1,
+    Zoomout,
+}
+
+impl RefinerKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            RefinerKind::Algorithm1 => "algorithm1",
+            RefinerKind::Zoomout => "zoomout",
+        }
+    }
+}
+
+/// What `run` writes besides the cache.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExportConfig {
+    /// Output folder, relative to the pipeline file (default: `<name>-out` beside it).
+    #[serde(default)]
+    pub dir: Option<PathBuf>,
+    /// Write one point-map file per edge.
+    #[serde(default = "yes")]
+    pub maps: bool,
+}
+
+impl Default for ExportConfig {
+    fn default() -> Self {
+        ExportConfig {
+            dir: None,
+            maps: true,
+        }
+    }
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CacheConfig {
+    /// Store folder, relative to the pipeline file (default `.cycomatch-cache` beside it;
+    /// `CYCOMATCH_CACHE` overrides both).
+    #[serde(default)]
+    pub dir: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Worker threads (default: all cores).
+    #[serde(default)]
+    pub workers: Option<usize>,
+}

@@ -1,0 +1,194 @@
+//! Reading a pipeline file, applying `--set` overrides, and resolving its paths.
+
+use super::config::PipelineConfig;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// The built-in pipeline `cycomatch run` uses when given none: the synthetic collection.
+pub const BUILTIN_DEMO: &str = include_str!("../../pipelines/demo.toml");
+
+#[derive(Debug, Error)]
+pub enum PipelineError {
+    #[error("{path}: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("--set {arg:?}: {message}")]
+    Override { arg: String, message: String },
+}
+
+/// A loaded pipeline: the checked configuration and the folder its relative paths start from.
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    pub config: PipelineConfig,
+    /// The file it came from (`None` for the built-in demo).
+    pub file: Option<PathBuf>,
+    /// Relative paths in the file are relative to this folder.
+    pub base_dir: PathBuf,
+    /// The name used in run records and output folders.
+    pub name: String,
+}
+
+impl Pipeline {
+    /// Loads `path` (or the built-in demo when `None`), with `overrides` (`key.path=value`).
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Pipeline, PipelineError> {
+        let (text, shown, base_dir, stem) = match path {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|source| PipelineError::Read {
+                    path: p.to_path_buf(),
+                    source,
+                })?;
+                let base = p
+                    .parent()
+                    .filter(|d| !d.as_os_str().is_empty())
+                    .unwrap_or(Path::new("."))
+                    .to_path_buf();
+                let stem = p
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .unwrap_or("pipeline")
+                    .to_string();
+                (text, p.to_path_buf(), base, stem)
+            }
+            None => (
+                BUILTIN_DEMO.to_string(),
+                PathBuf::from("<built-in demo pipeline>"),
+                PathBuf::from("."),
+                "demo".to_string(),
+            ),
+        };
+        let text = apply_overrides(&text, overrides, &shown)?;
+        let config: PipelineConfig = toml::from_str(&text).map_err(|e| PipelineError::Invalid {
+            path: shown.clone(),
+            message: e.to_string(),
+        })?;
+        check(&config, &shown)?;
+        let name = config.name.clone().unwrap_or(stem);
+        Ok(Pipeline {
+            config,
+            file: path.map(Path::to_path_buf),
+            base_dir,
+            name,
+        })
+    }
+
+    /// A path from the file, made relative to the pipeline's folder.
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+
+    /// The store folder: `CYCOMATCH_CACHE`, else `[cache] dir`, else `.cycomatch-cache` beside the file.
+    pub fn store_dir(&self) -> PathBuf {
+        let default = self.resolve(
+            self.config
+                .cache
+                .dir
+                .as_deref()
+                .unwrap_or(Path::new(".cycomatch-cache")),
+        );
+        cycomatch_cache::resolve_store_dir(&default)
+    }
+
+    /// The export folder: `[export] dir`, else `<name>-out` beside the file.
+    pub fn export_dir(&self) -> PathBuf {
+        match &self.config.export.dir {
+            Some(d) => self.resolve(d),
+            None => self.base_dir.join(format!("{}-out", self.name)),
+        }
+    }
+}
+
+/// Checks that serde cannot express: values in range, combinations that make sense.
+fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
+    let invalid = |message: String| {
+        Err(PipelineError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        })
+    };
+    match (&c.collection.dir, &c.collection.synthetic) {
+        (None, None) => return invalid("[collection] needs either `dir` (a folder of meshes) or `synthetic` (the built-in collection)".into()),
+        (Some(_), Some(_)) => return invalid("[collection] has both `dir` and `synthetic`: choose one".into()),
+        _ => {}
+    }
+    if c.pairwise.refiners.is_empty() {
+        return invalid(
+            "[pairwise] refiners is empty: list at least one of \"algorithm1\", \"zoomout\"".into(),
+        );
+    }
+    if c.refine.k > c.eigenbasis.k {
+        return invalid(format!(
+            "refine.k = {} needs at least that many eigenpairs, but eigenbasis.k = {}",
+            c.refine.k, c.eigenbasis.k
+        ));
+    }
+    if c.zoomout.k_end > c.eigenbasis.k {
+        return invalid(format!(
+            "zoomout.k_end = {} exceeds eigenbasis.k = {}",
+            c.zoomout.k_end, c.eigenbasis.k
+        ));
+    }
+    if c.run.workers == Some(0) {
+        return invalid("run.workers must be at least 1".into());
+    }
+    Ok(())
+}
+
+/// Applies `key.path=value` overrides to the TOML text, keeping its other lines (and so the
+/// line numbers of errors elsewhere) as they were.
+pub fn apply_overrides(
+    text: &str,
+    overrides: &[String],
+    path: &Path,
+) -> Result<String, PipelineError> {
+    if overrides.is_empty() {
+        return Ok(text.to_string());
+    }
+    let mut doc: toml_edit::DocumentMut =
+        text.parse()
+            .map_err(|e: toml_edit::TomlError| PipelineError::Invalid {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+    for arg in overrides {
+        let bad = |message: &str| PipelineError::Override {
+            arg: arg.clone(),
+            message: message.to_string(),
+        };
+        let (key, value) = arg
+            .split_once('=')
+            .ok_or_else(|| bad("expected KEY=VALUE, e.g. refine.alpha=0.4"))?;
+        let parts: Vec<&str> = key.trim().split('.').map(str::trim).collect();
+        if parts.iter().any(|p| p.is_empty()) {
+            return Err(bad(
+                "the key has an empty part: write section.key, e.g. collection.dir",
+            ));
+        }
+        let value = value.trim();
+        let parsed: toml_edit::Value = value
+            .parse()
+            .unwrap_or_else(|_| toml_edit::Value::from(value));
+        let mut table = doc.as_table_mut();
+        for part in &parts[..parts.len() - 1] {
+            let entry = table
+                .entry(part)
+                .or_insert_with(|| toml_edit::Item::Table(toml_edit::Table::new()));
+            if let Some(inline) = entry.as_inline_table().cloned() {
+                *entry = toml_edit::Item::Table(inline.into_table());
+            }
+            table = entry
+                .as_table_mut()
+                .ok_or_else(|| bad(&format!("`{part}` is a value, not a section")))?;
+        }
+        table.insert(parts[parts.len() - 1], toml_edit::Item::Value(parsed));
+    }
+    Ok(doc.to_string())
+}

@@ -1,0 +1,7 @@
+//! Pipelines: TOML definitions, overrides, and the collection they name.
+
+pub mod config;
+pub mod load;
+
+pub use config::PipelineConfig;
+pub use load::{Pipeline, PipelineError, BUILTIN_DEMO};

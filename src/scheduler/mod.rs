@@ -1,0 +1,275 @@
+//! Streaming execution of a pipeline's stage instances.
+//!
+//! The plan is a DAG of tasks: per shape (eigenbasis, geodesics, SHOT) and per directed edge
+//! (initial map, each refiner). A coordinator keeps each task's count of unfinished inputs and
+//! sends a task to the workers (a crossbeam channel) the moment that count reaches zero, so an
+//! edge starts as soon as its two shapes are done, not when all shapes are. Workers run stages
+//! through the cache (`Engine`), which makes every finished task durable the moment it
+//! returns: a run killed at any point loses nothing, and the next run resumes from the cache.
+//! Stages parallelise inside with rayon; the number of workers bounds how many run at once,
+//! and with it how many large per-shape buffers are being built at the same time.
+
+mod progress;
+
+pub use progress::Progress;
+
+use crate::engine::edge_stages::EdgeName;
+use crate::engine::{
+    EigenArtifact, Engine, EngineError, GeodesicArtifact, MapArtifact, ShapeInput, ShotArtifact,
+};
+use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
+use crossbeam_channel::unbounded;
+use std::sync::{Arc, OnceLock};
+
+/// One unit of work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Task {
+    Eigenbasis(usize),
+    Geodesics(usize),
+    Shot(usize),
+    Initial(usize),
+    Refine(usize, RefinerKind),
+}
+
+impl Task {
+    /// The stage kind, for progress bars.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Task::Eigenbasis(_) => "eigenbasis",
+            Task::Geodesics(_) => "geodesics",
+            Task::Shot(_) => "shot",
+            Task::Initial(_) => "initial_map",
+            Task::Refine(_, r) => r.name(),
+        }
+    }
+}
+
+/// What the pipeline asks for.
+pub struct Plan<'a> {
+    pub shapes: &'a [ShapeInput],
+    pub edges: &'a [(usize, usize)],
+    pub config: &'a PipelineConfig,
+    /// Geodesic matrices are computed when a refiner or the evaluation needs them.
+    pub geodesics: bool,
+}
+
+/// Everything the run produced, by shape and by edge.
+pub struct Outputs {
+    pub eigen: Vec<OnceLock<Arc<EigenArtifact>>>,
+    pub geodesics: Vec<OnceLock<Arc<GeodesicArtifact>>>,
+    pub shot: Vec<OnceLock<Arc<ShotArtifact>>>,
+    pub initial: Vec<OnceLock<Arc<MapArtifact>>>,
+    /// Per refiner in the order of `pairwise.refiners`, per edge.
+    pub refined: Vec<(RefinerKind, Vec<OnceLock<Arc<MapArtifact>>>)>,
+}
+
+fn slots<T>(n: usize) -> Vec<OnceLock<T>> {
+    (0..n).map(|_| OnceLock::new()).collect()
+}
+
+impl Plan<'_> {
+    fn tasks(&self) -> Vec<Task> {
+        let mut t = Vec::new();
+        let init = self.config.pairwise.init;
+        for i in 0..self.shapes.len() {
+            t.push(Task::Eigenbasis(i));
+            if self.geodesics {
+                t.push(Task::Geodesics(i));
+            }
+            if init == InitKind::Shot {
+                t.push(Task::Shot(i));
+            }
+        }
+        for e in 0..self.edges.len() {
+            t.push(Task::Initial(e));
+            for &r in &self.config.pairwise.refiners {
+                t.push(Task::Refine(e, r));
+            }
+        }
+        t
+    }
+
+    fn dependencies(&self, task: Task) -> Vec<Task> {
+        match task {
+            Task::Eigenbasis(_) | Task::Geodesics(_) | Task::Shot(_) => vec![],
+            Task::Initial(e) => {
+                let (i, j) = self.edges[e];
+                match self.config.pairwise.init {
+                    InitKind::Shot => vec![Task::Shot(i), Task::Shot(j)],
+                    InitKind::DescriptorFit => vec![Task::Eigenbasis(i), Task::Eigenbasis(j)],
+                }
+            }
+            Task::Refine(e, r) => {
+                let (i, j) = self.edges[e];
+                let mut d = vec![Task::Initial(e), Task::Eigenbasis(i), Task::Eigenbasis(j)];
+                if r == RefinerKind::Algorithm1 {
+                    d.extend([Task::Geodesics(i), Task::Geodesics(j)]);
+                }
+                d
+            }
+        }
+    }
+
+    fn edge_name(&self, e: usize) -> EdgeName {
+        let (i, j) = self.edges[e];
+        EdgeName {
+            source: self.shapes[i].name.clone(),
+            target: self.shapes[j].name.clone(),
+        }
+    }
+}
+
+fn get<T>(slot: &OnceLock<Arc<T>>) -> &Arc<T> {
+    slot.get()
+        .expect("the scheduler runs a task only after its inputs")
+}
+
+fn execute(plan: &Plan, engine: &Engine, out: &Outputs, task: Task) -> Result<(), EngineError> {
+    let c = plan.config;
+    match task {
+        Task::Eigenbasis(i) => {
+            let _ = out.eigen[i].set(Arc::new(engine.eigenbasis(&plan.shapes[i], &c.eigenbasis)?));
+        }
+        Task::Geodesics(i) => {
+            let _ =
+                out.geodesics[i].set(Arc::new(engine.geodesics(&plan.shapes[i], &c.geodesics)?));
+        }
+        Task::Shot(i) => {
+            let _ = out.shot[i].set(Arc::new(engine.shot(&plan.shapes[i], &c.shot)?));
+        }
+        Task::Initial(e) => {
+            let (i, j) = plan.edges[e];
+            let name = plan.edge_name(e);
+            let m = match c.pairwise.init {
+                InitKind::Shot => {
+                    engine.initial_map_shot(&name, get(&out.shot[i]), get(&out.shot[j]))?
+                }
+                InitKind::DescriptorFit => engine.initial_map_fit(
+                    &name,
+                    get(&out.eigen[i]),
+                    get(&out.eigen[j]),
+                    &c.descriptor_fit,
+                )?,
+            };
+            let _ = out.initial[e].set(Arc::new(m));
+        }
+        Task::Refine(e, r) => {
+            let (i, j) = plan.edges[e];
+            let name = plan.edge_name(e);
+            let initial = get(&out.initial[e]);
+            let (ei, ej) = (get(&out.eigen[i]), get(&out.eigen[j]));
+            let m = match r {
+                RefinerKind::Algorithm1 => engine.algorithm1(
+                    &name,
+                    initial,
+                    ei,
+                    ej,
+                    get(&out.geodesics[i]),
+                    get(&out.geodesics[j]),
+                    &c.refine,
+                )?,
+                RefinerKind::Zoomout => engine.zoomout(&name, initial, ei, ej, &c.zoomout)?,
+            };
+            let slot = out
+                .refined
+                .iter()
+                .find(|(k, _)| *k == r)
+                .expect("a slot per refiner");
+            let _ = slot.1[e].set(Arc::new(m));
+        }
+    }
+    Ok(())
+}
+
+/// Runs the plan with `workers` threads; stops scheduling at the first failure and returns it
+/// once the tasks already running have finished (their results are cached all the same).
+pub fn run(
+    plan: &Plan,
+    engine: &Engine,
+    workers: usize,
+    progress: &Progress,
+) -> Result<Outputs, EngineError> {
+    let tasks = plan.tasks();
+    let index: std::collections::HashMap<Task, usize> =
+        tasks.iter().enumerate().map(|(k, t)| (*t, k)).collect();
+    let mut waiting: Vec<usize> = vec![0; tasks.len()];
+    let mut dependents: Vec<Vec<usize>> = vec![Vec::new(); tasks.len()];
+    for (k, t) in tasks.iter().enumerate() {
+        for d in plan.dependencies(*t) {
+            let dk = index[&d];
+            waiting[k] += 1;
+            dependents[dk].push(k);
+        }
+    }
+    for t in &tasks {
+        progress.add(t.kind());
+    }
+    let outputs = Outputs {
+        eigen: slots(plan.shapes.len()),
+        geodesics: slots(plan.shapes.len()),
+        shot: slots(plan.shapes.len()),
+        initial: slots(plan.edges.len()),
+        refined: plan
+            .config
+            .pairwise
+            .refiners
+            .iter()
+            .map(|&r| (r, slots(plan.edges.len())))
+            .collect(),
+    };
+    let (ready_tx, ready_rx) = unbounded::<usize>();
+    let (done_tx, done_rx) = unbounded::<(usize, Result<(), EngineError>)>();
+    let mut first_error = None;
+    std::thread::scope(|scope| {
+        for _ in 0..workers.max(1) {
+            let (ready_rx, done_tx) = (ready_rx.clone(), done_tx.clone());
+            let (tasks, outputs) = (&tasks, &outputs);
+            scope.spawn(move || {
+                while let Ok(k) = ready_rx.recv() {
+                    let r = execute(plan, engine, outputs, tasks[k]);
+                    if done_tx.send((k, r)).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(done_tx);
+        let mut in_flight = 0usize;
+        for (k, w) in waiting.iter().enumerate() {
+            if *w == 0 {
+                in_flight += 1;
+                let _ = ready_tx.send(k);
+            }
+        }
+        while in_flight > 0 {
+            let Ok((k, result)) = done_rx.recv() else {
+                break;
+            };
+            in_flight -= 1;
+            progress.finish_one(tasks[k].kind());
+            match result {
+                Err(e) => {
+                    if first_error.is_none() {
+                        first_error = Some(e);
+                    }
+                }
+                Ok(()) if first_error.is_none() => {
+                    for &d in &dependents[k] {
+                        waiting[d] -= 1;
+                        if waiting[d] == 0 {
+                            in_flight += 1;
+                            let _ = ready_tx.send(d);
+                        }
+                    }
+                }
+                Ok(()) => {}
+            }
+        }
+        drop(ready_tx);
+    });
+    progress.done();
+    match first_error {
+        Some(e) => Err(e),
+        None => Ok(outputs),
+    }
+}
