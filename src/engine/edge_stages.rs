@@ -1,12 +1,12 @@
 //! Per-edge stages through the cache: the initial map and the refiners.
 
 use super::artifacts::{row_major, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
-use super::{describe, Engine, EngineError};
+use super::{keys, Engine, EngineError};
 use crate::pipeline::config::InitKind;
 use cycomatch_cache::{BlobRef, Store};
 use cycomatch_stages::fmap::{
-    self, algorithm1::Algorithm1, fit::DescriptorFit, zoomout::ZoomOut, Algorithm1Params,
-    DescriptorFitParams, ZoomOutParams,
+    self, algorithm1::Algorithm1, zoomout::ZoomOut, Algorithm1Params, DescriptorFitParams,
+    ZoomOutParams,
 };
 use cycomatch_stages::knn;
 use faer::Mat;
@@ -65,13 +65,7 @@ impl Engine {
         target: &ShotArtifact,
     ) -> Result<MapArtifact, EngineError> {
         let stage = InitialMap::NAME_FOR_COUNTS;
-        let params = InitialMapParams {
-            method: InitKind::Shot,
-            descriptor_fit: None,
-        };
-        let desc = describe::<InitialMap>(&params)?
-            .input("source_shot", source.digest)
-            .input("target_shot", target.digest);
+        let desc = keys::initial_shot(source.digest, target.digest)?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
             let map = knn::nearest_neighbors(source.matrix(), target.matrix())
                 .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
@@ -89,14 +83,7 @@ impl Engine {
         fit: &DescriptorFitParams,
     ) -> Result<MapArtifact, EngineError> {
         let stage = InitialMap::NAME_FOR_COUNTS;
-        let params = InitialMapParams {
-            method: InitKind::DescriptorFit,
-            descriptor_fit: Some(fit.clone()),
-        };
-        let desc = describe::<InitialMap>(&params)?
-            .input("source_eigen", source.digest)
-            .input("target_eigen", target.digest);
-        let _ = DescriptorFit;
+        let desc = keys::initial_fit(source.digest, target.digest, fit)?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
             let (c, map) = fmap::descriptor_fit(&source.spectrum(), &target.spectrum(), fit)
                 .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
@@ -118,12 +105,12 @@ impl Engine {
         params: &Algorithm1Params,
     ) -> Result<MapArtifact, EngineError> {
         let stage = <Algorithm1 as cycomatch_stages::Stage>::NAME;
-        let desc = describe::<Algorithm1>(params)?
-            .input("initial", initial.digest)
-            .input("source_eigen", source.digest)
-            .input("target_eigen", target.digest)
-            .input("source_geodesics", source_geo.digest)
-            .input("target_geodesics", target_geo.digest);
+        let pair = keys::PairDigests {
+            initial: initial.digest,
+            source_eigen: source.digest,
+            target_eigen: target.digest,
+        };
+        let desc = keys::algorithm1(&pair, source_geo.digest, target_geo.digest, params)?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
             let r = fmap::refine(
                 &source.spectrum(),
@@ -151,10 +138,12 @@ impl Engine {
         params: &ZoomOutParams,
     ) -> Result<MapArtifact, EngineError> {
         let stage = <ZoomOut as cycomatch_stages::Stage>::NAME;
-        let desc = describe::<ZoomOut>(params)?
-            .input("initial", initial.digest)
-            .input("source_eigen", source.digest)
-            .input("target_eigen", target.digest);
+        let pair = keys::PairDigests {
+            initial: initial.digest,
+            source_eigen: source.digest,
+            target_eigen: target.digest,
+        };
+        let desc = keys::zoomout(&pair, params)?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
             let (c, map) = fmap::zoomout(
                 &source.spectrum(),

@@ -12,6 +12,7 @@
 pub mod artifacts;
 pub mod counters;
 pub mod edge_stages;
+pub mod keys;
 pub mod shape_stages;
 
 pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};

@@ -1,10 +1,10 @@
 //! Per-shape stages through the cache: eigenbasis, geodesic distances, SHOT.
 
 use super::artifacts::{EigenArtifact, GeodesicArtifact, ShotArtifact};
-use super::{describe, Engine, EngineError, ShapeInput};
+use super::{keys, Engine, EngineError, ShapeInput};
 use cycomatch_stages::eigen::{self, EigenParams, EigenbasisStage};
 use cycomatch_stages::geodesic::{GeodesicParams, Geodesics};
-use cycomatch_stages::shot::{self, Shot, ShotParams};
+use cycomatch_stages::shot::{self, ShotParams};
 use std::collections::BTreeMap;
 
 impl Engine {
@@ -14,7 +14,7 @@ impl Engine {
         params: &EigenParams,
     ) -> Result<EigenArtifact, EngineError> {
         let stage = <EigenbasisStage as cycomatch_stages::Stage>::NAME;
-        let desc = describe::<EigenbasisStage>(params)?.input("mesh", shape.digest);
+        let desc = keys::eigenbasis(shape.digest, params)?;
         let m = self.cached(stage, &format!("{stage}/{}", shape.name), &desc, |store| {
             let basis = eigen::eigenbasis(&shape.mesh, params)
                 .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
@@ -38,7 +38,7 @@ impl Engine {
         params: &GeodesicParams,
     ) -> Result<GeodesicArtifact, EngineError> {
         let stage = "geodesics";
-        let desc = describe::<Geodesics>(params)?.input("mesh", shape.digest);
+        let desc = keys::geodesics(shape.digest, params)?;
         let m = self.cached(stage, &format!("{stage}/{}", shape.name), &desc, |store| {
             let matrix = Geodesics::run(&shape.mesh, params)
                 .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
@@ -58,7 +58,7 @@ impl Engine {
         params: &ShotParams,
     ) -> Result<ShotArtifact, EngineError> {
         let stage = "shot";
-        let desc = describe::<Shot>(params)?.input("mesh", shape.digest);
+        let desc = keys::shot(shape.digest, params)?;
         let m = self.cached(stage, &format!("{stage}/{}", shape.name), &desc, |store| {
             let d = shot::shot(&shape.mesh, params)
                 .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
