@@ -12,5 +12,6 @@ pub mod evaluation;
 pub mod io;
 pub mod pipeline;
 pub mod scheduler;
+pub mod status;
 
 pub use cycomatch_stages as stages;

@@ -1,9 +1,12 @@
 //! The command line: one file per subcommand. Every command that reports results takes
 //! `--json` and then prints exactly one JSON document on stdout.
 
+pub mod cache;
+pub mod graph;
 pub mod inspect;
 pub mod match_pair;
 pub mod run;
+pub mod status;
 pub mod synth;
 
 use clap::{Parser, Subcommand};
@@ -28,6 +31,12 @@ pub struct Cli {
 pub enum Command {
     /// Run a pipeline (the built-in demo when none is given), incrementally through the cache.
     Run(run::Args),
+    /// Dry run: which stage instances are fresh and which would rerun, and why.
+    Status(status::Args),
+    /// The pipeline's DAG of stage instances as Graphviz DOT.
+    Graph(graph::Args),
+    /// Inspect the cache: ls, show, why, verify, gc, du.
+    Cache(cache::Args),
     /// Generate the built-in synthetic collection (meshes plus exact ground truth).
     Synth(synth::Args),
     /// Report counts, topology and defects of mesh files.
@@ -39,6 +48,9 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
     match cli.command {
         Command::Run(a) => run::run(a),
+        Command::Status(a) => status::run(a),
+        Command::Graph(a) => graph::run(a),
+        Command::Cache(a) => cache::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Match(a) => match_pair::run(a),

@@ -1,0 +1,64 @@
+//! `cycomatch graph PIPELINE`: the DAG of stage instances as Graphviz DOT.
+
+use crate::collection::load_collection;
+use crate::pipeline::config::{InitKind, RefinerKind};
+use crate::pipeline::Pipeline;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+#[command(
+    long_about = "Print the pipeline's DAG of stage instances (per shape, per edge) as \
+Graphviz DOT: `cycomatch graph p.toml | dot -Tsvg > dag.svg`."
+)]
+pub struct Args {
+    pub pipeline: Option<PathBuf>,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
+    let collection = load_collection(&pipeline)?;
+    let edges = super::run::graph_edges(&pipeline, &collection)?;
+    let c = &pipeline.config;
+    let geodesics =
+        c.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
+    let mut dot =
+        String::from("digraph pipeline {\n  rankdir=LR;\n  node [shape=box, fontsize=10];\n");
+    for s in &collection.shapes {
+        let _ = writeln!(dot, "  \"eigenbasis/{0}\";", s.name);
+        if geodesics {
+            let _ = writeln!(dot, "  \"geodesics/{0}\";", s.name);
+        }
+        if c.pairwise.init == InitKind::Shot {
+            let _ = writeln!(dot, "  \"shot/{0}\";", s.name);
+        }
+    }
+    for &(i, j) in &edges {
+        let (x, y) = (&collection.shapes[i].name, &collection.shapes[j].name);
+        let init = format!("initial_map/{x}->{y}");
+        let upstream = match c.pairwise.init {
+            InitKind::Shot => "shot",
+            InitKind::DescriptorFit => "eigenbasis",
+        };
+        let _ = writeln!(
+            dot,
+            "  \"{upstream}/{x}\" -> \"{init}\";\n  \"{upstream}/{y}\" -> \"{init}\";"
+        );
+        for r in &c.pairwise.refiners {
+            let node = format!("{}/{x}->{y}", r.name());
+            let _ = writeln!(dot, "  \"{init}\" -> \"{node}\";\n  \"eigenbasis/{x}\" -> \"{node}\";\n  \"eigenbasis/{y}\" -> \"{node}\";");
+            if *r == RefinerKind::Algorithm1 {
+                let _ = writeln!(
+                    dot,
+                    "  \"geodesics/{x}\" -> \"{node}\";\n  \"geodesics/{y}\" -> \"{node}\";"
+                );
+            }
+        }
+    }
+    dot.push_str("}\n");
+    print!("{dot}");
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,68 @@
+//! `cycomatch status PIPELINE`: a dry run.
+
+use crate::collection::load_collection;
+use crate::pipeline::Pipeline;
+use crate::status::{status, State};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+#[command(
+    long_about = "Show, without running anything, which stage instances of a pipeline are \
+fresh (in the cache) and which a run would compute, with the reason: the parameter that changed \
+(old and new value), the input that changed, or never computed."
+)]
+pub struct Args {
+    /// Pipeline file (default: the built-in demo).
+    pub pipeline: Option<PathBuf>,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// List every instance, not only the stale ones.
+    #[arg(long)]
+    pub all: bool,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
+    let collection = load_collection(&pipeline)?;
+    let edges = super::run::graph_edges(&pipeline, &collection)?;
+    let store = cycomatch_cache::Store::open(&pipeline.store_dir())?;
+    let st = status(&pipeline, &collection, &edges, &store)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&st)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mut counts: BTreeMap<&str, [usize; 3]> = BTreeMap::new();
+    for t in &st {
+        let c = counts.entry(&t.stage).or_default();
+        c[match t.state {
+            State::Fresh => 0,
+            State::Stale => 1,
+            State::Waiting => 2,
+        }] += 1;
+    }
+    println!(
+        "{:<14} {:>6} {:>6} {:>8}",
+        "stage", "fresh", "stale", "waiting"
+    );
+    for (s, c) in &counts {
+        println!("{:<14} {:>6} {:>6} {:>8}", s, c[0], c[1], c[2]);
+    }
+    for t in st.iter().filter(|t| a.all || t.state != State::Fresh) {
+        let state = format!("{:?}", t.state).to_lowercase();
+        println!(
+            "{:<8} {}: {}",
+            state,
+            t.label,
+            if t.reasons.is_empty() {
+                "-".to_string()
+            } else {
+                t.reasons.join("; ")
+            }
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,208 @@
+//! What a run would do, without running anything: each stage instance fresh (its entry is in
+//! the store) or stale, and why (the changed parameter with its old and new value, the changed
+//! input, never computed). Keys come from `engine::keys`, exactly as a run derives them.
+
+use crate::collection::Collection;
+use crate::engine::artifacts::outputs_digest;
+use crate::engine::{keys, EngineError};
+use crate::pipeline::config::{InitKind, RefinerKind};
+use crate::pipeline::Pipeline;
+use cycomatch_cache::{Digest, KeyDescription, Lookup, Store};
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum State {
+    /// Its entry is in the store: a run opens it.
+    Fresh,
+    /// A run computes it.
+    Stale,
+    /// An input is stale: a run recomputes that first, and this too unless the input's new
+    /// outputs are byte-identical to the old ones.
+    Waiting,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskStatus {
+    pub stage: String,
+    /// A shape name, or `source->target` for an edge.
+    pub target: String,
+    pub label: String,
+    pub state: State,
+    /// Human-readable reasons (for `Stale`: what changed; for `Waiting`: which inputs).
+    pub reasons: Vec<String>,
+}
+
+struct Probe<'a> {
+    store: &'a Store,
+    out: Vec<TaskStatus>,
+}
+
+impl Probe<'_> {
+    /// Records the status of one instance; returns its output digest when fresh.
+    fn check(
+        &mut self,
+        stage: &str,
+        target: &str,
+        desc: Option<KeyDescription>,
+        waiting_on: Vec<String>,
+    ) -> Result<Option<Digest>, EngineError> {
+        let label = format!("{stage}/{target}");
+        let Some(desc) = desc else {
+            self.out.push(TaskStatus {
+                stage: stage.into(),
+                target: target.into(),
+                label,
+                state: State::Waiting,
+                reasons: waiting_on,
+            });
+            return Ok(None);
+        };
+        let (state, reasons, digest) = match self.store.lookup(&desc.key())? {
+            Lookup::Hit(m) => (State::Fresh, vec![], Some(outputs_digest(&m))),
+            Lookup::Miss(_) => {
+                let section = section_of(stage);
+                let reasons = self
+                    .store
+                    .why(&label, &desc)?
+                    .iter()
+                    .map(|r| match section {
+                        Some(sec) => {
+                            r.to_string()
+                                .replacen("parameter `", &format!("parameter `{sec}."), 1)
+                        }
+                        None => r.to_string(),
+                    })
+                    .collect();
+                (State::Stale, reasons, None)
+            }
+        };
+        self.out.push(TaskStatus {
+            stage: stage.into(),
+            target: target.into(),
+            label,
+            state,
+            reasons,
+        });
+        Ok(digest)
+    }
+}
+
+/// The pipeline-file section holding a stage's parameters, so reasons name keys as users write them.
+fn section_of(stage: &str) -> Option<&'static str> {
+    Some(match stage {
+        "eigenbasis" => "eigenbasis",
+        "geodesics" => "geodesics",
+        "shot" => "shot",
+        "algorithm1" => "refine",
+        "zoomout" => "zoomout",
+        _ => return None,
+    })
+}
+
+/// The status of every stage instance of the pipeline.
+pub fn status(
+    pipeline: &Pipeline,
+    collection: &Collection,
+    edges: &[(usize, usize)],
+    store: &Store,
+) -> Result<Vec<TaskStatus>, EngineError> {
+    let c = &pipeline.config;
+    let mut p = Probe {
+        store,
+        out: Vec::new(),
+    };
+    let geodesics =
+        c.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
+    let mut eigen = Vec::new();
+    let mut geo = Vec::new();
+    let mut shot = Vec::new();
+    for s in &collection.shapes {
+        eigen.push(p.check(
+            "eigenbasis",
+            &s.name,
+            Some(keys::eigenbasis(s.digest, &c.eigenbasis)?),
+            vec![],
+        )?);
+        geo.push(if geodesics {
+            p.check(
+                "geodesics",
+                &s.name,
+                Some(keys::geodesics(s.digest, &c.geodesics)?),
+                vec![],
+            )?
+        } else {
+            None
+        });
+        shot.push(if c.pairwise.init == InitKind::Shot {
+            p.check(
+                "shot",
+                &s.name,
+                Some(keys::shot(s.digest, &c.shot)?),
+                vec![],
+            )?
+        } else {
+            None
+        });
+    }
+    let waits = |names: &[(&str, &str, Option<Digest>)]| -> Vec<String> {
+        names
+            .iter()
+            .filter(|(_, _, d)| d.is_none())
+            .map(|(stage, t, _)| format!("waits on {stage}/{t}"))
+            .collect()
+    };
+    for &(i, j) in edges {
+        let (a, b) = (&collection.shapes[i].name, &collection.shapes[j].name);
+        let target = format!("{a}->{b}");
+        let (initial_desc, initial_waits) = match c.pairwise.init {
+            InitKind::Shot => match (shot[i], shot[j]) {
+                (Some(x), Some(y)) => (Some(keys::initial_shot(x, y)?), vec![]),
+                _ => (None, waits(&[("shot", a, shot[i]), ("shot", b, shot[j])])),
+            },
+            InitKind::DescriptorFit => match (eigen[i], eigen[j]) {
+                (Some(x), Some(y)) => (Some(keys::initial_fit(x, y, &c.descriptor_fit)?), vec![]),
+                _ => (
+                    None,
+                    waits(&[("eigenbasis", a, eigen[i]), ("eigenbasis", b, eigen[j])]),
+                ),
+            },
+        };
+        let initial = p.check("initial_map", &target, initial_desc, initial_waits)?;
+        for &r in &c.pairwise.refiners {
+            let mut deps = vec![
+                ("initial_map", target.as_str(), initial),
+                ("eigenbasis", a.as_str(), eigen[i]),
+                ("eigenbasis", b.as_str(), eigen[j]),
+            ];
+            if r == RefinerKind::Algorithm1 {
+                deps.extend([
+                    ("geodesics", a.as_str(), geo[i]),
+                    ("geodesics", b.as_str(), geo[j]),
+                ]);
+            }
+            let desc = match (initial, eigen[i], eigen[j]) {
+                (Some(init), Some(ei), Some(ej)) => {
+                    let pair = keys::PairDigests {
+                        initial: init,
+                        source_eigen: ei,
+                        target_eigen: ej,
+                    };
+                    match r {
+                        RefinerKind::Algorithm1 => match (geo[i], geo[j]) {
+                            (Some(gi), Some(gj)) => {
+                                Some(keys::algorithm1(&pair, gi, gj, &c.refine)?)
+                            }
+                            _ => None,
+                        },
+                        RefinerKind::Zoomout => Some(keys::zoomout(&pair, &c.zoomout)?),
+                    }
+                }
+                _ => None,
+            };
+            let w = waits(&deps);
+            p.check(r.name(), &target, desc, w)?;
+        }
+    }
+    Ok(p.out)
+}
