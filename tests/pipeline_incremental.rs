@@ -1,0 +1,125 @@
+//! The pipeline recomputes only what a change invalidates, counted per stage from `run --json`,
+//! and a run killed with SIGKILL resumes to bit-identical results. On a small synthetic
+//! collection so that it runs in seconds; the real-data version is in `pipeline_real.rs`.
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+const SMALL: &[&str] = &[
+    "--set",
+    "collection.synthetic.subdivisions=3",
+    "--set",
+    "eigenbasis.k=40",
+    "--set",
+    "refine.k=40",
+    "--set",
+    "zoomout.k_end=30",
+    "--set",
+    "descriptor_fit.descriptor_k=40",
+];
+
+fn run(dir: &Path, extra: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .current_dir(dir)
+        .arg("run")
+        .arg("--json")
+        .args(SMALL)
+        .args(extra)
+        .env_remove("CYCOMATCH_CACHE")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn computed(v: &Value, stage: &str) -> u64 {
+    v["stages"][stage]["computed"].as_u64().unwrap_or(0)
+}
+
+fn total_computed(v: &Value) -> u64 {
+    v["stages"].as_object().unwrap().values().map(|s| s["computed"].as_u64().unwrap()).sum()
+}
+
+#[test]
+fn reruns_only_what_changed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let shapes = |n: usize| format!("collection.synthetic.shapes={n}");
+    let four = shapes(4);
+    let cold = run(d, &["--set", &four]);
+    assert_eq!(computed(&cold, "eigenbasis"), 4);
+    assert_eq!(computed(&cold, "algorithm1"), 12);
+    let e = &cold["evaluation"]["methods"];
+    assert!(e["pairwise"]["mean_error_diameter"].as_f64().unwrap() < e["initial"]["mean_error_diameter"].as_f64().unwrap());
+
+    let warm = run(d, &["--set", &four]);
+    assert_eq!(total_computed(&warm), 0, "a second run computes nothing: {}", warm["stages"]);
+    assert_eq!(warm["evaluation"], cold["evaluation"], "and reports the same results");
+
+    // One more shape: its three shape stages and its 2n = 8 new edges.
+    let five = run(d, &["--set", &shapes(5)]);
+    for s in ["eigenbasis", "geodesics", "shot"] {
+        assert_eq!(computed(&five, s), 1, "{s}: {}", five["stages"]);
+    }
+    assert_eq!(computed(&five, "initial_map"), 8);
+    assert_eq!(computed(&five, "algorithm1"), 8);
+
+    // A refinement parameter: no per-shape stage and no initial map reruns.
+    let alpha = run(d, &["--set", &shapes(5), "--set", "refine.alpha=0.4"]);
+    assert_eq!(computed(&alpha, "algorithm1"), 20);
+    assert_eq!(total_computed(&alpha), 20, "{}", alpha["stages"]);
+
+    // An eigenbasis parameter: everything that depends on the eigenbasis, nothing else.
+    let eig = run(d, &["--set", &shapes(5), "--set", "eigenbasis.k=41"]);
+    assert_eq!(computed(&eig, "eigenbasis"), 5);
+    assert_eq!(computed(&eig, "geodesics") + computed(&eig, "shot") + computed(&eig, "initial_map"), 0, "{}", eig["stages"]);
+    assert_eq!(computed(&eig, "algorithm1"), 20);
+}
+
+fn read_maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    for method in std::fs::read_dir(dir).unwrap() {
+        let method = method.unwrap().path();
+        for f in std::fs::read_dir(&method).unwrap() {
+            let f = f.unwrap().path();
+            out.push((f.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&f).unwrap()));
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn killed_run_resumes_bit_identical() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    let reference = run(&a, &[]);
+    // Kill runs at increasing delays, then finish.
+    let mut killed_midway = 0;
+    for delay_ms in [300u64, 900, 1800, 3000] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+            .current_dir(&b)
+            .args(["run", "--quiet"])
+            .args(SMALL)
+            .env_remove("CYCOMATCH_CACHE")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap(); // SIGKILL
+            killed_midway += 1;
+        }
+        let _ = child.wait();
+    }
+    let resumed = run(&b, &[]);
+    assert!(killed_midway > 0, "the kills must land while the run is working");
+    assert_eq!(resumed["evaluation"], reference["evaluation"]);
+    assert_eq!(read_maps(&a.join("demo-out/maps")), read_maps(&b.join("demo-out/maps")), "bit-identical maps");
+    let verify = Command::new(env!("CARGO_BIN_EXE_cycomatch")).current_dir(&b).args(["cache", "verify"]).output().unwrap();
+    assert!(verify.status.success(), "the store verifies clean: {}", String::from_utf8_lossy(&verify.stdout));
+}
