@@ -46,8 +46,12 @@ impl Adjacency {
                 keep[item.1 as usize] = true;
             }
         }
-        let faces: Vec<[u32; 3]> =
-            input.iter().zip(&keep).filter(|(_, &k)| k).map(|(&f, _)| f).collect();
+        let faces: Vec<[u32; 3]> = input
+            .iter()
+            .zip(&keep)
+            .filter(|(_, &k)| k)
+            .map(|(&f, _)| f)
+            .collect();
         let mut degenerate_edges = Vec::new();
         for f in input {
             if f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
@@ -78,7 +82,13 @@ impl Adjacency {
                 fill[v as usize] += 1;
             }
         }
-        Self { faces, degenerate_edges, offsets, faces_of, duplicate_faces }
+        Self {
+            faces,
+            degenerate_edges,
+            offsets,
+            faces_of,
+            duplicate_faces,
+        }
     }
 
     /// Faces (indices into `self.faces`) around vertex `v`.
@@ -87,7 +97,12 @@ impl Adjacency {
     }
 
     /// The faces other than `except` that contain both `p` and `q`.
-    pub(crate) fn faces_across(&self, p: u32, q: u32, except: u32) -> impl Iterator<Item = u32> + '_ {
+    pub(crate) fn faces_across(
+        &self,
+        p: u32,
+        q: u32,
+        except: u32,
+    ) -> impl Iterator<Item = u32> + '_ {
         self.faces_around(p)
             .iter()
             .copied()

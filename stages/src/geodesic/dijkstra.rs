@@ -22,7 +22,10 @@ impl EdgeGraph {
     pub fn new(mesh: &Mesh) -> Self {
         let n = mesh.n_vertices();
         let pos = mesh.vertices();
-        let edges: Vec<(u32, u32)> = unique_edges(mesh).into_iter().filter(|(a, b)| a != b).collect();
+        let edges: Vec<(u32, u32)> = unique_edges(mesh)
+            .into_iter()
+            .filter(|(a, b)| a != b)
+            .collect();
         let mut offsets = vec![0usize; n + 1];
         for &(a, b) in &edges {
             offsets[a as usize + 1] += 1;
@@ -40,7 +43,11 @@ impl EdgeGraph {
             neighbours[fill[b as usize]] = (a, l);
             fill[b as usize] += 1;
         }
-        Self { n, offsets, neighbours }
+        Self {
+            n,
+            offsets,
+            neighbours,
+        }
     }
 
     pub fn n_vertices(&self) -> usize {

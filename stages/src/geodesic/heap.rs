@@ -22,7 +22,9 @@ fn less(a: (f64, u32), b: (f64, u32)) -> bool {
 
 impl MinHeap {
     pub(crate) fn with_capacity(capacity: usize) -> Self {
-        Self { items: Vec::with_capacity(capacity) }
+        Self {
+            items: Vec::with_capacity(capacity),
+        }
     }
 
     /// Empties the heap, keeping its buffer for the next source.
@@ -64,7 +66,11 @@ impl MinHeap {
                 break;
             }
             let right = left + 1;
-            let child = if right < len && less(items[right], items[left]) { right } else { left };
+            let child = if right < len && less(items[right], items[left]) {
+                right
+            } else {
+                left
+            };
             if less(items[child], last) {
                 items[i] = items[child];
                 i = child;
@@ -88,7 +94,9 @@ mod tests {
         let mut heap = MinHeap::with_capacity(4);
         let mut expected = Vec::new();
         for i in 0..1000u32 {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let key = ((state >> 40) % 50) as f64 * 0.25;
             heap.push(key, i);
             expected.push((key, i));

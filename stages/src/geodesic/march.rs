@@ -38,7 +38,10 @@ pub(crate) fn check_sources(n: usize, sources: &[u32]) -> Result<(), GeodesicErr
         return Err(GeodesicError::NoSources);
     }
     if let Some(&s) = sources.iter().find(|&&s| s as usize >= n) {
-        return Err(GeodesicError::SourceOutOfRange { vertex: s, n_vertices: n });
+        return Err(GeodesicError::SourceOutOfRange {
+            vertex: s,
+            n_vertices: n,
+        });
     }
     Ok(())
 }
@@ -131,7 +134,10 @@ impl GeodesicSolver {
     ) -> Result<(), GeodesicError> {
         check_sources(self.n, sources)?;
         if out.len() != self.n {
-            return Err(GeodesicError::OutputLength { expected: self.n, got: out.len() });
+            return Err(GeodesicError::OutputLength {
+                expected: self.n,
+                got: out.len(),
+            });
         }
         self.march(sources, ws, out);
         Ok(())

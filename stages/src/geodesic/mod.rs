@@ -58,8 +58,14 @@ pub enum GeodesicError {
     SourceOutOfRange { vertex: u32, n_vertices: usize },
     #[error("the output buffer has {got} entries but the mesh has {expected} vertices: pass one entry per vertex")]
     OutputLength { expected: usize, got: usize },
-    #[error("the matrix buffer has {got} entries but a mesh of {n} vertices needs n × n = {expected}")]
-    MatrixLength { n: usize, expected: usize, got: usize },
+    #[error(
+        "the matrix buffer has {got} entries but a mesh of {n} vertices needs n × n = {expected}"
+    )]
+    MatrixLength {
+        n: usize,
+        expected: usize,
+        got: usize,
+    },
     #[error("an n × n matrix for n = {n} vertices does not fit in this machine's address space")]
     TooLarge { n: usize },
 }

@@ -125,7 +125,9 @@ impl GeodesicSolver {
             duplicate_faces: adjacency.duplicate_faces,
             ..SolverStats::default()
         };
-        let mut b = Builder { per_vertex: vec![Vec::new(); n] };
+        let mut b = Builder {
+            per_vertex: vec![Vec::new(); n],
+        };
         let d = |x: u32, y: u32| norm(sub(pos[y as usize], pos[x as usize]));
         for (fi, f) in adjacency.faces.iter().enumerate() {
             let [x, y, z] = *f;
@@ -142,7 +144,11 @@ impl GeodesicSolver {
                     if let Some(c) = find_section_vertex(pos, &adjacency, fi as u32, w, v, u) {
                         stats.unfolded_corners += 1;
                         let (pv, pu) = layout(pos, w, v, u);
-                        let (v2, u2, c2) = ([pv[0], pv[1], 0.0], [pu[0], pu[1], 0.0], [c.at[0], c.at[1], 0.0]);
+                        let (v2, u2, c2) = (
+                            [pv[0], pv[1], 0.0],
+                            [pu[0], pu[1], 0.0],
+                            [c.at[0], c.at[1], 0.0],
+                        );
                         b.stencil(w, v, c.vertex, v2, c2, lv, f64::INFINITY);
                         b.stencil(w, c.vertex, u, c2, u2, f64::INFINITY, lu);
                         continue;
@@ -171,7 +177,12 @@ impl GeodesicSolver {
             incidences.extend(list);
             offsets.push(incidences.len());
         }
-        Self { n, offsets, incidences, stats }
+        Self {
+            n,
+            offsets,
+            incidences,
+            stats,
+        }
     }
 
     pub fn n_vertices(&self) -> usize {

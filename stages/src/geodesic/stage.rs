@@ -37,7 +37,11 @@ impl Stage for Geodesics {
 
 impl Geodesics {
     /// Writes the f32 row-major n × n matrix of `mesh` into `out` (length n²), e.g. a memory map.
-    pub fn run_into(mesh: &Mesh, params: &GeodesicParams, out: &mut [f32]) -> Result<(), GeodesicError> {
+    pub fn run_into(
+        mesh: &Mesh,
+        params: &GeodesicParams,
+        out: &mut [f32],
+    ) -> Result<(), GeodesicError> {
         match params.method {
             GeodesicMethod::FastMarching => GeodesicSolver::new(mesh).distance_matrix_into(out),
             GeodesicMethod::EdgeDijkstra => EdgeGraph::new(mesh).distance_matrix_into(out),

@@ -9,7 +9,10 @@ use crate::primitives::{grid, icosphere};
 struct Lcg(u64);
 impl Lcg {
     fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (self.0 >> 11) as f64 / (1u64 << 53) as f64
     }
 }
@@ -39,8 +42,10 @@ fn sphere_errors(mesh: &Mesh, sources: &[u32]) -> (f64, f64) {
     let p = mesh.vertices();
     let (mut e_fmm, mut e_dij) = (0.0, 0.0);
     for &s in sources {
-        let exact: Vec<f64> =
-            p.iter().map(|q| dot(*q, p[s as usize]).clamp(-1.0, 1.0).acos()).collect();
+        let exact: Vec<f64> = p
+            .iter()
+            .map(|q| dot(*q, p[s as usize]).clamp(-1.0, 1.0).acos())
+            .collect();
         e_fmm += mean_abs(&fmm.distances_from(&[s]).unwrap(), &exact);
         e_dij += mean_abs(&graph.distances_from(&[s]).unwrap(), &exact);
     }
@@ -53,9 +58,18 @@ fn sphere_matches_great_circles_and_beats_dijkstra() {
     let n = mesh.n_vertices() as u32;
     let sources: Vec<u32> = (0..50).map(|k| (k * 7919) % n).collect();
     let (fmm, dij) = sphere_errors(&mesh, &sources);
-    eprintln!("icosphere(5): mean |d - great circle| fmm {fmm:.5} ({:.3} % of pi), dijkstra {dij:.5}", 100.0 * fmm / std::f64::consts::PI);
-    assert!(fmm <= 0.01 * std::f64::consts::PI, "fast marching mean error {fmm}");
-    assert!(fmm < dij, "fast marching {fmm} not better than edge Dijkstra {dij}");
+    eprintln!(
+        "icosphere(5): mean |d - great circle| fmm {fmm:.5} ({:.3} % of pi), dijkstra {dij:.5}",
+        100.0 * fmm / std::f64::consts::PI
+    );
+    assert!(
+        fmm <= 0.01 * std::f64::consts::PI,
+        "fast marching mean error {fmm}"
+    );
+    assert!(
+        fmm < dij,
+        "fast marching {fmm} not better than edge Dijkstra {dij}"
+    );
 }
 
 fn longest_edge(mesh: &Mesh) -> f64 {
@@ -96,7 +110,10 @@ fn flat_grid_matches_euclidean() {
     for source in [0u32, 20 * 41 + 20, 40] {
         let (max, mean) = planar_errors(&mesh, source);
         eprintln!("grid source {source}: max rel {max:.4}, mean rel {mean:.4}");
-        assert!(max < 0.05 && mean < 0.02, "source {source}: max {max}, mean {mean}");
+        assert!(
+            max < 0.05 && mean < 0.02,
+            "source {source}: max {max}, mean {mean}"
+        );
     }
 }
 
@@ -104,7 +121,9 @@ fn flat_grid_matches_euclidean() {
 fn sheared_grid_with_obtuse_triangles_matches_euclidean() {
     // Shearing makes every other triangle obtuse; the plane is still flat, so Euclidean
     // distance is exact, and the obtuse corners must be unfolded.
-    let sheared = grid(40, 40, 0.025).map_vertices(|[x, y, z]| [x + 0.9 * y, y, z]).unwrap();
+    let sheared = grid(40, 40, 0.025)
+        .map_vertices(|[x, y, z]| [x + 0.9 * y, y, z])
+        .unwrap();
     let solver = GeodesicSolver::new(&sheared);
     let stats = solver.stats();
     eprintln!("sheared grid stats {stats:?}");
@@ -112,18 +131,26 @@ fn sheared_grid_with_obtuse_triangles_matches_euclidean() {
     for source in [0u32, 20 * 41 + 20, 40] {
         let (max, mean) = planar_errors(&sheared, source);
         eprintln!("sheared source {source}: max rel {max:.4}, mean rel {mean:.4}");
-        assert!(max < 0.08 && mean < 0.02, "source {source}: max {max}, mean {mean}");
+        assert!(
+            max < 0.08 && mean < 0.02,
+            "source {source}: max {max}, mean {mean}"
+        );
         let dijkstra = EdgeGraph::new(&sheared).distances_from(&[source]).unwrap();
         let (_, mean_dijkstra) = planar_errors_of(&sheared, source, &dijkstra);
-        assert!(mean < 0.5 * mean_dijkstra, "fmm {mean} vs dijkstra {mean_dijkstra}");
+        assert!(
+            mean < 0.5 * mean_dijkstra,
+            "fmm {mean} vs dijkstra {mean_dijkstra}"
+        );
     }
     // Perturbed grid: irregular, some obtuse corners.
     let jittered = jitter(&grid(40, 40, 0.025), 0.008, 7, false);
     let (max, mean) = planar_errors(&jittered, 20 * 41 + 20);
     eprintln!("jittered: max rel {max:.4}, mean rel {mean:.4}");
-    assert!(max < 0.08 && mean < 0.02, "jittered: max {max}, mean {mean}");
+    assert!(
+        max < 0.08 && mean < 0.02,
+        "jittered: max {max}, mean {mean}"
+    );
 }
-
 
 /// An irregular closed surface with no symmetry (so no exact ties): a jittered icosphere(3).
 fn irregular_sphere() -> Mesh {
@@ -154,10 +181,16 @@ fn matrix_is_symmetric_metric_like_and_zero_on_the_diagonal() {
     assert!(worst < 0.25 * h, "triangle inequality violated by {worst}");
     // The diameter of a unit sphere is π; the jitter and the scheme change it a little.
     let diam = diameter(&m);
-    assert!((diam - std::f32::consts::PI).abs() < 0.05 * std::f32::consts::PI, "{diam}");
+    assert!(
+        (diam - std::f32::consts::PI).abs() < 0.05 * std::f32::consts::PI,
+        "{diam}"
+    );
     // Against the single-source queries: the matrix is their symmetrised f32 rounding.
     let solver = GeodesicSolver::new(&mesh);
-    let (r0, r1) = (solver.distances_from(&[5]).unwrap(), solver.distances_from(&[77]).unwrap());
+    let (r0, r1) = (
+        solver.distances_from(&[5]).unwrap(),
+        solver.distances_from(&[77]).unwrap(),
+    );
     let expected = ((r0[77] as f32 as f64 + r1[5] as f32 as f64) * 0.5) as f32;
     assert_eq!(m[5 * n + 77], expected);
 }
@@ -172,7 +205,10 @@ fn permuted_mesh_gives_the_permuted_matrix() {
         perm.swap(i, (rng.next_f64() * (i + 1) as f64) as usize);
     }
     let permuted = mesh.permuted(&perm);
-    let (a, b) = (distance_matrix(&mesh).unwrap(), distance_matrix(&permuted).unwrap());
+    let (a, b) = (
+        distance_matrix(&mesh).unwrap(),
+        distance_matrix(&permuted).unwrap(),
+    );
     let mut worst = 0.0f32;
     for i in 0..n {
         for j in 0..n {
@@ -188,11 +224,17 @@ fn permuted_mesh_gives_the_permuted_matrix() {
 fn matrix_is_bit_identical_whatever_the_thread_count() {
     let mesh = irregular_sphere();
     let run = |threads| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| distance_matrix(&mesh).unwrap())
     };
     let one = run(1);
-    assert!(one.iter().zip(&run(3)).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert!(one
+        .iter()
+        .zip(&run(3))
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
 }
 
 #[test]
@@ -246,16 +288,28 @@ fn duplicate_non_manifold_and_degenerate_faces_are_harmless() {
     let mesh = Mesh::new(vertices, dirty).unwrap();
     let solver = GeodesicSolver::new(&mesh);
     let stats = solver.stats();
-    assert_eq!((stats.duplicate_faces, stats.degenerate_faces), (1, 2), "{stats:?}");
+    assert_eq!(
+        (stats.duplicate_faces, stats.degenerate_faces),
+        (1, 2),
+        "{stats:?}"
+    );
     let d = solver.distances_from(&[0]).unwrap();
     assert!(d.iter().all(|x| x.is_finite()));
     // The extra faces add no shortcut: the grid's vertices keep their distances (the fin
     // and the collinear face only offer paths that are no shorter in the plane).
-    let worst = clean.iter().zip(&d).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    let worst = clean
+        .iter()
+        .zip(&d)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
     assert!(worst < 1e-9, "{worst}");
     // The midpoint is about halfway between its endpoints' distances.
     let expect = 0.5 * (d[a as usize] + d[b as usize]);
-    assert!((d[mid as usize] - expect).abs() < 0.06, "{} vs {expect}", d[mid as usize]);
+    assert!(
+        (d[mid as usize] - expect).abs() < 0.06,
+        "{} vs {expect}",
+        d[mid as usize]
+    );
 }
 
 #[test]
@@ -264,7 +318,10 @@ fn multi_source_is_the_minimum_of_single_sources() {
     let solver = GeodesicSolver::new(&mesh);
     let sources = [3u32, 200, 555];
     let multi = solver.distances_from(&sources).unwrap();
-    let singles: Vec<Vec<f64>> = sources.iter().map(|&s| solver.distances_from(&[s]).unwrap()).collect();
+    let singles: Vec<Vec<f64>> = sources
+        .iter()
+        .map(|&s| solver.distances_from(&[s]).unwrap())
+        .collect();
     let h = longest_edge(&mesh);
     for (v, &d) in multi.iter().enumerate() {
         let min = singles.iter().map(|s| s[v]).fold(f64::INFINITY, f64::min);
@@ -277,8 +334,14 @@ fn multi_source_is_the_minimum_of_single_sources() {
     // Dijkstra's multi-source distance is exactly the minimum.
     let graph = EdgeGraph::new(&mesh);
     let gm = graph.distances_from(&sources).unwrap();
-    let gs: Vec<Vec<f64>> = sources.iter().map(|&s| graph.distances_from(&[s]).unwrap()).collect();
-    assert!(gm.iter().enumerate().all(|(v, &d)| d == gs.iter().map(|s| s[v]).fold(f64::INFINITY, f64::min)));
+    let gs: Vec<Vec<f64>> = sources
+        .iter()
+        .map(|&s| graph.distances_from(&[s]).unwrap())
+        .collect();
+    assert!(gm
+        .iter()
+        .enumerate()
+        .all(|(v, &d)| d == gs.iter().map(|s| s[v]).fold(f64::INFINITY, f64::min)));
 }
 
 #[test]
@@ -288,7 +351,10 @@ fn approximate_diameter_is_close_and_below_the_exact_one() {
     let exact = diameter(&solver.distance_matrix().unwrap()) as f64;
     let approx = solver.approximate_diameter(0, 3).unwrap();
     eprintln!("diameter {exact}, three sweeps {approx}");
-    assert!(approx <= exact * (1.0 + 1e-6) && approx > 0.97 * exact, "{approx} vs {exact}");
+    assert!(
+        approx <= exact * (1.0 + 1e-6) && approx > 0.97 * exact,
+        "{approx} vs {exact}"
+    );
 }
 
 #[test]
@@ -297,14 +363,35 @@ fn bad_arguments_are_reported() {
     let solver = GeodesicSolver::new(&mesh);
     assert_eq!(solver.distances_from(&[]), Err(GeodesicError::NoSources));
     let e = solver.distances_from(&[9]).unwrap_err();
-    assert_eq!(e, GeodesicError::SourceOutOfRange { vertex: 9, n_vertices: 9 });
+    assert_eq!(
+        e,
+        GeodesicError::SourceOutOfRange {
+            vertex: 9,
+            n_vertices: 9
+        }
+    );
     assert!(e.to_string().contains("valid: 0..9"), "{e}");
     let mut small = vec![0.0f32; 80];
     let e = solver.distance_matrix_into(&mut small).unwrap_err();
-    assert_eq!(e, GeodesicError::MatrixLength { n: 9, expected: 81, got: 80 });
+    assert_eq!(
+        e,
+        GeodesicError::MatrixLength {
+            n: 9,
+            expected: 81,
+            got: 80
+        }
+    );
     let mut ws = Workspace::new(9);
-    let e = solver.distances_from_into(&[0], &mut ws, &mut [0.0; 3]).unwrap_err();
-    assert_eq!(e, GeodesicError::OutputLength { expected: 9, got: 3 });
+    let e = solver
+        .distances_from_into(&[0], &mut ws, &mut [0.0; 3])
+        .unwrap_err();
+    assert_eq!(
+        e,
+        GeodesicError::OutputLength {
+            expected: 9,
+            got: 3
+        }
+    );
     assert!(solver.approximate_diameter(100, 2).is_err());
 }
 

@@ -45,7 +45,10 @@ fn place(p: [f64; 2], q: [f64; 2], away: [f64; 2], to_p: f64, to_q: f64) -> Opti
     let normal = [-e[1], e[0]];
     let side = normal[0] * (away[0] - p[0]) + normal[1] * (away[1] - p[1]);
     let s = if side > 0.0 { -across } else { across };
-    Some([p[0] + along * e[0] + s * normal[0], p[1] + along * e[1] + s * normal[1]])
+    Some([
+        p[0] + along * e[0] + s * normal[0],
+        p[1] + along * e[1] + s * normal[1],
+    ])
 }
 
 /// The planar layout of triangle `(w, v, u)`: `w` at the origin, `v` on +x, `u` above.
@@ -112,8 +115,18 @@ mod tests {
     #[test]
     fn place_is_isometric_and_on_the_far_side() {
         let c = place([0.0, 0.0], [2.0, 0.0], [1.0, 1.0], 2f64.sqrt(), 2f64.sqrt()).unwrap();
-        assert!((c[0] - 1.0).abs() < 1e-12 && (c[1] + 1.0).abs() < 1e-12, "{c:?}");
-        let c = place([0.0, 0.0], [2.0, 0.0], [1.0, -1.0], 2f64.sqrt(), 2f64.sqrt()).unwrap();
+        assert!(
+            (c[0] - 1.0).abs() < 1e-12 && (c[1] + 1.0).abs() < 1e-12,
+            "{c:?}"
+        );
+        let c = place(
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [1.0, -1.0],
+            2f64.sqrt(),
+            2f64.sqrt(),
+        )
+        .unwrap();
         assert!((c[1] - 1.0).abs() < 1e-12);
     }
 
@@ -121,8 +134,12 @@ mod tests {
     fn finds_the_vertex_across_a_flat_obtuse_triangle() {
         // w = (0,0) with an obtuse angle between v = (1,-0.2)... laid flat: the face across
         // (v, u) has its third vertex c = (0, 1) straight up, inside the section.
-        let positions =
-            vec![[0.0, 0.0, 0.0], [1.0, 0.3, 0.0], [-1.0, 0.3, 0.0], [0.0, 1.0, 0.0]];
+        let positions = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.3, 0.0],
+            [-1.0, 0.3, 0.0],
+            [0.0, 1.0, 0.0],
+        ];
         let faces = [[0, 1, 2], [1, 3, 2]];
         let adj = Adjacency::new(4, &faces);
         let found = find_section_vertex(&positions, &adj, 0, 0, 1, 2).unwrap();
