@@ -40,8 +40,10 @@ use rayon::prelude::*;
 use thiserror::Error;
 
 /// Queries per GEMM block: large enough for the GEMM to run at full speed, small enough that
-/// the `n × b` score block of each thread stays a few MB.
-const BLOCK: usize = 128;
+/// the `n × b` score block of each thread stays ~10 MB at n = 12.5k. Measured single-threaded
+/// at n = 12.5k, d = 200 (noisy shared machine): 128 → 3.0 s, 256 → 2.2 s, 512 → 2.7 s,
+/// 1024 → 3.0 s; the bare f32 GEMM takes 1.45 s.
+const BLOCK: usize = 256;
 
 /// Unit round-off of f32.
 const U32: f64 = 1.0 / (1u64 << 24) as f64;

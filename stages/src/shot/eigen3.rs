@@ -15,6 +15,8 @@ pub struct SymEigen3 {
 }
 
 /// Decomposes the symmetric matrix `a` (only its upper triangle is read).
+// Index loops mirror the (p, q) rotation formulas; iterator forms would obscure them.
+#[allow(clippy::needless_range_loop)]
 pub fn sym_eigen3(a: [[f64; 3]; 3]) -> SymEigen3 {
     let mut m = a;
     for i in 0..3 {

@@ -152,7 +152,7 @@ pub fn normalize(mesh: &Mesh, params: &ShotParams) -> Result<Normalized, ShotErr
         .sum::<f64>()
         / n)
         .sqrt();
-    if !(rms > 0.0) {
+    if rms.is_nan() || rms <= 0.0 {
         return Err(ShotError::NoExtent);
     }
     let points: Vec<[f64; 3]> = mesh
@@ -161,7 +161,7 @@ pub fn normalize(mesh: &Mesh, params: &ShotParams) -> Result<Normalized, ShotErr
         .map(|&p| scale(sub(p, centroid), 1.0 / rms))
         .collect();
     let area = mesh.total_area() / (rms * rms);
-    if !(area > 0.0) {
+    if area.is_nan() || area <= 0.0 {
         return Err(ShotError::NoArea);
     }
     Ok(Normalized {

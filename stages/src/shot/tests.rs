@@ -103,10 +103,7 @@ fn compare(
     tol: f64,
 ) -> f64 {
     let mut worst = 0f64;
-    for i in 0..a.n {
-        if skip[i] {
-            continue;
-        }
+    for (i, _) in skip.iter().enumerate().filter(|&(_, &s)| !s) {
         let d = row_distance(a.row(i), b.row(map(i)));
         assert!(d <= tol, "vertex {i}: descriptors differ by {d:e}");
         worst = worst.max(d);
@@ -210,8 +207,8 @@ fn equivariant_to_vertex_shuffling() {
     }
     let base = shot(&mesh, &params).unwrap();
     let shuffled = shot(&mesh.permuted(&perm), &params).unwrap();
-    for i in 0..n {
-        assert_eq!(base.row(i), shuffled.row(perm[i] as usize), "vertex {i}");
+    for (i, &p) in perm.iter().enumerate() {
+        assert_eq!(base.row(i), shuffled.row(p as usize), "vertex {i}");
     }
 }
 
