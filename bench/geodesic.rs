@@ -82,7 +82,12 @@ fn main() {
             let mut out = vec![0.0; n];
             let fmm = per_source(|s| solver.distances_from_into(&[s], &mut ws, &mut out).expect("march"), n, sources);
             let dij = per_source(|s| drop(graph.distances_from(&[s]).expect("march")), n, sources);
-            println!("{shape} (n = {n}): fast marching {:.3} / {:.3}, edge dijkstra {:.3} / {:.3}", fmm.0, fmm.1, dij.0, dij.1);
+            let d0 = solver.distances_from(&[0]).expect("march");
+            let mean0 = d0.iter().sum::<f64>() / n as f64;
+            println!(
+                "{shape} (n = {n}): fast marching {:.3} / {:.3}, edge dijkstra {:.3} / {:.3}; mean distance from vertex 0 {mean0:.5}",
+                fmm.0, fmm.1, dij.0, dij.1
+            );
         }
         return;
     }

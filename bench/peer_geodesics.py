@@ -43,6 +43,13 @@ def main():
         V, F = pp3d.read_mesh(os.path.join(data, shape))
         n = V.shape[0]
         fmm = pp3d.MeshFastMarchingDistanceSolver(V, F)
+        try:
+            fmm.compute_distance([[(0, [])]])
+        except RuntimeError as e:
+            # geometry-central's fast marching refuses non-manifold input (SCAPE_orig has a
+            # duplicated flap face and, without it, a non-manifold vertex: V - E + F = 1).
+            print(f"| {shape} | {n} | refused: {e} | - | - | - |")
+            continue
         fm = per_source(lambda s: fmm.compute_distance([[(s, [])]]), n, k)
         heat = pp3d.MeshHeatMethodDistanceSolver(V, F)
         heat.compute_distance(0)  # factorisation happens on first use
