@@ -4,7 +4,7 @@
 //! all-pairs matrix allocates nothing per source: only O(n) per thread, reset in O(n).
 
 use super::heap::RadixHeap;
-use super::solver::{GeodesicSolver, Incidence};
+use super::solver::{GeodesicSolver, Stencil};
 use super::GeodesicError;
 
 /// Reusable scratch for one thread marching one source set at a time.
@@ -51,7 +51,7 @@ pub(crate) fn check_sources(n: usize, sources: &[u32]) -> Result<(), GeodesicErr
 /// angle. Distances are shifted by their minimum first, so the quadratic works on numbers of
 /// the size of an edge rather than of the whole distance (no cancellation far from the source).
 #[inline(always)]
-fn two_point(inc: &Incidence, da: f64, db: f64) -> Option<f64> {
+fn two_point(inc: &Stencil, da: f64, db: f64) -> Option<f64> {
     let (qa, qc, qb) = (inc.q_self as f64, inc.q_cross as f64, inc.q_other as f64);
     let s = qa + 2.0 * qc + qb;
     if !(s > 0.0) {
@@ -95,21 +95,27 @@ impl GeodesicSolver {
                 continue; // stale entry (lazy deletion)
             }
             accepted[vi] = true;
-            for inc in &self.incidences[self.offsets[vi]..self.offsets[vi + 1]] {
-                let w = inc.target as usize;
+            // The range includes the next vertex's first target (or the sentinel), whose
+            // `start` ends the last target's stencils.
+            let targets = &self.targets[self.offsets[vi]..=self.offsets[vi + 1]];
+            for pair in targets.windows(2) {
+                let t = pair[0];
+                let w = t.vertex as usize;
                 if accepted[w] {
                     continue;
                 }
-                let mut cand = dv + inc.len as f64;
-                let o = inc.other as usize;
-                if accepted[o] && o != w {
-                    if let Some(c) = two_point(inc, dv, dist[o]) {
-                        cand = cand.min(c);
+                let mut cand = dv + t.len as f64;
+                for st in &self.stencils[t.start..pair[1].start] {
+                    let o = st.other as usize;
+                    if accepted[o] {
+                        if let Some(c) = two_point(st, dv, dist[o]) {
+                            cand = cand.min(c);
+                        }
                     }
                 }
                 if cand < dist[w] {
                     dist[w] = cand;
-                    heap.push(cand, inc.target);
+                    heap.push(cand, t.vertex);
                 }
             }
         }

@@ -9,6 +9,9 @@
 //!
 //! Each stencil is stored twice, once under each of `a` and `b` (an *incidence*), so that when
 //! the march accepts a vertex it walks exactly the stencils that vertex can now complete.
+//! The incidences of a vertex are grouped by the vertex they update (a [`Target`]: usually
+//! the two faces on an edge), so the march tests "already accepted?", forms the edge update
+//! and pushes to the queue once per neighbour rather than once per face.
 
 use super::adjacency::Adjacency;
 use super::unfold::{find_section_vertex, layout};
@@ -33,6 +36,24 @@ pub(crate) struct Incidence {
     pub q_self: f32,
     pub q_cross: f32,
     pub q_other: f32,
+}
+
+/// The two-point part of an incidence, as the march reads it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Stencil {
+    pub other: u32,
+    pub q_self: f32,
+    pub q_cross: f32,
+    pub q_other: f32,
+}
+
+/// A vertex updated from the accepted one: by its edge (`len`, `+inf` when virtual) and by
+/// the stencils `stencils[start..next target's start]`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Target {
+    pub vertex: u32,
+    pub len: f32,
+    pub start: usize,
 }
 
 /// What the preparation found, for logs and tests.
@@ -64,8 +85,11 @@ pub struct GeodesicSolver {
     /// together are near each other in memory: on FAUST_r, whose file order is scattered
     /// (mean index gap along an edge ≈ 470), this alone makes the march much faster.
     pub(crate) rank: Vec<u32>,
+    /// `targets[offsets[v]..offsets[v + 1]]` are updated when `v` is accepted; `targets`
+    /// ends with a sentinel whose `start` closes the last stencil range.
     pub(crate) offsets: Vec<usize>,
-    pub(crate) incidences: Vec<Incidence>,
+    pub(crate) targets: Vec<Target>,
+    pub(crate) stencils: Vec<Stencil>,
     stats: SolverStats,
 }
 
@@ -180,15 +204,8 @@ impl GeodesicSolver {
             b.edge(p, q, l);
             b.edge(q, p, l);
         }
-        let mut offsets = Vec::with_capacity(n + 1);
-        offsets.push(0);
-        let total: usize = b.per_vertex.iter().map(Vec::len).sum();
-        let mut incidences = Vec::with_capacity(total);
-        for list in b.per_vertex {
-            incidences.extend(list);
-            offsets.push(incidences.len());
-        }
-        Self { n, rank, offsets, incidences, stats }
+        let (offsets, targets, stencils) = group(b.per_vertex);
+        Self { n, rank, offsets, targets, stencils, stats }
     }
 
     pub fn n_vertices(&self) -> usize {
@@ -198,6 +215,37 @@ impl GeodesicSolver {
     pub fn stats(&self) -> SolverStats {
         self.stats
     }
+}
+
+/// Groups each vertex's incidences by target (stable, so the order stays a function of the
+/// input) into the CSR the march walks.
+fn group(per_vertex: Vec<Vec<Incidence>>) -> (Vec<usize>, Vec<Target>, Vec<Stencil>) {
+    let mut offsets = Vec::with_capacity(per_vertex.len() + 1);
+    offsets.push(0);
+    let mut targets = Vec::new();
+    let mut stencils = Vec::new();
+    for mut list in per_vertex {
+        list.sort_by_key(|inc| inc.target);
+        for (k, inc) in list.iter().enumerate() {
+            if k == 0 || list[k - 1].target != inc.target {
+                targets.push(Target { vertex: inc.target, len: f32::INFINITY, start: stencils.len() });
+            }
+            if let Some(t) = targets.last_mut() {
+                t.len = t.len.min(inc.len);
+            }
+            if inc.other != inc.target {
+                stencils.push(Stencil {
+                    other: inc.other,
+                    q_self: inc.q_self,
+                    q_cross: inc.q_cross,
+                    q_other: inc.q_other,
+                });
+            }
+        }
+        offsets.push(targets.len());
+    }
+    targets.push(Target { vertex: u32::MAX, len: f32::INFINITY, start: stencils.len() });
+    (offsets, targets, stencils)
 }
 
 /// Internal index of every vertex: its rank in Morton order of the positions quantised to
