@@ -57,7 +57,7 @@ pub(crate) fn check_sources(n: usize, sources: &[u32]) -> Result<(), GeodesicErr
 fn two_point(inc: &Stencil, da: f64, db: f64) -> Option<f64> {
     let (qa, qc, qb) = (inc.q_self as f64, inc.q_cross as f64, inc.q_other as f64);
     let s = qa + 2.0 * qc + qb;
-    if !(s > 0.0) {
+    if s.is_nan() || s <= 0.0 {
         return None;
     }
     let m = da.min(db);
@@ -67,7 +67,7 @@ fn two_point(inc: &Stencil, da: f64, db: f64) -> Option<f64> {
     let p = qta + qtb;
     let r = ta * qta + tb * qtb;
     let disc = p * p - s * (r - 1.0);
-    if !(disc >= 0.0) {
+    if disc.is_nan() || disc < 0.0 {
         return None;
     }
     let d = (p + disc.sqrt()) / s;
@@ -86,7 +86,11 @@ impl GeodesicSolver {
     /// Marches from `sources` (input indices, already checked) into `ws.dist`, in internal order.
     pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace) {
         ws.reset(self.n);
-        let Workspace { accepted, heap, dist } = ws;
+        let Workspace {
+            accepted,
+            heap,
+            dist,
+        } = ws;
         for &s in sources {
             let s = self.rank[s as usize];
             dist[s as usize] = 0.0;

@@ -103,19 +103,24 @@ fn inverse_gram(ea: [f64; 3], eb: [f64; 3]) -> Option<(f64, f64, f64)> {
     let g12 = crate::mesh::dot(ea, eb);
     let g22 = crate::mesh::dot(eb, eb);
     let det = g11 * g22 - g12 * g12;
-    if !(det > DEGENERATE_SIN2 * g11 * g22) {
+    if det.is_nan() || det <= DEGENERATE_SIN2 * g11 * g22 {
         return None;
     }
     Some((g22 / det, -g12 / det, g11 / det))
 }
+
+/// A stencil's support vertex: index, edge vector from the updated vertex, real-edge length.
+type Support = (u32, [f64; 3], f64);
 
 struct Builder {
     per_vertex: Vec<Vec<Incidence>>,
 }
 
 impl Builder {
-    /// Adds stencil `w ← (a, b)` with edge vectors `ea`, `eb` (from `w`) and real-edge lengths.
-    fn stencil(&mut self, w: u32, a: u32, b: u32, ea: [f64; 3], eb: [f64; 3], la: f64, lb: f64) {
+    /// Adds stencil `w ← (a, b)`; each support comes with its edge vector from `w` (real or
+    /// unfolded) and the length of the real edge to `w` (`+inf` when virtual).
+    fn stencil(&mut self, w: u32, support_a: Support, support_b: Support) {
+        let ((a, ea, la), (b, eb, lb)) = (support_a, support_b);
         let (qaa, qab, qbb) = inverse_gram(ea, eb).unwrap_or((0.0, 0.0, 0.0));
         let (la, lb) = (la as f32, lb as f32);
         let (qaa, qab, qbb) = (qaa as f32, qab as f32, qbb as f32);
@@ -159,14 +164,20 @@ impl GeodesicSolver {
             internal[r as usize] = mesh.vertices()[v];
         }
         let pos = &internal[..];
-        let faces: Vec<[u32; 3]> = mesh.faces().iter().map(|f| f.map(|v| rank[v as usize])).collect();
+        let faces: Vec<[u32; 3]> = mesh
+            .faces()
+            .iter()
+            .map(|f| f.map(|v| rank[v as usize]))
+            .collect();
         let adjacency = Adjacency::new(n, &faces);
         let mut stats = SolverStats {
             faces: adjacency.faces.len(),
             duplicate_faces: adjacency.duplicate_faces,
             ..SolverStats::default()
         };
-        let mut b = Builder { per_vertex: vec![Vec::new(); n] };
+        let mut b = Builder {
+            per_vertex: vec![Vec::new(); n],
+        };
         let d = |x: u32, y: u32| norm(sub(pos[y as usize], pos[x as usize]));
         for (fi, f) in adjacency.faces.iter().enumerate() {
             let [x, y, z] = *f;
@@ -183,13 +194,17 @@ impl GeodesicSolver {
                     if let Some(c) = find_section_vertex(pos, &adjacency, fi as u32, w, v, u) {
                         stats.unfolded_corners += 1;
                         let (pv, pu) = layout(pos, w, v, u);
-                        let (v2, u2, c2) = ([pv[0], pv[1], 0.0], [pu[0], pu[1], 0.0], [c.at[0], c.at[1], 0.0]);
-                        b.stencil(w, v, c.vertex, v2, c2, lv, f64::INFINITY);
-                        b.stencil(w, c.vertex, u, c2, u2, f64::INFINITY, lu);
+                        let (v2, u2, c2) = (
+                            [pv[0], pv[1], 0.0],
+                            [pu[0], pu[1], 0.0],
+                            [c.at[0], c.at[1], 0.0],
+                        );
+                        b.stencil(w, (v, v2, lv), (c.vertex, c2, f64::INFINITY));
+                        b.stencil(w, (c.vertex, c2, f64::INFINITY), (u, u2, lu));
                         continue;
                     }
                 }
-                b.stencil(w, v, u, ev, eu, lv, lu);
+                b.stencil(w, (v, ev, lv), (u, eu, lu));
             }
         }
         let mut degenerate_index_faces = 0;
@@ -205,7 +220,14 @@ impl GeodesicSolver {
             b.edge(q, p, l);
         }
         let (offsets, targets, stencils) = group(b.per_vertex);
-        Self { n, rank, offsets, targets, stencils, stats }
+        Self {
+            n,
+            rank,
+            offsets,
+            targets,
+            stencils,
+            stats,
+        }
     }
 
     pub fn n_vertices(&self) -> usize {
@@ -228,7 +250,11 @@ fn group(per_vertex: Vec<Vec<Incidence>>) -> (Vec<usize>, Vec<Target>, Vec<Stenc
         list.sort_by_key(|inc| inc.target);
         for (k, inc) in list.iter().enumerate() {
             if k == 0 || list[k - 1].target != inc.target {
-                targets.push(Target { vertex: inc.target, len: f32::INFINITY, start: stencils.len() });
+                targets.push(Target {
+                    vertex: inc.target,
+                    len: f32::INFINITY,
+                    start: stencils.len(),
+                });
             }
             if let Some(t) = targets.last_mut() {
                 t.len = t.len.min(inc.len);
@@ -244,7 +270,11 @@ fn group(per_vertex: Vec<Vec<Incidence>>) -> (Vec<usize>, Vec<Target>, Vec<Stenc
         }
         offsets.push(targets.len());
     }
-    targets.push(Target { vertex: u32::MAX, len: f32::INFINITY, start: stencils.len() });
+    targets.push(Target {
+        vertex: u32::MAX,
+        len: f32::INFINITY,
+        start: stencils.len(),
+    });
     (offsets, targets, stencils)
 }
 
@@ -260,7 +290,11 @@ fn morton_rank(positions: &[[f64; 3]]) -> Vec<u32> {
         }
     }
     let extent = (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max);
-    let scale = if extent > 0.0 { ((1u64 << 21) - 1) as f64 / extent } else { 0.0 };
+    let scale = if extent > 0.0 {
+        ((1u64 << 21) - 1) as f64 / extent
+    } else {
+        0.0
+    };
     let spread = |x: u64| {
         // Spreads the low 21 bits of x to every third bit.
         let mut x = x & 0x1f_ffff;
@@ -275,7 +309,10 @@ fn morton_rank(positions: &[[f64; 3]]) -> Vec<u32> {
         .enumerate()
         .map(|(i, p)| {
             let q = |d: usize| ((p[d] - lo[d]) * scale) as u64;
-            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, i as u32)
+            (
+                spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2,
+                i as u32,
+            )
         })
         .collect();
     keyed.sort_unstable();
