@@ -25,8 +25,16 @@
 //!   two-point update. **Boundaries** need nothing special (the unfolding stops there).
 //!
 //! Accuracy: first order, error O(h) in the edge length h. Measured (tests): on icosphere(5)
-//! the mean error against great circles is about 0.3 % of π, against 7 % for edge Dijkstra;
-//! on flat grids the relative error against Euclidean distance stays within a few per cent.
+//! the mean |d − great circle| is 0.0093 (0.30 % of π), against 0.0997 (3.2 % of π) for edge
+//! Dijkstra; on flat grids, beyond four edge lengths from the source, the relative error
+//! against Euclidean distance is at most 3 % (regular grid) to 7 % (sheared grid with obtuse
+//! triangles, unfolded), 1–1.4 % on average. It is largest near the source, where the front's
+//! curvature is not resolved by a plane wave per triangle.
+//!
+//! Speed (BENCHMARKS.md, "Geodesics"): about 1.2 ms per source on a 5k mesh on one core,
+//! 4–5× faster than potpourri3d's fast marching; peak memory is the matrix plus a few MB.
+//! The heat method was not added: fast marching is the reference's choice and already meets
+//! the time target.
 
 mod adjacency;
 mod dijkstra;

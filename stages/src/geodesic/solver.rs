@@ -19,7 +19,8 @@ use crate::mesh::{norm, sub, Mesh};
 
 /// One stencil seen from one of its two support vertices (`self`, the accepted one).
 ///
-/// Stored in f32 (24 bytes, not 40): the march streams these from memory for every source,
+/// A build-time record, regrouped into [`Target`]s and [`Stencil`]s for the march. Lengths and
+/// inverse Gram entries are kept in f32: the march streams them from memory for every source,
 /// and their rounding (relative 6e-8) is far below the scheme's O(h) error; the arithmetic
 /// is done in f64.
 #[derive(Debug, Clone, Copy)]
