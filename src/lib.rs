@@ -7,6 +7,11 @@
 pub mod cli;
 pub mod collection;
 pub mod data;
+pub mod engine;
+pub mod evaluation;
 pub mod io;
+pub mod pipeline;
+pub mod scheduler;
+pub mod status;
 
 pub use cycomatch_stages as stages;
