@@ -5,9 +5,10 @@
 //! update adds a non-negative increment to an accepted distance, and fast marching clamps its
 //! two-point value to that), so the queue is *monotone*. A radix heap exploits that: a push is
 //! an append to one of 65 buckets chosen by the highest bit where the key differs from the last
-//! popped key, and a pop redistributes one bucket downwards only when the lowest one is empty —
-//! about twice as fast as a binary heap here, exact (no bucket width, unlike the "untidy" queues
-//! of Yatziv et al.), and allocation-free once its buckets have grown.
+//! popped key, and a pop redistributes one bucket downwards only when the lowest one is empty
+//! (each entry moves down a few times at most, instead of a binary heap's log n sift on every
+//! push and pop). It is exact (no bucket width, unlike the "untidy" queues of Yatziv et al.)
+//! and allocation-free once its buckets have grown.
 //!
 //! Non-negative IEEE-754 doubles order like their bit patterns as unsigned integers, so the
 //! keys are `f64::to_bits`. Stale entries (a vertex pushed again with a smaller key) are

@@ -130,9 +130,9 @@ pub fn symmetrize_in_place(m: &mut [f32], n: usize) {
     });
 }
 
-/// The largest finite entry of a distance matrix: the geodesic diameter (of the largest
-/// component, when there are several; unreachable pairs are `+inf` and ignored). 0 for a
-/// single vertex.
+/// The largest finite entry of a distance matrix: the geodesic diameter. With several
+/// components it is the largest of their diameters (unreachable pairs are `+inf` and
+/// ignored); 0 for a single vertex.
 pub fn diameter(matrix: &[f32]) -> f32 {
     matrix
         .par_chunks(4096)
