@@ -75,7 +75,7 @@ pub fn pointmap_to_fmap(
         weighted.transpose(),
         &pulled,
         1.0,
-        Par::Seq,
+        Par::rayon(0),
     );
     Ok(c)
 }
@@ -143,7 +143,7 @@ pub fn fmap_to_pointmap_rows(
         phi_j,
         c.transpose(),
         1.0,
-        Par::Seq,
+        Par::rayon(0),
     );
     Ok(match allowed {
         None => knn::nearest_neighbors(queries, targets.as_ref())?,

@@ -57,7 +57,7 @@ fn coefficients(s: &Spectrum, f: &Mat<f64>, k: usize) -> Result<Mat<f64>, FmapEr
         phi.transpose(),
         &weighted,
         1.0,
-        Par::Seq,
+        Par::rayon(0),
     );
     Ok(a)
 }
