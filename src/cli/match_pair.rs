@@ -40,6 +40,13 @@ pub struct Args {
     /// Initial map.
     #[arg(long, value_enum, default_value = "shot")]
     pub init: InitArg,
+    /// Start from this point map instead (one target index per line for each vertex of A),
+    /// e.g. another tool's output: with `--refiner none` this evaluates it.
+    #[arg(long, conflicts_with = "init")]
+    pub init_map: Option<PathBuf>,
+    /// Index base of --init-map.
+    #[arg(long, default_value = "0", value_parser = ["0", "1"])]
+    pub init_map_base: String,
     /// Refinement.
     #[arg(long, value_enum, default_value = "algorithm1")]
     pub refiner: RefinerArg,
@@ -148,15 +155,25 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let initial: MapArtifact = match a.init {
-        InitArg::Shot => {
+    let initial: MapArtifact = match (&a.init_map, a.init) {
+        (Some(file), _) => {
+            let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
+            let map = io::read_map(
+                file,
+                base,
+                Some(sa.mesh.n_vertices()),
+                Some(sb.mesh.n_vertices()),
+            )?;
+            engine.given_map(&edge, &map)?
+        }
+        (None, InitArg::Shot) => {
             let (ha, hb) = (
                 engine.shot(&sa, &config.shot)?,
                 engine.shot(&sb, &config.shot)?,
             );
             engine.initial_map_shot(&edge, &ha, &hb)?
         }
-        InitArg::DescriptorFit => {
+        (None, InitArg::DescriptorFit) => {
             engine.initial_map_fit(&edge, &ea, &eb, &config.descriptor_fit)?
         }
     };
@@ -173,7 +190,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let mut report = MatchReport {
         source: a.a.display().to_string(),
         target: a.b.display().to_string(),
-        init: format!("{:?}", a.init).to_lowercase(),
+        init: match &a.init_map {
+            Some(f) => format!("map file {}", f.display()),
+            None => format!("{:?}", a.init).to_lowercase(),
+        },
         refiner: format!("{:?}", a.refiner).to_lowercase(),
         mean_error_diameter: None,
         mean_error_sqrt_area: None,

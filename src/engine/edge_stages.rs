@@ -74,6 +74,20 @@ impl Engine {
         Ok(MapArtifact::open(&self.store, &m)?)
     }
 
+    /// A map given by the user (a file): stored like any output, so refiners downstream cache
+    /// on its content.
+    pub fn given_map(&self, edge: &EdgeName, map: &[u32]) -> Result<MapArtifact, EngineError> {
+        let stage = "given_map";
+        let digest = cycomatch_cache::Digest::of_bytes(bytemuck::cast_slice(map));
+        let desc = cycomatch_cache::KeyDescription::from_serialize(stage, 1, &())
+            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?
+            .input("map", digest);
+        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
+            map_outputs(store, map, None)
+        })?;
+        Ok(MapArtifact::open(&self.store, &m)?)
+    }
+
     /// The descriptor-preserving fit (WKS + Laplacian commutativity).
     pub fn initial_map_fit(
         &self,
