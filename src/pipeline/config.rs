@@ -186,10 +186,28 @@ pub struct CacheConfig {
     pub dir: Option<PathBuf>,
 }
 
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
     /// Worker threads (default: all cores).
     #[serde(default)]
     pub workers: Option<usize>,
+    /// Geodesic matrices computed at the same time. Each in flight holds about 8 n² bytes
+    /// (the matrix and its copy into the store: 1.25 GB for a 12.5k-vertex shape), so this is
+    /// the bound on the run's peak memory; each computation already uses every core.
+    #[serde(default = "one")]
+    pub max_concurrent_geodesics: usize,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            workers: None,
+            max_concurrent_geodesics: 1,
+        }
+    }
+}
+
+fn one() -> usize {
+    1
 }

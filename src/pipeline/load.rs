@@ -1,6 +1,6 @@
 //! Reading a pipeline file, applying `--set` overrides, and resolving its paths.
 
-use super::config::PipelineConfig;
+use super::config::{PipelineConfig, RefinerKind};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -124,17 +124,21 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
             "[pairwise] refiners is empty: list at least one of \"algorithm1\", \"zoomout\"".into(),
         );
     }
-    if c.refine.k > c.eigenbasis.k {
+    let uses = |r| c.pairwise.refiners.contains(&r);
+    if uses(RefinerKind::Algorithm1) && c.refine.k > c.eigenbasis.k {
         return invalid(format!(
             "refine.k = {} needs at least that many eigenpairs, but eigenbasis.k = {}",
             c.refine.k, c.eigenbasis.k
         ));
     }
-    if c.zoomout.k_end > c.eigenbasis.k {
+    if uses(RefinerKind::Zoomout) && c.zoomout.k_end > c.eigenbasis.k {
         return invalid(format!(
             "zoomout.k_end = {} exceeds eigenbasis.k = {}",
             c.zoomout.k_end, c.eigenbasis.k
         ));
+    }
+    if c.run.max_concurrent_geodesics == 0 {
+        return invalid("run.max_concurrent_geodesics must be at least 1".into());
     }
     if c.run.workers == Some(0) {
         return invalid("run.workers must be at least 1".into());

@@ -124,15 +124,49 @@ fn get<T>(slot: &OnceLock<Arc<T>>) -> &Arc<T> {
         .expect("the scheduler runs a task only after its inputs")
 }
 
-fn execute(plan: &Plan, engine: &Engine, out: &Outputs, task: Task) -> Result<(), EngineError> {
+/// A counting semaphore: at most `n` holders at once.
+struct Slots {
+    free: std::sync::Mutex<usize>,
+    released: std::sync::Condvar,
+}
+
+impl Slots {
+    fn new(n: usize) -> Self {
+        Slots {
+            free: std::sync::Mutex::new(n.max(1)),
+            released: std::sync::Condvar::new(),
+        }
+    }
+
+    fn hold<R>(&self, f: impl FnOnce() -> R) -> R {
+        let mut free = self.free.lock().unwrap_or_else(|p| p.into_inner());
+        while *free == 0 {
+            free = self.released.wait(free).unwrap_or_else(|p| p.into_inner());
+        }
+        *free -= 1;
+        drop(free);
+        let r = f();
+        *self.free.lock().unwrap_or_else(|p| p.into_inner()) += 1;
+        self.released.notify_one();
+        r
+    }
+}
+
+fn execute(
+    plan: &Plan,
+    engine: &Engine,
+    out: &Outputs,
+    geodesic_slots: &Slots,
+    task: Task,
+) -> Result<(), EngineError> {
     let c = plan.config;
     match task {
         Task::Eigenbasis(i) => {
             let _ = out.eigen[i].set(Arc::new(engine.eigenbasis(&plan.shapes[i], &c.eigenbasis)?));
         }
         Task::Geodesics(i) => {
-            let _ =
-                out.geodesics[i].set(Arc::new(engine.geodesics(&plan.shapes[i], &c.geodesics)?));
+            let g = geodesic_slots.hold(|| engine.geodesics(&plan.shapes[i], &c.geodesics))?;
+            let _ = out.geodesics[i].set(Arc::new(g));
         }
         Task::Shot(i) => {
             let _ = out.shot[i].set(Arc::new(engine.shot(&plan.shapes[i], &c.shot)?));
@@ -220,13 +254,14 @@ pub fn run(
     let (ready_tx, ready_rx) = unbounded::<usize>();
     let (done_tx, done_rx) = unbounded::<(usize, Result<(), EngineError>)>();
     let mut first_error = None;
+    let geodesic_slots = Slots::new(plan.config.run.max_concurrent_geodesics);
     std::thread::scope(|scope| {
         for _ in 0..workers.max(1) {
             let (ready_rx, done_tx) = (ready_rx.clone(), done_tx.clone());
-            let (tasks, outputs) = (&tasks, &outputs);
+            let (tasks, outputs, slots) = (&tasks, &outputs, &geodesic_slots);
             scope.spawn(move || {
                 while let Ok(k) = ready_rx.recv() {
-                    let r = execute(plan, engine, outputs, tasks[k]);
+                    let r = execute(plan, engine, outputs, slots, tasks[k]);
                     if done_tx.send((k, r)).is_err() {
                         break;
                     }

@@ -1,0 +1,124 @@
+//! Incremental behaviour on a real 10-shape collection (FAUST_r subject 0), with counted stage
+//! executions: a second run computes nothing and is fast; adding a shape computes its shape
+//! stages and its 2n new edges only; a refinement parameter reruns no per-shape stage; a run
+//! killed with SIGKILL and resumed gives bit-identical maps. The eigenbasis is cut to k = 60
+//! to keep the test to a few minutes on 2 cores; the stages are the same.
+
+use cycomatch::data::shared_data_or_skip;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn pipeline_file(dir: &Path, data: &Path, shapes: usize) -> PathBuf {
+    let names: Vec<String> = (0..shapes).map(|i| format!("\"tr_reg_{i:03}\"")).collect();
+    let p = dir.join(format!("faust_{shapes}.toml"));
+    let text = format!(
+        "name = \"faust_subject0\"\n[collection]\ndir = \"{}\"\nshapes = [{}]\nground_truth = \"vts\"\n\
+         [eigenbasis]\nk = 60\n[refine]\nk = 60\n[cache]\ndir = \"store\"\n[export]\ndir = \"out\"\n",
+        data.join("FAUST_r").display(),
+        names.join(", ")
+    );
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn run(pipeline: &Path, extra: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .arg("run")
+        .arg(pipeline)
+        .arg("--json")
+        .args(extra)
+        .env_remove("CYCOMATCH_CACHE")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn computed(v: &Value, stage: &str) -> u64 {
+    v["stages"][stage]["computed"].as_u64().unwrap_or(0)
+}
+
+fn total_computed(v: &Value) -> u64 {
+    v["stages"].as_object().unwrap().values().map(|s| s["computed"].as_u64().unwrap()).sum()
+}
+
+fn maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    for m in std::fs::read_dir(dir).unwrap() {
+        for f in std::fs::read_dir(m.unwrap().path()).unwrap() {
+            let f = f.unwrap().path();
+            out.push((f.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&f).unwrap()));
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn faust_r_subject_incremental() {
+    let Some(data) = shared_data_or_skip("faust_r_subject_incremental") else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let one = tmp.path().join("one");
+    std::fs::create_dir_all(&one).unwrap();
+
+    let nine = pipeline_file(&one, &data, 9);
+    let cold = run(&nine, &[]);
+    assert_eq!(computed(&cold, "eigenbasis"), 9);
+    assert_eq!(computed(&cold, "algorithm1"), 72);
+    let methods = &cold["evaluation"]["methods"];
+    let (init, refined) = (methods["initial"]["mean_error_diameter"].as_f64().unwrap(), methods["pairwise"]["mean_error_diameter"].as_f64().unwrap());
+    assert!(refined < 0.5 * init, "Algorithm 1 improves the SHOT maps: {init} -> {refined}");
+
+    let ten = pipeline_file(&one, &data, 10);
+    let added = run(&ten, &[]);
+    for s in ["eigenbasis", "geodesics", "shot"] {
+        assert_eq!(computed(&added, s), 1, "{s}: {}", added["stages"]);
+    }
+    assert_eq!(computed(&added, "initial_map"), 18, "2n new edges for n = 9 existing shapes");
+    assert_eq!(computed(&added, "algorithm1"), 18);
+
+    let started = std::time::Instant::now();
+    let warm = run(&ten, &[]);
+    let wall = started.elapsed().as_secs_f64();
+    assert_eq!(total_computed(&warm), 0, "{}", warm["stages"]);
+    eprintln!("warm run of 10 shapes, 90 edges: {wall:.2} s (reported {:.2} s)", warm["seconds"].as_f64().unwrap());
+    assert!(wall < 10.0, "a fully cached run must not take long ({wall:.1} s)");
+
+    // A second store that shares the first one's blobs (hard links: blobs are immutable).
+    let two = tmp.path().join("two");
+    std::fs::create_dir_all(&two).unwrap();
+    let st = Command::new("cp").arg("-al").arg(one.join("store")).arg(two.join("store")).status().unwrap();
+    assert!(st.success());
+    let ten_b = pipeline_file(&two, &data, 10);
+
+    // A refinement parameter: only the refiner reruns.
+    let reference = run(&ten, &["--set", "refine.alpha=0.4"]);
+    assert_eq!(computed(&reference, "algorithm1"), 90);
+    assert_eq!(total_computed(&reference), 90, "{}", reference["stages"]);
+
+    // The same change in the second store, killed with SIGKILL twice on the way.
+    let mut kills = 0;
+    for delay in [4u64, 9] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+            .args(["run", "--quiet"])
+            .arg(&ten_b)
+            .args(["--set", "refine.alpha=0.4"])
+            .env_remove("CYCOMATCH_CACHE")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_secs(delay));
+        if child.try_wait().unwrap().is_none() {
+            child.kill().unwrap();
+            kills += 1;
+        }
+        let _ = child.wait();
+    }
+    assert!(kills > 0, "at least one kill landed mid-run");
+    let resumed = run(&ten_b, &["--set", "refine.alpha=0.4"]);
+    assert!(computed(&resumed, "algorithm1") < 90, "the resumed run reuses what the killed runs finished");
+    assert_eq!(resumed["evaluation"], reference["evaluation"]);
+    assert_eq!(maps(&one.join("out/maps")), maps(&two.join("out/maps")), "bit-identical maps");
+}
