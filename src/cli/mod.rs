@@ -2,6 +2,7 @@
 //! `--json` and then prints exactly one JSON document on stdout.
 
 pub mod cache;
+pub mod clean;
 pub mod graph;
 pub mod inspect;
 pub mod match_pair;
@@ -41,6 +42,8 @@ pub enum Command {
     Synth(synth::Args),
     /// Report counts, topology and defects of mesh files.
     Inspect(inspect::Args),
+    /// Remove duplicate/degenerate faces and unreferenced vertices, keeping an index map.
+    Clean(clean::Args),
     /// Match one pair of meshes end to end (with ground truth: print the geodesic error).
     Match(match_pair::Args),
 }
@@ -54,5 +57,6 @@ pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
         Command::Synth(a) => synth::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Match(a) => match_pair::run(a),
+        Command::Clean(a) => clean::run(a),
     }
 }
