@@ -121,8 +121,15 @@ pub fn write_map(
 }
 
 /// Writes through a temporary file and a rename, so a killed process never leaves half a file.
+///
+/// A file that already holds exactly these bytes is left alone (reruns rewrite nothing). No
+/// fsync: these are derived outputs, reproducible from the cache, and the rename is atomic
+/// against a killed process; the cache's own blobs are the ones made durable.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     use std::io::Write;
+    if std::fs::metadata(path).is_ok_and(|m| m.len() == bytes.len() as u64) && std::fs::read(path).is_ok_and(|old| old == bytes) {
+        return Ok(());
+    }
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -133,7 +140,7 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
-        f.sync_all()?;
+        drop(f);
         std::fs::rename(&tmp, path)
     })();
     result.map_err(|e| {
