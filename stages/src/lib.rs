@@ -3,10 +3,14 @@
 //! This crate knows nothing of files or caches: the `cycomatch` crate loads meshes, derives
 //! cache keys and stores what these functions return.
 
+pub mod eigen;
+pub mod laplacian;
 pub mod mesh;
 pub mod primitives;
 pub mod stage;
 pub mod topology;
 
+pub use eigen::{eigenbasis, EigenParams, Eigenbasis, EigenbasisStage};
+pub use laplacian::cotangent_laplacian;
 pub use mesh::{Mesh, MeshError};
 pub use stage::Stage;
