@@ -52,9 +52,51 @@ pub struct BlockLanczos<F> {
     rng: SplitMix,
 }
 
-/// Dense products use every rayon thread: they are large (n × m by n × b).
-fn par() -> Par {
-    Par::rayon(0)
+/// Rows per task in the tall-skinny products below. Fixed (not derived from the thread count)
+/// so that the summation order, and hence every bit of the result, is the same on any machine.
+const ROW_CHUNK: usize = 1024;
+
+/// Qᵀ X for tall Q (n × c) and X (n × b). faer's parallel GEMM splits this reduction shape
+/// poorly (3–5× slower than sequential here), so rows are split into fixed chunks, each chunk's
+/// product is sequential, and the partial products are summed in chunk order.
+pub fn gram(q: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Mat<f64> {
+    use rayon::prelude::*;
+    let n = q.nrows();
+    let chunks = n.div_ceil(ROW_CHUNK).max(1);
+    let partials: Vec<Mat<f64>> = (0..chunks)
+        .into_par_iter()
+        .map(|c| {
+            let (r0, r1) = (c * ROW_CHUNK, ((c + 1) * ROW_CHUNK).min(n));
+            let mut h = Mat::<f64>::zeros(q.ncols(), x.ncols());
+            matmul(h.as_mut(), Accum::Replace, q.get(r0..r1, ..).transpose(), x.get(r0..r1, ..), 1.0, Par::Seq);
+            h
+        })
+        .collect();
+    let mut out = Mat::<f64>::zeros(q.ncols(), x.ncols());
+    for p in &partials {
+        out += p;
+    }
+    out
+}
+
+/// X ← X − Q H, rows split into fixed chunks (each row's result does not depend on the split).
+pub fn subtract_product(x: MatMut<'_, f64>, q: MatRef<'_, f64>, h: MatRef<'_, f64>) {
+    use rayon::prelude::*;
+    let n = x.nrows();
+    let mut parts = Vec::new();
+    let mut rest = x;
+    let mut r0 = 0;
+    while r0 < n {
+        let take = ROW_CHUNK.min(n - r0);
+        let (head, tail) = rest.split_at_row_mut(take);
+        parts.push((r0, head));
+        rest = tail;
+        r0 += take;
+    }
+    parts.into_par_iter().for_each(|(r0, part)| {
+        let rows = part.nrows();
+        matmul(part, Accum::Add, q.get(r0..r0 + rows, ..), h, -1.0, Par::Seq);
+    });
 }
 
 impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
@@ -72,7 +114,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             }
         }
         let _ = this.orthogonalise_against(start.as_mut(), n_locked);
-        let _ = this.orthonormalise_block(start.as_mut(), n_locked);
+        let _ = this.orthonormalise_block(&mut start, n_locked);
         this.basis.as_mut().get_mut(.., n_locked..n_locked + b).copy_from(&start);
         this
     }
@@ -94,63 +136,74 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         if c == 0 {
             return h_total;
         }
-        let mut h = Mat::<f64>::zeros(c, x.ncols());
         for _ in 0..2 {
-            matmul(h.as_mut(), Accum::Replace, q.transpose(), x.rb(), 1.0, par());
-            matmul(x.rb_mut(), Accum::Add, q, h.as_ref(), -1.0, par());
+            let h = gram(q, x.rb());
+            subtract_product(x.rb_mut(), q, h.as_ref());
             h_total += &h;
         }
         h_total
     }
 
-    /// Orthonormalises the columns of `x` among themselves (modified Gram–Schmidt, twice),
+    /// Orthogonalises the image `x = S·(current block)` against the basis (first `c` columns,
+    /// the current block last). The three-term part (current and previous block) is removed
+    /// first; what remains along older vectors is only rounding drift, so one full pass of
+    /// CGS usually suffices ("twice is enough": a second full pass runs only when the full pass
+    /// shrank some column below 1/√2 of its norm). Returns the summed coefficients (c × b).
+    fn orthogonalise_image(&self, mut x: MatMut<'_, f64>, c: usize) -> Mat<f64> {
+        let b = x.ncols();
+        let lo = c.saturating_sub(2 * self.b).max(self.n_locked);
+        let mut h_total = Mat::<f64>::zeros(c, b);
+        let local = self.basis.as_ref().get(.., lo..c);
+        let h = gram(local, x.rb());
+        subtract_product(x.rb_mut(), local, h.as_ref());
+        h_total.as_mut().get_mut(lo..c, ..).copy_from(&h);
+        let q = self.basis.as_ref().get(.., 0..c);
+        for pass in 0..2 {
+            let before: Vec<f64> = (0..b).map(|j| x.rb().col(j).norm_l2()).collect();
+            let h = gram(q, x.rb());
+            subtract_product(x.rb_mut(), q, h.as_ref());
+            h_total += &h;
+            SECOND.with(|c| c.borrow_mut()[pass] += 1);
+            let enough = (0..b).all(|j| x.rb().col(j).norm_l2() >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
+            if enough || pass == 1 {
+                break;
+            }
+        }
+        h_total
+    }
+
+    /// Orthonormalises the columns of `x` among themselves (classical Gram–Schmidt, twice),
     /// where `x` is already orthogonal to the first `c` basis columns. Returns R (b × b) with
     /// x_in = Q R. A column that is (numerically) in the span of the others is replaced by a
     /// fresh random direction orthogonal to everything, with a zero diagonal in R: the Krylov
     /// space was invariant there, and the fresh direction lets the search continue.
-    fn orthonormalise_block(&mut self, mut x: MatMut<'_, f64>, c: usize) -> Mat<f64> {
+    fn orthonormalise_block(&mut self, x: &mut Mat<f64>, c: usize) -> Mat<f64> {
         let (n, b) = (x.nrows(), x.ncols());
         let mut r = Mat::<f64>::zeros(b, b);
         for j in 0..b {
-            let before = x.rb().col(j).norm_l2();
+            let before = x.col(j).norm_l2();
+            let mut coeffs = vec![0.0; j];
             for _ in 0..2 {
+                project_out_previous(x, j, &mut coeffs);
                 for i in 0..j {
-                    let d = x.rb().col(i).transpose() * x.rb().col(j);
-                    let (xi, mut xj) = {
-                        let (left, right) = x.rb_mut().split_at_col_mut(j);
-                        (left.col(i).to_owned(), right.col_mut(0).to_owned())
-                    };
-                    xj -= d * &xi;
-                    x.rb_mut().col_mut(j).copy_from(&xj);
-                    r[(i, j)] += d;
+                    r[(i, j)] += coeffs[i];
                 }
             }
-            let after = x.rb().col(j).norm_l2();
+            let after = x.col(j).norm_l2();
             if after > 1e-10 * before && after > 0.0 {
                 r[(j, j)] = after;
-                let s = 1.0 / after;
-                x.rb_mut().col_mut(j).iter_mut().for_each(|v| *v *= s);
+                x.col_as_slice_mut(j).iter_mut().for_each(|v| *v /= after);
             } else {
                 // Fresh direction orthogonal to the basis and to the block's earlier columns.
-                let mut fresh = Mat::<f64>::zeros(n, 1);
-                for i in 0..n {
-                    fresh[(i, 0)] = self.rng.next_f64();
-                }
+                let mut fresh = Mat::<f64>::from_fn(n, 1, |_, _| self.rng.next_f64());
                 let _ = self.orthogonalise_against(fresh.as_mut(), c);
+                x.col_as_slice_mut(j).copy_from_slice(fresh.col_as_slice(0));
                 for _ in 0..2 {
-                    for i in 0..j {
-                        let d = x.rb().col(i).transpose() * fresh.col(0);
-                        let xi = x.rb().col(i).to_owned();
-                        fresh.col_mut(0).iter_mut().zip(xi.iter()).for_each(|(f, v)| *f -= d * v);
-                    }
+                    project_out_previous(x, j, &mut coeffs);
                 }
-                let norm = fresh.col(0).norm_l2();
-                let s = if norm > 0.0 { 1.0 / norm } else { 0.0 };
-                x.rb_mut().col_mut(j).copy_from(fresh.col(0));
-                x.rb_mut().col_mut(j).iter_mut().for_each(|v| *v *= s);
-                for i in 0..b {
-                    r[(i, j)] = if i < j { r[(i, j)] } else { 0.0 };
-                }
+                let norm = x.col(j).norm_l2();
+                let scale = if norm > 0.0 { 1.0 / norm } else { 0.0 };
+                x.col_as_slice_mut(j).iter_mut().for_each(|v| *v *= scale);
             }
         }
         r
@@ -160,15 +213,20 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
     pub fn extend_to(&mut self, target: usize) {
         let n = self.basis.nrows();
         let b = self.b;
+        // Reserve once: faer's `resize_with` reserves the exact size, so growing block by
+        // block would copy the whole basis every step.
+        let cols = self.n_locked + target + 2 * b;
+        self.basis.reserve(n, cols);
+        self.t.reserve(target + 2 * b, target + 2 * b);
         while self.m < target {
             let j0 = self.n_locked + self.m;
             let mut x = Mat::<f64>::zeros(n, b);
             let t0 = std::time::Instant::now();
             (self.op)(self.basis.as_ref().get(.., j0..j0 + b), x.as_mut());
             let t1 = std::time::Instant::now();
-            let h = self.orthogonalise_against(x.as_mut(), j0 + b);
+            let h = self.orthogonalise_image(x.as_mut(), j0 + b);
             let t2 = std::time::Instant::now();
-            let r = self.orthonormalise_block(x.as_mut(), j0 + b);
+            let r = self.orthonormalise_block(&mut x, j0 + b);
             let t3 = std::time::Instant::now();
             TIMES.with(|t| {
                 let mut t = t.borrow_mut();
@@ -222,3 +280,19 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
 }
 
 thread_local! { pub static TIMES: std::cell::RefCell<[f64; 4]> = const { std::cell::RefCell::new([0.0; 4]) }; }
+thread_local! { pub static SECOND: std::cell::RefCell<[usize; 2]> = const { std::cell::RefCell::new([0; 2]) }; }
+
+/// x_j ← x_j − Σ_{i<j} (x_i·x_j) x_i (one classical Gram–Schmidt pass within the block);
+/// `coeffs` receives the x_i·x_j.
+fn project_out_previous(x: &mut Mat<f64>, j: usize, coeffs: &mut [f64]) {
+    let (left, mut right) = x.as_mut().split_at_col_mut(j);
+    let xj = right.rb_mut().col_mut(0).try_as_col_major_mut().expect("owned columns are contiguous").as_slice_mut();
+    for (i, d) in coeffs.iter_mut().enumerate() {
+        let xi = left.rb().col(i).try_as_col_major().expect("contiguous").as_slice();
+        *d = xi.iter().zip(xj.iter()).map(|(a, b)| a * b).sum();
+    }
+    for (i, &d) in coeffs.iter().enumerate() {
+        let xi = left.rb().col(i).try_as_col_major().expect("contiguous").as_slice();
+        xj.iter_mut().zip(xi).for_each(|(v, a)| *v -= d * a);
+    }
+}

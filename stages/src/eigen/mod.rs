@@ -155,6 +155,7 @@ pub fn eigenbasis_with_stats(
     };
     if std::env::var_os("CYCO_EIGEN_DEBUG").is_some() {
         lanczos::TIMES.with(|t| eprintln!("op/orth/qr/ritz {:?}", t.borrow()));
+        lanczos::SECOND.with(|t| eprintln!("passes {:?}", t.borrow()));
     }
     let (values, mut vectors, residuals) = polish(&problem, vectors, values, params.k, sigma);
     stats.max_residual = residuals.iter().copied().fold(0.0, f64::max);

@@ -43,11 +43,12 @@ fn max_residual(mesh: &Mesh, basis: &Eigenbasis) -> f64 {
     worst
 }
 
-/// A sphere with smooth radial bumps: no symmetry, so every eigenvalue is simple.
+/// A sphere with smooth radial bumps and no mirror symmetry, so every eigenvalue is simple and
+/// no eigenvector is odd (odd ones would leave the sign rule to its last, order-dependent tie-break).
 fn bumpy_sphere(subdivisions: u32) -> Mesh {
     icosphere(subdivisions)
         .map_vertices(|p| {
-            let r = 1.0 + 0.15 * (3.0 * p[0] + 1.0).sin() * (2.0 * p[1]).cos() + 0.1 * p[2] * p[2];
+            let r = 1.0 + 0.15 * (3.0 * p[0] + 1.0).sin() * (2.0 * p[1] + 0.4).cos() + 0.1 * (2.0 * p[2] + 0.7).sin();
             [p[0] * r, p[1] * r * 1.3, p[2] * r * 0.8]
         })
         .unwrap()
@@ -111,7 +112,7 @@ fn rigid_motion_and_vertex_order_invariance() {
                 let oi = map.map_or(i, |m| m[i] as usize);
                 worst = worst.max((base.vectors[(i, j)] - o.vectors[(oi, j)]).abs());
             }
-            assert!(worst < 1e-5, "eigenvector {j} differs by {worst}");
+            assert!(worst < 1e-5, "eigenvector {j} differs by {worst}; values {:?}", &base.values[..8]);
         }
     }
 }
