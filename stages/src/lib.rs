@@ -4,10 +4,16 @@
 //! cache keys and stores what these functions return.
 
 pub mod eigen;
+pub mod eval;
+pub mod fmap;
+pub mod geodesic;
+pub mod knn;
 pub mod laplacian;
 pub mod mesh;
 pub mod primitives;
+pub mod shot;
 pub mod stage;
+pub mod synth;
 pub mod topology;
 
 pub use eigen::{eigenbasis, EigenParams, Eigenbasis, EigenbasisStage};
