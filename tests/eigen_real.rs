@@ -26,8 +26,20 @@ fn check(rel: &str, k: usize) {
     let mesh = read_mesh(&path).expect("mesh loads");
     let report = topology::report(&mesh);
     let t = Instant::now();
-    let (basis, stats) = eigenbasis_with_stats(&mesh, &EigenParams { k, ..Default::default() }).expect("eigenbasis");
-    println!("{rel}: n = {}, k = {k}, {:.2} s, {stats:?}, defects {:?}", mesh.n_vertices(), t.elapsed().as_secs_f64(), report.defects());
+    let (basis, stats) = eigenbasis_with_stats(
+        &mesh,
+        &EigenParams {
+            k,
+            ..Default::default()
+        },
+    )
+    .expect("eigenbasis");
+    println!(
+        "{rel}: n = {}, k = {k}, {:.2} s, {stats:?}, defects {:?}",
+        mesh.n_vertices(),
+        t.elapsed().as_secs_f64(),
+        report.defects()
+    );
     assert_eq!(basis.values.len(), k);
     assert_eq!(basis.vectors.nrows(), mesh.n_vertices());
     let (w, mass) = cotangent_laplacian(&mesh);
@@ -41,12 +53,18 @@ fn check(rel: &str, k: usize) {
             0.5 * norm(cross(sub(b, a), sub(c, a)))
         })
         .sum();
-    assert!((total - area).abs() <= 1e-9 * total, "mass {total} vs area {area}");
+    assert!(
+        (total - area).abs() <= 1e-9 * total,
+        "mass {total} vs area {area}"
+    );
     // One zero mode per component, then strictly positive and ascending.
     let zero = 1e-8 * basis.values[k - 1];
     let zeros = basis.values.iter().filter(|v| v.abs() < zero).count();
     assert_eq!(zeros, report.components, "zero modes vs components");
-    assert!(basis.values.windows(2).all(|p| p[0] <= p[1]), "values ascend");
+    assert!(
+        basis.values.windows(2).all(|p| p[0] <= p[1]),
+        "values ascend"
+    );
     // Orthonormality in the mass inner product.
     let aphi = faer::Mat::from_fn(mass.len(), k, |i, j| mass[i] * basis.vectors[(i, j)]);
     let g = basis.vectors.transpose() * &aphi;

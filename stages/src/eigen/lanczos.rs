@@ -68,7 +68,14 @@ pub fn gram(q: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Mat<f64> {
         .map(|c| {
             let (r0, r1) = (c * ROW_CHUNK, ((c + 1) * ROW_CHUNK).min(n));
             let mut h = Mat::<f64>::zeros(q.ncols(), x.ncols());
-            matmul(h.as_mut(), Accum::Replace, q.get(r0..r1, ..).transpose(), x.get(r0..r1, ..), 1.0, Par::Seq);
+            matmul(
+                h.as_mut(),
+                Accum::Replace,
+                q.get(r0..r1, ..).transpose(),
+                x.get(r0..r1, ..),
+                1.0,
+                Par::Seq,
+            );
             h
         })
         .collect();
@@ -95,7 +102,14 @@ pub fn subtract_product(x: MatMut<'_, f64>, q: MatRef<'_, f64>, h: MatRef<'_, f6
     }
     parts.into_par_iter().for_each(|(r0, part)| {
         let rows = part.nrows();
-        matmul(part, Accum::Add, q.get(r0..r0 + rows, ..), h, -1.0, Par::Seq);
+        matmul(
+            part,
+            Accum::Add,
+            q.get(r0..r0 + rows, ..),
+            h,
+            -1.0,
+            Par::Seq,
+        );
     });
 }
 
@@ -106,7 +120,15 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         let n_locked = locked.ncols();
         let mut basis = Mat::zeros(n, n_locked + b);
         basis.as_mut().get_mut(.., 0..n_locked).copy_from(locked);
-        let mut this = Self { op, b, basis, n_locked, m: 0, t: Mat::zeros(b, b), rng: SplitMix(seed) };
+        let mut this = Self {
+            op,
+            b,
+            basis,
+            n_locked,
+            m: 0,
+            t: Mat::zeros(b, b),
+            rng: SplitMix(seed),
+        };
         let mut start = Mat::zeros(n, b);
         for j in 0..b {
             for i in 0..n {
@@ -115,7 +137,10 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         }
         let _ = this.orthogonalise_against(start.as_mut(), n_locked);
         let _ = this.orthonormalise_block(&mut start, n_locked);
-        this.basis.as_mut().get_mut(.., n_locked..n_locked + b).copy_from(&start);
+        this.basis
+            .as_mut()
+            .get_mut(.., n_locked..n_locked + b)
+            .copy_from(&start);
         this
     }
 
@@ -125,7 +150,9 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
 
     /// The Krylov columns of the basis (n × m).
     pub fn krylov_basis(&self) -> MatRef<'_, f64> {
-        self.basis.as_ref().get(.., self.n_locked..self.n_locked + self.m)
+        self.basis
+            .as_ref()
+            .get(.., self.n_locked..self.n_locked + self.m)
     }
 
     /// Two passes of block classical Gram–Schmidt of `x` against the first `c` basis columns.
@@ -163,8 +190,8 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             let h = gram(q, x.rb());
             subtract_product(x.rb_mut(), q, h.as_ref());
             h_total += &h;
-            SECOND.with(|c| c.borrow_mut()[pass] += 1);
-            let enough = (0..b).all(|j| x.rb().col(j).norm_l2() >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
+            let enough = (0..b)
+                .all(|j| x.rb().col(j).norm_l2() >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
             if enough || pass == 1 {
                 break;
             }
@@ -221,19 +248,9 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         while self.m < target {
             let j0 = self.n_locked + self.m;
             let mut x = Mat::<f64>::zeros(n, b);
-            let t0 = std::time::Instant::now();
             (self.op)(self.basis.as_ref().get(.., j0..j0 + b), x.as_mut());
-            let t1 = std::time::Instant::now();
             let h = self.orthogonalise_image(x.as_mut(), j0 + b);
-            let t2 = std::time::Instant::now();
             let r = self.orthonormalise_block(&mut x, j0 + b);
-            let t3 = std::time::Instant::now();
-            TIMES.with(|t| {
-                let mut t = t.borrow_mut();
-                t[0] += (t1 - t0).as_secs_f64();
-                t[1] += (t2 - t1).as_secs_f64();
-                t[2] += (t3 - t2).as_secs_f64();
-            });
             let m = self.m;
             let size = m + 2 * b;
             self.t.resize_with(size, size, |_, _| 0.0);
@@ -241,27 +258,29 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
                 .as_mut()
                 .get_mut(0..m + b, m..m + b)
                 .copy_from(h.as_ref().get(self.n_locked..j0 + b, ..));
-            self.t.as_mut().get_mut(m + b..m + 2 * b, m..m + b).copy_from(&r);
+            self.t
+                .as_mut()
+                .get_mut(m + b..m + 2 * b, m..m + b)
+                .copy_from(&r);
             let cols = self.basis.ncols();
             self.basis.resize_with(n, cols + b, |_, _| 0.0);
-            self.basis.as_mut().get_mut(.., cols..cols + b).copy_from(&x);
+            self.basis
+                .as_mut()
+                .get_mut(.., cols..cols + b)
+                .copy_from(&x);
             self.m += b;
         }
     }
 
     /// Rayleigh–Ritz on the current Krylov basis: the `p` largest Ritz pairs.
     pub fn ritz(&self, p: usize) -> Result<Ritz, String> {
-        let t0 = std::time::Instant::now();
-        let out = self.ritz_imp(p);
-        TIMES.with(|t| t.borrow_mut()[3] += t0.elapsed().as_secs_f64());
-        out
-    }
-    fn ritz_imp(&self, p: usize) -> Result<Ritz, String> {
         let (m, b) = (self.m, self.b);
         let p = p.min(m);
         let t = self.t.as_ref().get(0..m, 0..m);
         let sym = Mat::<f64>::from_fn(m, m, |i, j| 0.5 * (t[(i, j)] + t[(j, i)]));
-        let evd = sym.self_adjoint_eigen(Side::Lower).map_err(|e| format!("projected eigen: {e:?}"))?;
+        let evd = sym
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|e| format!("projected eigen: {e:?}"))?;
         let s = evd.S();
         let u = evd.U();
         let r_last = self.t.as_ref().get(m..m + b, m - b..m);
@@ -275,24 +294,40 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             residuals.push((r_last * tail).norm_l2());
             coords.col_mut(c).copy_from(u.col(idx));
         }
-        Ok(Ritz { values, residuals, coords })
+        Ok(Ritz {
+            values,
+            residuals,
+            coords,
+        })
     }
 }
-
-thread_local! { pub static TIMES: std::cell::RefCell<[f64; 4]> = const { std::cell::RefCell::new([0.0; 4]) }; }
-thread_local! { pub static SECOND: std::cell::RefCell<[usize; 2]> = const { std::cell::RefCell::new([0; 2]) }; }
 
 /// x_j ← x_j − Σ_{i<j} (x_i·x_j) x_i (one classical Gram–Schmidt pass within the block);
 /// `coeffs` receives the x_i·x_j.
 fn project_out_previous(x: &mut Mat<f64>, j: usize, coeffs: &mut [f64]) {
     let (left, mut right) = x.as_mut().split_at_col_mut(j);
-    let xj = right.rb_mut().col_mut(0).try_as_col_major_mut().expect("owned columns are contiguous").as_slice_mut();
+    let xj = right
+        .rb_mut()
+        .col_mut(0)
+        .try_as_col_major_mut()
+        .expect("owned columns are contiguous")
+        .as_slice_mut();
     for (i, d) in coeffs.iter_mut().enumerate() {
-        let xi = left.rb().col(i).try_as_col_major().expect("contiguous").as_slice();
+        let xi = left
+            .rb()
+            .col(i)
+            .try_as_col_major()
+            .expect("contiguous")
+            .as_slice();
         *d = xi.iter().zip(xj.iter()).map(|(a, b)| a * b).sum();
     }
     for (i, &d) in coeffs.iter().enumerate() {
-        let xi = left.rb().col(i).try_as_col_major().expect("contiguous").as_slice();
+        let xi = left
+            .rb()
+            .col(i)
+            .try_as_col_major()
+            .expect("contiguous")
+            .as_slice();
         xj.iter_mut().zip(xi).for_each(|(v, a)| *v -= d * a);
     }
 }
