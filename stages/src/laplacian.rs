@@ -56,7 +56,8 @@ fn face_terms(p: [[f64; 3]; 3]) -> FaceTerms {
     let twice_area = norm(cross(e[1], e[2]));
     let area = 0.5 * twice_area;
     let longest2 = len2[0].max(len2[1]).max(len2[2]);
-    if !(twice_area > DEGENERATE_RATIO * longest2) {
+    // Coordinates are finite (Mesh validates them), so the comparison cannot see a NaN.
+    if twice_area <= DEGENERATE_RATIO * longest2 {
         return FaceTerms {
             cot: None,
             mass: [area / 3.0; 3],
