@@ -14,11 +14,8 @@ use cycomatch_stages::geodesic::{diameter, EdgeGraph, GeodesicSolver, Workspace}
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-const DEFAULT_SHAPES: [&str; 3] = [
-    "FAUST_r/off/tr_reg_000.off",
-    "FAUST_orig/off/tr_reg_000.off",
-    "SCAPE_orig/off/mesh000.off",
-];
+const DEFAULT_SHAPES: [&str; 3] =
+    ["FAUST_r/off/tr_reg_000.off", "FAUST_orig/off/tr_reg_000.off", "SCAPE_orig/off/mesh000.off"];
 
 fn status_kib(field: &str) -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -44,10 +41,7 @@ fn per_source(mut march: impl FnMut(u32), n: usize, sources: usize) -> (f64, f64
         march((k * n / sources) as u32);
     }
     let k = sources as f64;
-    (
-        1e3 * t.elapsed().as_secs_f64() / k,
-        1e3 * (cpu_seconds() - c) / k,
-    )
+    (1e3 * t.elapsed().as_secs_f64() / k, 1e3 * (cpu_seconds() - c) / k)
 }
 
 fn reset_peak() {
@@ -62,19 +56,9 @@ fn main() {
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
-            "--threads" => {
-                threads = args
-                    .next()
-                    .and_then(|t| t.parse().ok())
-                    .expect("--threads N")
-            }
+            "--threads" => threads = args.next().and_then(|t| t.parse().ok()).expect("--threads N"),
             "--dijkstra" => dijkstra = true,
-            "--sources" => {
-                sources = args
-                    .next()
-                    .and_then(|t| t.parse().ok())
-                    .expect("--sources K")
-            }
+            "--sources" => sources = args.next().and_then(|t| t.parse().ok()).expect("--sources K"),
             "--bench" => {}
             s => shapes.push(s.to_string()),
         }
@@ -96,31 +80,13 @@ fn main() {
             let graph = EdgeGraph::new(&mesh);
             let mut ws = Workspace::new(n);
             let mut out = vec![0.0; n];
-            let fmm = per_source(
-                |s| {
-                    solver
-                        .distances_from_into(&[s], &mut ws, &mut out)
-                        .expect("march")
-                },
-                n,
-                sources,
-            );
-            let dij = per_source(
-                |s| drop(graph.distances_from(&[s]).expect("march")),
-                n,
-                sources,
-            );
-            println!(
-                "{shape} (n = {n}): fast marching {:.3} / {:.3}, edge dijkstra {:.3} / {:.3}",
-                fmm.0, fmm.1, dij.0, dij.1
-            );
+            let fmm = per_source(|s| solver.distances_from_into(&[s], &mut ws, &mut out).expect("march"), n, sources);
+            let dij = per_source(|s| drop(graph.distances_from(&[s]).expect("march")), n, sources);
+            println!("{shape} (n = {n}): fast marching {:.3} / {:.3}, edge dijkstra {:.3} / {:.3}", fmm.0, fmm.1, dij.0, dij.1);
         }
         return;
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("thread pool");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
     println!("threads: {threads}");
     println!("| shape | n | prepare (s) | matrix (s) | per source (ms) | peak over base (MB) | matrix (MB) | diameter | dijkstra matrix (s) |");
     println!("|---|---|---|---|---|---|---|---|---|");
@@ -141,8 +107,7 @@ fn main() {
         let prepare = t.elapsed().as_secs_f64();
         let mut matrix = vec![0.0f32; n * n];
         let t = Instant::now();
-        pool.install(|| solver.distance_matrix_into(&mut matrix))
-            .expect("matrix");
+        pool.install(|| solver.distance_matrix_into(&mut matrix)).expect("matrix");
         let full = t.elapsed().as_secs_f64();
         let peak = status_kib("VmHWM:").unwrap_or(0);
         let diam = diameter(&matrix);
@@ -151,8 +116,7 @@ fn main() {
             let graph = EdgeGraph::new(&mesh);
             let mut m = vec![0.0f32; n * n];
             let t = Instant::now();
-            pool.install(|| graph.distance_matrix_into(&mut m))
-                .expect("matrix");
+            pool.install(|| graph.distance_matrix_into(&mut m)).expect("matrix");
             format!("{:.2}", t.elapsed().as_secs_f64())
         } else {
             "-".into()

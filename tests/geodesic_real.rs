@@ -22,9 +22,7 @@ fn max_extent(mesh: &Mesh) -> f64 {
 
 #[test]
 fn faust_r_all_pairs_matrix() {
-    let Some(path) = data("FAUST_r/off/tr_reg_000.off") else {
-        return;
-    };
+    let Some(path) = data("FAUST_r/off/tr_reg_000.off") else { return };
     let mesh = read_mesh(&path).expect("FAUST_r mesh");
     let n = mesh.n_vertices();
     let m = Geodesics::run(&mesh, &GeodesicParams::default()).expect("matrix");
@@ -42,25 +40,15 @@ fn faust_r_all_pairs_matrix() {
     let diam = diameter(&m) as f64;
     let extent = max_extent(&mesh);
     println!("FAUST_r tr_reg_000: n = {n}, diameter {diam:.4}, largest extent {extent:.4}");
-    assert!(
-        diam > extent && diam < 2.0 * extent,
-        "diameter {diam} vs extent {extent}"
-    );
+    assert!(diam > extent && diam < 2.0 * extent, "diameter {diam} vs extent {extent}");
     // The cheap farthest-point estimate agrees with the matrix.
-    let approx = GeodesicSolver::new(&mesh)
-        .approximate_diameter(0, 4)
-        .expect("sweeps");
-    assert!(
-        approx <= diam * 1.0001 && approx > 0.98 * diam,
-        "approx {approx} vs {diam}"
-    );
+    let approx = GeodesicSolver::new(&mesh).approximate_diameter(0, 4).expect("sweeps");
+    assert!(approx <= diam * 1.0001 && approx > 0.98 * diam, "approx {approx} vs {diam}");
 }
 
 #[test]
 fn scape_with_its_duplicate_face_is_finite_everywhere() {
-    let Some(path) = data("SCAPE_orig/off/mesh000.off") else {
-        return;
-    };
+    let Some(path) = data("SCAPE_orig/off/mesh000.off") else { return };
     let mesh = read_mesh(&path).expect("SCAPE mesh");
     let solver = GeodesicSolver::new(&mesh);
     let stats = solver.stats();
@@ -69,19 +57,12 @@ fn scape_with_its_duplicate_face_is_finite_everywhere() {
     let extent = max_extent(&mesh);
     for source in [0u32, 419, 6000] {
         let d = solver.distances_from(&[source]).expect("distances");
-        assert!(
-            d.iter().all(|x| x.is_finite()),
-            "source {source}: unreachable vertices"
-        );
+        assert!(d.iter().all(|x| x.is_finite()), "source {source}: unreachable vertices");
         let far = d.iter().copied().fold(0.0, f64::max);
-        assert!(
-            far > 0.5 * extent && far < 2.0 * extent,
-            "source {source}: eccentricity {far}"
-        );
+        assert!(far > 0.5 * extent && far < 2.0 * extent, "source {source}: eccentricity {far}");
         // Around the duplicated face the distances stay within an edge of each other.
         let around = [419usize, 473, 398].map(|v| d[v]);
-        let spread = around.iter().fold(0.0f64, |a, &x| a.max(x))
-            - around.iter().fold(f64::INFINITY, |a, &x| a.min(x));
+        let spread = around.iter().fold(0.0f64, |a, &x| a.max(x)) - around.iter().fold(f64::INFINITY, |a, &x| a.min(x));
         assert!(spread < 0.1 * extent, "source {source}: {around:?}");
     }
 }

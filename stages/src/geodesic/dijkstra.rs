@@ -57,11 +57,7 @@ impl EdgeGraph {
     /// Marches from `sources` (checked) into `ws.dist` (input vertex order).
     pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace) {
         ws.reset(self.n);
-        let Workspace {
-            accepted,
-            heap,
-            dist,
-        } = ws;
+        let Workspace { accepted, heap, dist } = ws;
         for &s in sources {
             dist[s as usize] = 0.0;
             heap.push(0.0, s);

@@ -24,11 +24,7 @@ pub(crate) struct RadixHeap {
 
 impl Default for RadixHeap {
     fn default() -> Self {
-        Self {
-            last: 0,
-            len: 0,
-            buckets: vec![Vec::new(); 65],
-        }
+        Self { last: 0, len: 0, buckets: vec![Vec::new(); 65] }
     }
 }
 
@@ -89,9 +85,7 @@ mod tests {
         // Interleaved pushes and pops, every push ≥ the last pop, checked against a sort.
         let mut state = 12345u64;
         let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             state >> 40
         };
         let mut heap = RadixHeap::default();

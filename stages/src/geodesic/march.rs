@@ -86,11 +86,7 @@ impl GeodesicSolver {
     /// Marches from `sources` (input indices, already checked) into `ws.dist`, in internal order.
     pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace) {
         ws.reset(self.n);
-        let Workspace {
-            accepted,
-            heap,
-            dist,
-        } = ws;
+        let Workspace { accepted, heap, dist } = ws;
         for &s in sources {
             let s = self.rank[s as usize];
             dist[s as usize] = 0.0;

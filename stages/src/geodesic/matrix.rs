@@ -61,22 +61,16 @@ pub(crate) fn fill_matrix<M: Marcher>(m: &M, out: &mut [f32]) -> Result<(), Geod
     let n = m.n();
     let expected = matrix_len(n)?;
     if out.len() != expected {
-        return Err(GeodesicError::MatrixLength {
-            n,
-            expected,
-            got: out.len(),
-        });
+        return Err(GeodesicError::MatrixLength { n, expected, got: out.len() });
     }
-    out.par_chunks_mut(ROWS_PER_TASK * n)
-        .enumerate()
-        .for_each_init(
-            || Workspace::new(n),
-            |ws, (task, rows)| {
-                for (r, row) in rows.chunks_mut(n).enumerate() {
-                    m.row((task * ROWS_PER_TASK + r) as u32, ws, row);
-                }
-            },
-        );
+    out.par_chunks_mut(ROWS_PER_TASK * n).enumerate().for_each_init(
+        || Workspace::new(n),
+        |ws, (task, rows)| {
+            for (r, row) in rows.chunks_mut(n).enumerate() {
+                m.row((task * ROWS_PER_TASK + r) as u32, ws, row);
+            }
+        },
+    );
     symmetrize_in_place(out, n);
     Ok(())
 }
@@ -136,12 +130,7 @@ pub fn symmetrize_in_place(m: &mut [f32], n: usize) {
 pub fn diameter(matrix: &[f32]) -> f32 {
     matrix
         .par_chunks(4096)
-        .map(|c| {
-            c.iter()
-                .copied()
-                .filter(|d| d.is_finite())
-                .fold(0.0f32, f32::max)
-        })
+        .map(|c| c.iter().copied().filter(|d| d.is_finite()).fold(0.0f32, f32::max))
         .reduce(|| 0.0, f32::max)
 }
 
@@ -174,10 +163,11 @@ impl GeodesicSolver {
         for _ in 0..sweeps.max(1) {
             self.march(&[from], &mut ws);
             self.gather(&ws, &mut dist, |d| d);
-            let (far, d) = dist.iter().enumerate().filter(|(_, d)| d.is_finite()).fold(
-                (from as usize, 0.0f64),
-                |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc },
-            );
+            let (far, d) = dist
+                .iter()
+                .enumerate()
+                .filter(|(_, d)| d.is_finite())
+                .fold((from as usize, 0.0f64), |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc });
             best = best.max(d);
             from = far as u32;
         }

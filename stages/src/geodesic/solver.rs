@@ -135,20 +135,14 @@ impl GeodesicSolver {
             internal[r as usize] = mesh.vertices()[v];
         }
         let pos = &internal[..];
-        let faces: Vec<[u32; 3]> = mesh
-            .faces()
-            .iter()
-            .map(|f| f.map(|v| rank[v as usize]))
-            .collect();
+        let faces: Vec<[u32; 3]> = mesh.faces().iter().map(|f| f.map(|v| rank[v as usize])).collect();
         let adjacency = Adjacency::new(n, &faces);
         let mut stats = SolverStats {
             faces: adjacency.faces.len(),
             duplicate_faces: adjacency.duplicate_faces,
             ..SolverStats::default()
         };
-        let mut b = Builder {
-            per_vertex: vec![Vec::new(); n],
-        };
+        let mut b = Builder { per_vertex: vec![Vec::new(); n] };
         let d = |x: u32, y: u32| norm(sub(pos[y as usize], pos[x as usize]));
         for (fi, f) in adjacency.faces.iter().enumerate() {
             let [x, y, z] = *f;
@@ -165,11 +159,7 @@ impl GeodesicSolver {
                     if let Some(c) = find_section_vertex(pos, &adjacency, fi as u32, w, v, u) {
                         stats.unfolded_corners += 1;
                         let (pv, pu) = layout(pos, w, v, u);
-                        let (v2, u2, c2) = (
-                            [pv[0], pv[1], 0.0],
-                            [pu[0], pu[1], 0.0],
-                            [c.at[0], c.at[1], 0.0],
-                        );
+                        let (v2, u2, c2) = ([pv[0], pv[1], 0.0], [pu[0], pu[1], 0.0], [c.at[0], c.at[1], 0.0]);
                         b.stencil(w, v, c.vertex, v2, c2, lv, f64::INFINITY);
                         b.stencil(w, c.vertex, u, c2, u2, f64::INFINITY, lu);
                         continue;
@@ -198,13 +188,7 @@ impl GeodesicSolver {
             incidences.extend(list);
             offsets.push(incidences.len());
         }
-        Self {
-            n,
-            rank,
-            offsets,
-            incidences,
-            stats,
-        }
+        Self { n, rank, offsets, incidences, stats }
     }
 
     pub fn n_vertices(&self) -> usize {
@@ -228,11 +212,7 @@ fn morton_rank(positions: &[[f64; 3]]) -> Vec<u32> {
         }
     }
     let extent = (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max);
-    let scale = if extent > 0.0 {
-        ((1u64 << 21) - 1) as f64 / extent
-    } else {
-        0.0
-    };
+    let scale = if extent > 0.0 { ((1u64 << 21) - 1) as f64 / extent } else { 0.0 };
     let spread = |x: u64| {
         // Spreads the low 21 bits of x to every third bit.
         let mut x = x & 0x1f_ffff;
@@ -247,10 +227,7 @@ fn morton_rank(positions: &[[f64; 3]]) -> Vec<u32> {
         .enumerate()
         .map(|(i, p)| {
             let q = |d: usize| ((p[d] - lo[d]) * scale) as u64;
-            (
-                spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2,
-                i as u32,
-            )
+            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, i as u32)
         })
         .collect();
     keyed.sort_unstable();
