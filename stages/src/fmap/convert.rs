@@ -75,7 +75,7 @@ pub fn pointmap_to_fmap(
         weighted.transpose(),
         &pulled,
         1.0,
-        Par::Seq,
+        Par::rayon(0),
     );
     Ok(c)
 }
@@ -89,7 +89,7 @@ pub fn pointmap_to_fmap_lstsq(
 ) -> Result<Mat<f64>, FmapError> {
     check_map(map, source.n_vertices(), target.n_vertices())?;
     let qr = source.basis(k)?.qr();
-    Ok(lstsq_with(&qr, target, map, k)?)
+    lstsq_with(&qr, target, map, k)
 }
 
 /// Least squares against a prefactored `Φ_i[:, :k]` (Algorithm 1 solves 7 times per QR).
@@ -143,7 +143,7 @@ pub fn fmap_to_pointmap_rows(
         phi_j,
         c.transpose(),
         1.0,
-        Par::Seq,
+        Par::rayon(0),
     );
     Ok(match allowed {
         None => knn::nearest_neighbors(queries, targets.as_ref())?,

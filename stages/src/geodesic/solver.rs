@@ -9,6 +9,9 @@
 //!
 //! Each stencil is stored twice, once under each of `a` and `b` (an *incidence*), so that when
 //! the march accepts a vertex it walks exactly the stencils that vertex can now complete.
+//! The incidences of a vertex are grouped by the vertex they update (a [`Target`]: usually
+//! the two faces on an edge), so the march tests "already accepted?", forms the edge update
+//! and pushes to the queue once per neighbour rather than once per face.
 
 use super::adjacency::Adjacency;
 use super::unfold::{find_section_vertex, layout};
@@ -16,7 +19,8 @@ use crate::mesh::{norm, sub, Mesh};
 
 /// One stencil seen from one of its two support vertices (`self`, the accepted one).
 ///
-/// Stored in f32 (24 bytes, not 40): the march streams these from memory for every source,
+/// A build-time record, regrouped into [`Target`]s and [`Stencil`]s for the march. Lengths and
+/// inverse Gram entries are kept in f32: the march streams them from memory for every source,
 /// and their rounding (relative 6e-8) is far below the scheme's O(h) error; the arithmetic
 /// is done in f64.
 #[derive(Debug, Clone, Copy)]
@@ -33,6 +37,24 @@ pub(crate) struct Incidence {
     pub q_self: f32,
     pub q_cross: f32,
     pub q_other: f32,
+}
+
+/// The two-point part of an incidence, as the march reads it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Stencil {
+    pub other: u32,
+    pub q_self: f32,
+    pub q_cross: f32,
+    pub q_other: f32,
+}
+
+/// A vertex updated from the accepted one: by its edge (`len`, `+inf` when virtual) and by
+/// the stencils `stencils[start..next target's start]`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Target {
+    pub vertex: u32,
+    pub len: f32,
+    pub start: usize,
 }
 
 /// What the preparation found, for logs and tests.
@@ -64,8 +86,11 @@ pub struct GeodesicSolver {
     /// together are near each other in memory: on FAUST_r, whose file order is scattered
     /// (mean index gap along an edge ≈ 470), this alone makes the march much faster.
     pub(crate) rank: Vec<u32>,
+    /// `targets[offsets[v]..offsets[v + 1]]` are updated when `v` is accepted; `targets`
+    /// ends with a sentinel whose `start` closes the last stencil range.
     pub(crate) offsets: Vec<usize>,
-    pub(crate) incidences: Vec<Incidence>,
+    pub(crate) targets: Vec<Target>,
+    pub(crate) stencils: Vec<Stencil>,
     stats: SolverStats,
 }
 
@@ -79,19 +104,24 @@ fn inverse_gram(ea: [f64; 3], eb: [f64; 3]) -> Option<(f64, f64, f64)> {
     let g12 = crate::mesh::dot(ea, eb);
     let g22 = crate::mesh::dot(eb, eb);
     let det = g11 * g22 - g12 * g12;
-    if !(det > DEGENERATE_SIN2 * g11 * g22) {
+    if det.is_nan() || det <= DEGENERATE_SIN2 * g11 * g22 {
         return None;
     }
     Some((g22 / det, -g12 / det, g11 / det))
 }
+
+/// A stencil's support vertex: index, edge vector from the updated vertex, real-edge length.
+type Support = (u32, [f64; 3], f64);
 
 struct Builder {
     per_vertex: Vec<Vec<Incidence>>,
 }
 
 impl Builder {
-    /// Adds stencil `w ← (a, b)` with edge vectors `ea`, `eb` (from `w`) and real-edge lengths.
-    fn stencil(&mut self, w: u32, a: u32, b: u32, ea: [f64; 3], eb: [f64; 3], la: f64, lb: f64) {
+    /// Adds stencil `w ← (a, b)`; each support comes with its edge vector from `w` (real or
+    /// unfolded) and the length of the real edge to `w` (`+inf` when virtual).
+    fn stencil(&mut self, w: u32, support_a: Support, support_b: Support) {
+        let ((a, ea, la), (b, eb, lb)) = (support_a, support_b);
         let (qaa, qab, qbb) = inverse_gram(ea, eb).unwrap_or((0.0, 0.0, 0.0));
         let (la, lb) = (la as f32, lb as f32);
         let (qaa, qab, qbb) = (qaa as f32, qab as f32, qbb as f32);
@@ -135,14 +165,20 @@ impl GeodesicSolver {
             internal[r as usize] = mesh.vertices()[v];
         }
         let pos = &internal[..];
-        let faces: Vec<[u32; 3]> = mesh.faces().iter().map(|f| f.map(|v| rank[v as usize])).collect();
+        let faces: Vec<[u32; 3]> = mesh
+            .faces()
+            .iter()
+            .map(|f| f.map(|v| rank[v as usize]))
+            .collect();
         let adjacency = Adjacency::new(n, &faces);
         let mut stats = SolverStats {
             faces: adjacency.faces.len(),
             duplicate_faces: adjacency.duplicate_faces,
             ..SolverStats::default()
         };
-        let mut b = Builder { per_vertex: vec![Vec::new(); n] };
+        let mut b = Builder {
+            per_vertex: vec![Vec::new(); n],
+        };
         let d = |x: u32, y: u32| norm(sub(pos[y as usize], pos[x as usize]));
         for (fi, f) in adjacency.faces.iter().enumerate() {
             let [x, y, z] = *f;
@@ -159,13 +195,17 @@ impl GeodesicSolver {
                     if let Some(c) = find_section_vertex(pos, &adjacency, fi as u32, w, v, u) {
                         stats.unfolded_corners += 1;
                         let (pv, pu) = layout(pos, w, v, u);
-                        let (v2, u2, c2) = ([pv[0], pv[1], 0.0], [pu[0], pu[1], 0.0], [c.at[0], c.at[1], 0.0]);
-                        b.stencil(w, v, c.vertex, v2, c2, lv, f64::INFINITY);
-                        b.stencil(w, c.vertex, u, c2, u2, f64::INFINITY, lu);
+                        let (v2, u2, c2) = (
+                            [pv[0], pv[1], 0.0],
+                            [pu[0], pu[1], 0.0],
+                            [c.at[0], c.at[1], 0.0],
+                        );
+                        b.stencil(w, (v, v2, lv), (c.vertex, c2, f64::INFINITY));
+                        b.stencil(w, (c.vertex, c2, f64::INFINITY), (u, u2, lu));
                         continue;
                     }
                 }
-                b.stencil(w, v, u, ev, eu, lv, lu);
+                b.stencil(w, (v, ev, lv), (u, eu, lu));
             }
         }
         let mut degenerate_index_faces = 0;
@@ -180,15 +220,15 @@ impl GeodesicSolver {
             b.edge(p, q, l);
             b.edge(q, p, l);
         }
-        let mut offsets = Vec::with_capacity(n + 1);
-        offsets.push(0);
-        let total: usize = b.per_vertex.iter().map(Vec::len).sum();
-        let mut incidences = Vec::with_capacity(total);
-        for list in b.per_vertex {
-            incidences.extend(list);
-            offsets.push(incidences.len());
+        let (offsets, targets, stencils) = group(b.per_vertex);
+        Self {
+            n,
+            rank,
+            offsets,
+            targets,
+            stencils,
+            stats,
         }
-        Self { n, rank, offsets, incidences, stats }
     }
 
     pub fn n_vertices(&self) -> usize {
@@ -198,6 +238,45 @@ impl GeodesicSolver {
     pub fn stats(&self) -> SolverStats {
         self.stats
     }
+}
+
+/// Groups each vertex's incidences by target (stable, so the order stays a function of the
+/// input) into the CSR the march walks.
+fn group(per_vertex: Vec<Vec<Incidence>>) -> (Vec<usize>, Vec<Target>, Vec<Stencil>) {
+    let mut offsets = Vec::with_capacity(per_vertex.len() + 1);
+    offsets.push(0);
+    let mut targets = Vec::new();
+    let mut stencils = Vec::new();
+    for mut list in per_vertex {
+        list.sort_by_key(|inc| inc.target);
+        for (k, inc) in list.iter().enumerate() {
+            if k == 0 || list[k - 1].target != inc.target {
+                targets.push(Target {
+                    vertex: inc.target,
+                    len: f32::INFINITY,
+                    start: stencils.len(),
+                });
+            }
+            if let Some(t) = targets.last_mut() {
+                t.len = t.len.min(inc.len);
+            }
+            if inc.other != inc.target {
+                stencils.push(Stencil {
+                    other: inc.other,
+                    q_self: inc.q_self,
+                    q_cross: inc.q_cross,
+                    q_other: inc.q_other,
+                });
+            }
+        }
+        offsets.push(targets.len());
+    }
+    targets.push(Target {
+        vertex: u32::MAX,
+        len: f32::INFINITY,
+        start: stencils.len(),
+    });
+    (offsets, targets, stencils)
 }
 
 /// Internal index of every vertex: its rank in Morton order of the positions quantised to
@@ -212,7 +291,11 @@ fn morton_rank(positions: &[[f64; 3]]) -> Vec<u32> {
         }
     }
     let extent = (0..3).map(|d| hi[d] - lo[d]).fold(0.0, f64::max);
-    let scale = if extent > 0.0 { ((1u64 << 21) - 1) as f64 / extent } else { 0.0 };
+    let scale = if extent > 0.0 {
+        ((1u64 << 21) - 1) as f64 / extent
+    } else {
+        0.0
+    };
     let spread = |x: u64| {
         // Spreads the low 21 bits of x to every third bit.
         let mut x = x & 0x1f_ffff;
@@ -227,7 +310,10 @@ fn morton_rank(positions: &[[f64; 3]]) -> Vec<u32> {
         .enumerate()
         .map(|(i, p)| {
             let q = |d: usize| ((p[d] - lo[d]) * scale) as u64;
-            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, i as u32)
+            (
+                spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2,
+                i as u32,
+            )
         })
         .collect();
     keyed.sort_unstable();
