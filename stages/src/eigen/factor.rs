@@ -32,7 +32,9 @@ impl Cholesky {
         )
         .map_err(|e| format!("symbolic Cholesky: {e:?}"))?;
         let mut values = vec![0.0; symbolic.len_val()];
-        let par = Par::rayon(0);
+        // Sequential: the factorisation takes milliseconds, and a sequential one is
+        // bit-reproducible whatever the thread count (the stage promises identical output).
+        let par = Par::Seq;
         let mut mem =
             MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
         symbolic
