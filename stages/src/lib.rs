@@ -16,5 +16,7 @@ pub mod stage;
 pub mod synth;
 pub mod topology;
 
+pub use eigen::{eigenbasis, EigenParams, Eigenbasis, EigenbasisStage};
+pub use laplacian::cotangent_laplacian;
 pub use mesh::{Mesh, MeshError};
 pub use stage::Stage;
