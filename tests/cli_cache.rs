@@ -7,7 +7,12 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn cycomatch(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cycomatch")).current_dir(dir).args(args).env_remove("CYCOMATCH_CACHE").output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .current_dir(dir)
+        .args(args)
+        .env_remove("CYCOMATCH_CACHE")
+        .output()
+        .unwrap()
 }
 
 fn json(o: &Output) -> Value {
@@ -23,29 +28,75 @@ fn cache_commands() {
     let run = json(&cycomatch(d, &["run", "p.toml", "--json"]));
     assert_eq!(run["stages"]["algorithm1"]["computed"], 6);
 
-    let ls = json(&cycomatch(d, &["cache", "ls", "--json", "--store", ".cycomatch-cache"]));
+    let ls = json(&cycomatch(
+        d,
+        &["cache", "ls", "--json", "--store", ".cycomatch-cache"],
+    ));
     let entries = ls.as_array().unwrap();
-    assert_eq!(entries.len(), 3 * 3 + 6 * 2, "3 shapes x 3 stages + 6 edges x 2 stages");
+    assert_eq!(
+        entries.len(),
+        3 * 3 + 6 * 2,
+        "3 shapes x 3 stages + 6 edges x 2 stages"
+    );
     let eigen = entries.iter().find(|e| e["stage"] == "eigenbasis").unwrap();
     let key = eigen["key"].as_str().unwrap();
     let show = json(&cycomatch(d, &["cache", "show", &key[..12], "--json"]));
     assert!(show.to_string().contains("vectors"), "{show}");
 
-    let why = cycomatch(d, &["cache", "why", "p.toml", "algorithm1", "synth_00->synth_01", "--set", "refine.alpha=0.45"]);
+    let why = cycomatch(
+        d,
+        &[
+            "cache",
+            "why",
+            "p.toml",
+            "algorithm1",
+            "synth_00->synth_01",
+            "--set",
+            "refine.alpha=0.45",
+        ],
+    );
     let text = String::from_utf8_lossy(&why.stdout);
-    assert!(why.status.success() && text.contains("refine.alpha") && text.contains("0.3") && text.contains("0.45"), "{text}");
+    assert!(
+        why.status.success()
+            && text.contains("refine.alpha")
+            && text.contains("0.3")
+            && text.contains("0.45"),
+        "{text}"
+    );
     let why = cycomatch(d, &["cache", "why", "p.toml", "eigenbasis", "synth_02"]);
     assert!(String::from_utf8_lossy(&why.stdout).contains("fresh"));
-    let status = json(&cycomatch(d, &["status", "p.toml", "--json", "--set", "eigenbasis.k=21"]));
-    let stale: Vec<&Value> = status.as_array().unwrap().iter().filter(|t| t["state"] != "fresh").collect();
-    assert!(stale.iter().any(|t| t["reasons"].to_string().contains("eigenbasis.k")), "{status}");
-    assert!(stale.iter().all(|t| t["stage"] != "shot" && t["stage"] != "geodesics"), "SHOT and geodesics do not depend on k");
+    let status = json(&cycomatch(
+        d,
+        &["status", "p.toml", "--json", "--set", "eigenbasis.k=21"],
+    ));
+    let stale: Vec<&Value> = status
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["state"] != "fresh")
+        .collect();
+    assert!(
+        stale
+            .iter()
+            .any(|t| t["reasons"].to_string().contains("eigenbasis.k")),
+        "{status}"
+    );
+    assert!(
+        stale
+            .iter()
+            .all(|t| t["stage"] != "shot" && t["stage"] != "geodesics"),
+        "SHOT and geodesics do not depend on k"
+    );
 
     assert!(cycomatch(d, &["cache", "verify"]).status.success());
     let du = json(&cycomatch(d, &["cache", "du", "--json"]));
     assert!(du["total"].as_u64().unwrap() > 0);
     let gc = json(&cycomatch(d, &["cache", "gc", "--dry-run", "--json"]));
-    assert_eq!(gc["deleted_entries"].as_array().unwrap().len(), 0, "everything is reachable from the last run: {gc}");
+    assert_eq!(
+        gc["deleted_entries"].as_array().unwrap().len(),
+        0,
+        "everything is reachable from the last run: {gc}"
+    );
 
     // Corrupt the header of every eigenbasis output: the next run must notice and recompute.
     let cas = d.join(".cycomatch-cache/cas");
@@ -66,8 +117,15 @@ fn cache_commands() {
     let verify = cycomatch(d, &["cache", "verify"]);
     assert!(!verify.status.success(), "verify reports the corruption");
     let rerun = json(&cycomatch(d, &["run", "p.toml", "--json"]));
-    assert_eq!(rerun["stages"]["eigenbasis"]["computed"], 1, "the corrupted entry is recomputed: {}", rerun["stages"]);
-    assert_eq!(rerun["evaluation"], run["evaluation"], "with the same results");
+    assert_eq!(
+        rerun["stages"]["eigenbasis"]["computed"], 1,
+        "the corrupted entry is recomputed: {}",
+        rerun["stages"]
+    );
+    assert_eq!(
+        rerun["evaluation"], run["evaluation"],
+        "with the same results"
+    );
 }
 
 fn find_blob(dir: &Path, digest: &str) -> Option<std::path::PathBuf> {

@@ -29,7 +29,11 @@ fn run(dir: &Path, extra: &[&str]) -> Value {
         .env_remove("CYCOMATCH_CACHE")
         .output()
         .unwrap();
-    assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "run failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -38,7 +42,12 @@ fn computed(v: &Value, stage: &str) -> u64 {
 }
 
 fn total_computed(v: &Value) -> u64 {
-    v["stages"].as_object().unwrap().values().map(|s| s["computed"].as_u64().unwrap()).sum()
+    v["stages"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|s| s["computed"].as_u64().unwrap())
+        .sum()
 }
 
 #[test]
@@ -51,11 +60,22 @@ fn reruns_only_what_changed() {
     assert_eq!(computed(&cold, "eigenbasis"), 4);
     assert_eq!(computed(&cold, "algorithm1"), 12);
     let e = &cold["evaluation"]["methods"];
-    assert!(e["pairwise"]["mean_error_diameter"].as_f64().unwrap() < e["initial"]["mean_error_diameter"].as_f64().unwrap());
+    assert!(
+        e["pairwise"]["mean_error_diameter"].as_f64().unwrap()
+            < e["initial"]["mean_error_diameter"].as_f64().unwrap()
+    );
 
     let warm = run(d, &["--set", &four]);
-    assert_eq!(total_computed(&warm), 0, "a second run computes nothing: {}", warm["stages"]);
-    assert_eq!(warm["evaluation"], cold["evaluation"], "and reports the same results");
+    assert_eq!(
+        total_computed(&warm),
+        0,
+        "a second run computes nothing: {}",
+        warm["stages"]
+    );
+    assert_eq!(
+        warm["evaluation"], cold["evaluation"],
+        "and reports the same results"
+    );
 
     // One more shape: its three shape stages and its 2n = 8 new edges.
     let five = run(d, &["--set", &shapes(5)]);
@@ -73,7 +93,12 @@ fn reruns_only_what_changed() {
     // An eigenbasis parameter: everything that depends on the eigenbasis, nothing else.
     let eig = run(d, &["--set", &shapes(5), "--set", "eigenbasis.k=41"]);
     assert_eq!(computed(&eig, "eigenbasis"), 5);
-    assert_eq!(computed(&eig, "geodesics") + computed(&eig, "shot") + computed(&eig, "initial_map"), 0, "{}", eig["stages"]);
+    assert_eq!(
+        computed(&eig, "geodesics") + computed(&eig, "shot") + computed(&eig, "initial_map"),
+        0,
+        "{}",
+        eig["stages"]
+    );
     assert_eq!(computed(&eig, "algorithm1"), 20);
 }
 
@@ -83,7 +108,10 @@ fn read_maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
         let method = method.unwrap().path();
         for f in std::fs::read_dir(&method).unwrap() {
             let f = f.unwrap().path();
-            out.push((f.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&f).unwrap()));
+            out.push((
+                f.strip_prefix(dir).unwrap().display().to_string(),
+                std::fs::read(&f).unwrap(),
+            ));
         }
     }
     out.sort();
@@ -117,9 +145,24 @@ fn killed_run_resumes_bit_identical() {
         let _ = child.wait();
     }
     let resumed = run(&b, &[]);
-    assert!(killed_midway > 0, "the kills must land while the run is working");
+    assert!(
+        killed_midway > 0,
+        "the kills must land while the run is working"
+    );
     assert_eq!(resumed["evaluation"], reference["evaluation"]);
-    assert_eq!(read_maps(&a.join("demo-out/maps")), read_maps(&b.join("demo-out/maps")), "bit-identical maps");
-    let verify = Command::new(env!("CARGO_BIN_EXE_cycomatch")).current_dir(&b).args(["cache", "verify"]).output().unwrap();
-    assert!(verify.status.success(), "the store verifies clean: {}", String::from_utf8_lossy(&verify.stdout));
+    assert_eq!(
+        read_maps(&a.join("demo-out/maps")),
+        read_maps(&b.join("demo-out/maps")),
+        "bit-identical maps"
+    );
+    let verify = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .current_dir(&b)
+        .args(["cache", "verify"])
+        .output()
+        .unwrap();
+    assert!(
+        verify.status.success(),
+        "the store verifies clean: {}",
+        String::from_utf8_lossy(&verify.stdout)
+    );
 }

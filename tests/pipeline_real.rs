@@ -1,7 +1,7 @@
 //! Incremental behaviour on a real 10-shape collection (FAUST_r subject 0), with counted stage
 //! executions: a second run computes nothing and is fast; adding a shape computes its shape
 //! stages and its 2n new edges only; a refinement parameter reruns no per-shape stage; a run
-//! killed with SIGKILL and resumed gives bit-identical maps. The eigenbasis is cut to k = 60
+//! killed with SIGKILL and resumed gives bit-identical maps. The eigenbasis is cut to k = 40
 //! to keep the test to a few minutes on 2 cores; the stages are the same.
 
 use cycomatch::data::shared_data_or_skip;
@@ -14,7 +14,7 @@ fn pipeline_file(dir: &Path, data: &Path, shapes: usize) -> PathBuf {
     let p = dir.join(format!("faust_{shapes}.toml"));
     let text = format!(
         "name = \"faust_subject0\"\n[collection]\ndir = \"{}\"\nshapes = [{}]\nground_truth = \"vts\"\n\
-         [eigenbasis]\nk = 60\n[refine]\nk = 60\n[cache]\ndir = \"store\"\n[export]\ndir = \"out\"\n",
+         [eigenbasis]\nk = 40\n[refine]\nk = 40\n[cache]\ndir = \"store\"\n[export]\ndir = \"out\"\n",
         data.join("FAUST_r").display(),
         names.join(", ")
     );
@@ -31,7 +31,11 @@ fn run(pipeline: &Path, extra: &[&str]) -> Value {
         .env_remove("CYCOMATCH_CACHE")
         .output()
         .unwrap();
-    assert!(out.status.success(), "run failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "run failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -40,7 +44,12 @@ fn computed(v: &Value, stage: &str) -> u64 {
 }
 
 fn total_computed(v: &Value) -> u64 {
-    v["stages"].as_object().unwrap().values().map(|s| s["computed"].as_u64().unwrap()).sum()
+    v["stages"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|s| s["computed"].as_u64().unwrap())
+        .sum()
 }
 
 fn maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
@@ -48,7 +57,10 @@ fn maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
     for m in std::fs::read_dir(dir).unwrap() {
         for f in std::fs::read_dir(m.unwrap().path()).unwrap() {
             let f = f.unwrap().path();
-            out.push((f.strip_prefix(dir).unwrap().display().to_string(), std::fs::read(&f).unwrap()));
+            out.push((
+                f.strip_prefix(dir).unwrap().display().to_string(),
+                std::fs::read(&f).unwrap(),
+            ));
         }
     }
     out.sort();
@@ -57,53 +69,70 @@ fn maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn faust_r_subject_incremental() {
-    let Some(data) = shared_data_or_skip("faust_r_subject_incremental") else { return };
+    let Some(data) = shared_data_or_skip("faust_r_subject_incremental") else {
+        return;
+    };
     let tmp = tempfile::tempdir().unwrap();
-    let one = tmp.path().join("one");
+    let (one, two) = (tmp.path().join("one"), tmp.path().join("two"));
     std::fs::create_dir_all(&one).unwrap();
+    std::fs::create_dir_all(&two).unwrap();
 
     let nine = pipeline_file(&one, &data, 9);
     let cold = run(&nine, &[]);
     assert_eq!(computed(&cold, "eigenbasis"), 9);
     assert_eq!(computed(&cold, "algorithm1"), 72);
     let methods = &cold["evaluation"]["methods"];
-    let (init, refined) = (methods["initial"]["mean_error_diameter"].as_f64().unwrap(), methods["pairwise"]["mean_error_diameter"].as_f64().unwrap());
-    assert!(refined < 0.5 * init, "Algorithm 1 improves the SHOT maps: {init} -> {refined}");
+    let (init, refined) = (
+        methods["initial"]["mean_error_diameter"].as_f64().unwrap(),
+        methods["pairwise"]["mean_error_diameter"].as_f64().unwrap(),
+    );
+    assert!(
+        refined < 0.5 * init,
+        "Algorithm 1 improves the SHOT maps: {init} -> {refined}"
+    );
 
+    // A second store sharing the first one's blobs (hard links: blobs are immutable).
+    let st = Command::new("cp")
+        .arg("-al")
+        .arg(one.join("store"))
+        .arg(two.join("store"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+
+    // One more shape: its three shape stages and 2n new edges, nothing else.
     let ten = pipeline_file(&one, &data, 10);
     let added = run(&ten, &[]);
     for s in ["eigenbasis", "geodesics", "shot"] {
         assert_eq!(computed(&added, s), 1, "{s}: {}", added["stages"]);
     }
-    assert_eq!(computed(&added, "initial_map"), 18, "2n new edges for n = 9 existing shapes");
+    assert_eq!(
+        computed(&added, "initial_map"),
+        18,
+        "2n new edges for n = 9 existing shapes"
+    );
     assert_eq!(computed(&added, "algorithm1"), 18);
 
     let started = std::time::Instant::now();
     let warm = run(&ten, &[]);
     let wall = started.elapsed().as_secs_f64();
     assert_eq!(total_computed(&warm), 0, "{}", warm["stages"]);
-    eprintln!("warm run of 10 shapes, 90 edges: {wall:.2} s (reported {:.2} s)", warm["seconds"].as_f64().unwrap());
-    assert!(wall < 10.0, "a fully cached run must not take long ({wall:.1} s)");
+    eprintln!(
+        "warm run of 10 shapes, 90 edges: {wall:.2} s (reported {:.2} s)",
+        warm["seconds"].as_f64().unwrap()
+    );
+    assert!(
+        wall < 10.0,
+        "a fully cached run must not take long ({wall:.1} s)"
+    );
 
-    // A second store that shares the first one's blobs (hard links: blobs are immutable).
-    let two = tmp.path().join("two");
-    std::fs::create_dir_all(&two).unwrap();
-    let st = Command::new("cp").arg("-al").arg(one.join("store")).arg(two.join("store")).status().unwrap();
-    assert!(st.success());
+    // The same addition in the second store, killed with SIGKILL on the way, then resumed.
     let ten_b = pipeline_file(&two, &data, 10);
-
-    // A refinement parameter: only the refiner reruns.
-    let reference = run(&ten, &["--set", "refine.alpha=0.4"]);
-    assert_eq!(computed(&reference, "algorithm1"), 90);
-    assert_eq!(total_computed(&reference), 90, "{}", reference["stages"]);
-
-    // The same change in the second store, killed with SIGKILL twice on the way.
     let mut kills = 0;
-    for delay in [4u64, 9] {
+    for delay in [3u64, 7] {
         let mut child = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
             .args(["run", "--quiet"])
             .arg(&ten_b)
-            .args(["--set", "refine.alpha=0.4"])
             .env_remove("CYCOMATCH_CACHE")
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
@@ -117,8 +146,20 @@ fn faust_r_subject_incremental() {
         let _ = child.wait();
     }
     assert!(kills > 0, "at least one kill landed mid-run");
-    let resumed = run(&ten_b, &["--set", "refine.alpha=0.4"]);
-    assert!(computed(&resumed, "algorithm1") < 90, "the resumed run reuses what the killed runs finished");
-    assert_eq!(resumed["evaluation"], reference["evaluation"]);
-    assert_eq!(maps(&one.join("out/maps")), maps(&two.join("out/maps")), "bit-identical maps");
+    let resumed = run(&ten_b, &[]);
+    assert!(
+        total_computed(&resumed) < total_computed(&added),
+        "the resumed run reuses what the killed runs finished"
+    );
+    assert_eq!(resumed["evaluation"], added["evaluation"]);
+    assert_eq!(
+        maps(&one.join("out/maps")),
+        maps(&two.join("out/maps")),
+        "bit-identical maps"
+    );
+
+    // A refinement parameter: only the refiner reruns.
+    let alpha = run(&ten, &["--set", "refine.alpha=0.4"]);
+    assert_eq!(computed(&alpha, "algorithm1"), 90);
+    assert_eq!(total_computed(&alpha), 90, "{}", alpha["stages"]);
 }

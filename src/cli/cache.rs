@@ -73,7 +73,7 @@ fn parse_size(s: &str) -> Result<u64, String> {
     let v: f64 = num
         .parse()
         .map_err(|_| format!("expected a size such as 500M or 20G, not {s:?}"))?;
-    if !(v >= 0.0) {
+    if v.is_nan() || v < 0.0 {
         return Err(format!("a size must be non-negative, not {s:?}"));
     }
     Ok((v * mult as f64) as u64)
@@ -146,7 +146,38 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&d)?);
             } else {
-                println!("{}", serde_json::to_string_pretty(&d)?);
+                let k = &d.description;
+                println!(
+                    "key      {}\nlabel    {}\nstage    {} (version {})",
+                    d.key.to_hex(),
+                    d.label,
+                    k.stage,
+                    k.version
+                );
+                println!("created  {}\nused     {}", age(d.created), age(d.last_used));
+                println!("parameters:");
+                for (name, value) in k.params.iter() {
+                    println!("  {name} = {value}");
+                }
+                println!("inputs:");
+                for (name, digest) in &k.inputs {
+                    println!("  {name}: {}", digest.to_hex());
+                }
+                println!("outputs:");
+                for o in &d.outputs {
+                    let shape = match (&o.dtype, &o.shape) {
+                        (Some(t), Some(s)) => format!("{} {:?}", t.name(), s),
+                        _ => "bytes".to_string(),
+                    };
+                    println!(
+                        "  {:<12} {:<20} {:>10}  {}{}",
+                        o.name,
+                        shape,
+                        human(o.size),
+                        &o.digest.to_hex()[..16],
+                        if o.present { "" } else { "  MISSING" }
+                    );
+                }
             }
         }
         CacheCommand::Why {
@@ -201,7 +232,25 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             } else {
-                println!("{}", serde_json::to_string_pretty(&r)?);
+                println!(
+                    "checked {} blobs ({}) and {} records",
+                    r.blobs_checked,
+                    human(r.bytes_checked),
+                    r.records_checked
+                );
+                for issue in &r.issues {
+                    println!("  problem: {}", serde_json::to_string(issue)?);
+                }
+                if repair {
+                    println!(
+                        "repaired: {} entries dropped (they recompute on the next run)",
+                        r.dropped_entries.len()
+                    );
+                } else if !clean {
+                    println!("run `cycomatch cache verify --repair` to quarantine them; the next run recomputes what they held");
+                } else {
+                    println!("the store is clean");
+                }
             }
             if !clean && !repair {
                 return Ok(ExitCode::FAILURE);

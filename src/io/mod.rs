@@ -127,7 +127,9 @@ pub fn write_map(
 /// against a killed process; the cache's own blobs are the ones made durable.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     use std::io::Write;
-    if std::fs::metadata(path).is_ok_and(|m| m.len() == bytes.len() as u64) && std::fs::read(path).is_ok_and(|old| old == bytes) {
+    if std::fs::metadata(path).is_ok_and(|m| m.len() == bytes.len() as u64)
+        && std::fs::read(path).is_ok_and(|old| old == bytes)
+    {
         return Ok(());
     }
     let dir = path

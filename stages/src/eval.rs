@@ -117,6 +117,17 @@ pub fn cqc_curve(errors: &[f64], thresholds: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// Fraction of points closer to the symmetric ground truth than to the true one by a clear
+/// margin (errors per point under both, same normalisation): the symmetric-flip rate.
+pub fn flip_rate(errors: &[f64], symmetric_errors: &[f64]) -> f64 {
+    let flips = errors
+        .iter()
+        .zip(symmetric_errors)
+        .filter(|(e, s)| **s < **e && **e > 0.05)
+        .count();
+    flips as f64 / errors.len().max(1) as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,15 +153,4 @@ mod tests {
         assert_eq!(per, vec![0.0, 0.0, 0.0, 0.0, 0.25]);
         assert!((mean - 0.05).abs() < 1e-12);
     }
-}
-
-/// Fraction of points closer to the symmetric ground truth than to the true one by a clear
-/// margin (errors per point under both, same normalisation): the symmetric-flip rate.
-pub fn flip_rate(errors: &[f64], symmetric_errors: &[f64]) -> f64 {
-    let flips = errors
-        .iter()
-        .zip(symmetric_errors)
-        .filter(|(e, s)| **s < **e && **e > 0.05)
-        .count();
-    flips as f64 / errors.len().max(1) as f64
 }

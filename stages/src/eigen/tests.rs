@@ -169,8 +169,8 @@ fn components_and_unreferenced_vertices() {
         }
     }
     expected.sort_by(f64::total_cmp);
-    for j in 0..20 {
-        let (v, e) = (basis.values[j], expected[j]);
+    for (j, &e) in expected.iter().enumerate().take(20) {
+        let v = basis.values[j];
         assert!((v - e).abs() <= 0.02 * e + 1e-8, "λ{j} = {v}, expected {e}");
     }
     assert!(orthonormality_error(&basis) < 1e-8);
