@@ -3,6 +3,7 @@
 
 pub mod cache;
 pub mod clean;
+pub mod export;
 pub mod graph;
 pub mod inspect;
 pub mod match_pair;
@@ -32,6 +33,8 @@ pub struct Cli {
 pub enum Command {
     /// Run a pipeline (the built-in demo when none is given), incrementally through the cache.
     Run(run::Args),
+    /// Write maps, functional maps and colour-transfer meshes of a pipeline's results.
+    Export(export::Args),
     /// Dry run: which stage instances are fresh and which would rerun, and why.
     Status(status::Args),
     /// The pipeline's DAG of stage instances as Graphviz DOT.
@@ -52,6 +55,7 @@ pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
     match cli.command {
         Command::Run(a) => run::run(a),
         Command::Status(a) => status::run(a),
+        Command::Export(a) => export::run(a),
         Command::Graph(a) => graph::run(a),
         Command::Cache(a) => cache::run(a),
         Command::Synth(a) => synth::run(a),

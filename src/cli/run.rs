@@ -76,9 +76,27 @@ pub fn graph_edges(p: &Pipeline, c: &Collection) -> anyhow::Result<Vec<(usize, u
     }
 }
 
-pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let started = std::time::Instant::now();
-    let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
+/// A pipeline run to completion: everything `run`, `export` and the report need.
+pub struct Executed {
+    pub pipeline: Pipeline,
+    pub collection: Collection,
+    pub edges: Vec<(usize, usize)>,
+    pub engine: Engine,
+    pub outputs: scheduler::Outputs,
+    /// `initial`, then `pairwise` (the first refiner), then the other refiners by name.
+    pub methods: Vec<MethodMaps>,
+    pub store_dir: PathBuf,
+    pub geodesics: bool,
+}
+
+/// Loads the pipeline and runs every stage through the cache (a fresh cache makes this a
+/// sequence of lookups).
+pub fn execute(
+    pipeline: Option<&std::path::Path>,
+    set: &[String],
+    show_progress: bool,
+) -> anyhow::Result<Executed> {
+    let pipeline = Pipeline::load(pipeline, set)?;
     let collection = load_collection(&pipeline)?;
     let edges = graph_edges(&pipeline, &collection)?;
     let store_dir = pipeline.store_dir();
@@ -98,17 +116,17 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .run
         .workers
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
-    let progress = Progress::new(!a.quiet && !a.json);
+    let progress = Progress::new(show_progress);
     let outputs = scheduler::run(&plan, &engine, workers, &progress)?;
-
-    let initial: Vec<Arc<MapArtifact>> = outputs
-        .initial
-        .iter()
-        .map(|s| s.get().expect("finished").clone())
-        .collect();
+    let finished = |slots: &[std::sync::OnceLock<Arc<MapArtifact>>]| -> Vec<Arc<MapArtifact>> {
+        slots
+            .iter()
+            .map(|s| s.get().expect("finished").clone())
+            .collect()
+    };
     let mut methods = vec![MethodMaps {
         name: "initial".into(),
-        maps: initial,
+        maps: finished(&outputs.initial),
     }];
     for (k, (r, slots)) in outputs.refined.iter().enumerate() {
         let name = if k == 0 {
@@ -118,21 +136,44 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         };
         methods.push(MethodMaps {
             name,
-            maps: slots
-                .iter()
-                .map(|s| s.get().expect("finished").clone())
-                .collect(),
+            maps: finished(slots),
         });
     }
-    let evaluation = if collection.truth.is_known() || geodesics {
-        Some(evaluate(&collection, &edges, &methods, &outputs.geodesics)?)
+    Ok(Executed {
+        pipeline,
+        collection,
+        edges,
+        engine,
+        outputs,
+        methods,
+        store_dir,
+        geodesics,
+    })
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let started = std::time::Instant::now();
+    let x = execute(a.pipeline.as_deref(), &a.set, !a.quiet && !a.json)?;
+    let Executed {
+        pipeline,
+        collection,
+        edges,
+        engine,
+        outputs,
+        methods,
+        store_dir,
+        geodesics,
+    } = &x;
+    let config = &pipeline.config;
+    let evaluation = if collection.truth.is_known() || *geodesics {
+        Some(evaluate(collection, edges, methods, &outputs.geodesics)?)
     } else {
         None
     };
 
     let out_dir = pipeline.export_dir();
     if config.export.maps {
-        for m in &methods {
+        for m in methods {
             let dir = out_dir.join("maps").join(&m.name);
             for (e, &(i, j)) in edges.iter().enumerate() {
                 let (s, t) = (&collection.shapes[i].name, &collection.shapes[j].name);

@@ -1,0 +1,133 @@
+//! `cycomatch export PIPELINE`: maps, functional maps and colour-transfer meshes.
+
+use crate::io;
+use crate::stages::Mesh;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+#[command(
+    long_about = "Write a pipeline's results: point maps (0-based, one target vertex per \
+source vertex), functional maps (k × k text, Φ_source C ≈ Φ_target[T]) and colour-transfer \
+meshes (PLY with vertex colours: each target shape coloured by position, and each source shape \
+coloured with its target's colours pulled back through the map, so that a correct map shows the \
+same colours on both). File names carry the map direction: SOURCE-to-TARGET. The pipeline is \
+run first through the cache, so after `run` this only reads."
+)]
+pub struct Args {
+    pub pipeline: Option<PathBuf>,
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Output folder (default: the pipeline's export folder).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Only this method (initial, pairwise, zoomout, ...); default: all.
+    #[arg(long)]
+    pub method: Option<String>,
+    /// What to write.
+    #[arg(long, value_delimiter = ',', default_value = "maps,fmaps,colour")]
+    pub what: Vec<What>,
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
+pub enum What {
+    Maps,
+    Fmaps,
+    Colour,
+}
+
+/// A smooth, injective-ish colour of every vertex: its position in the bounding box as RGB.
+pub fn position_colours(mesh: &Mesh) -> Vec<[u8; 3]> {
+    let (lo, hi) = mesh.bounding_box();
+    mesh.vertices()
+        .iter()
+        .map(|p| {
+            std::array::from_fn(|d| {
+                (255.0 * (p[d] - lo[d]) / (hi[d] - lo[d]).max(f64::MIN_POSITIVE))
+                    .round()
+                    .clamp(0.0, 255.0) as u8
+            })
+        })
+        .collect()
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let x = super::run::execute(a.pipeline.as_deref(), &a.set, !a.quiet)?;
+    let out = a.out.clone().unwrap_or_else(|| x.pipeline.export_dir());
+    let names: Vec<&str> = x.methods.iter().map(|m| m.name.as_str()).collect();
+    if let Some(m) = &a.method {
+        anyhow::ensure!(
+            names.contains(&m.as_str()),
+            "--method {m:?}: this pipeline's methods are {names:?}"
+        );
+    }
+    let mut written = 0usize;
+    let shapes = &x.collection.shapes;
+    if a.what.contains(&What::Colour) {
+        for s in shapes {
+            io::write_coloured_ply(
+                out.join("colour").join(format!("{}.ply", s.name)),
+                &s.mesh,
+                &position_colours(&s.mesh),
+            )?;
+            written += 1;
+        }
+    }
+    for m in x
+        .methods
+        .iter()
+        .filter(|m| a.method.as_ref().is_none_or(|w| *w == m.name))
+    {
+        for (e, &(i, j)) in x.edges.iter().enumerate() {
+            let (s, t) = (&shapes[i], &shapes[j]);
+            let map = m.maps[e].map();
+            let stem = format!("{}-to-{}", s.name, t.name);
+            if a.what.contains(&What::Maps) {
+                io::write_map(
+                    out.join("maps")
+                        .join(&m.name)
+                        .join(format!("{stem}.map.txt")),
+                    map,
+                    &s.name,
+                    &t.name,
+                )?;
+                written += 1;
+            }
+            if a.what.contains(&What::Fmaps) {
+                if let Some(c) = m.maps[e].fmap() {
+                    let mut text = format!("# cycomatch functional map {} -> {}: {} x {} (rows: {} basis, columns: {} basis), Phi_source C ~ Phi_target[T]\n", s.name, t.name, c.nrows(), c.ncols(), s.name, t.name);
+                    for r in 0..c.nrows() {
+                        let row: Vec<String> =
+                            (0..c.ncols()).map(|k| format!("{:e}", c[(r, k)])).collect();
+                        let _ = writeln!(text, "{}", row.join(" "));
+                    }
+                    io::write_atomically(
+                        &out.join("fmaps")
+                            .join(&m.name)
+                            .join(format!("{stem}.fmap.txt")),
+                        text.as_bytes(),
+                    )?;
+                    written += 1;
+                }
+            }
+            if a.what.contains(&What::Colour) {
+                let target_colours = position_colours(&t.mesh);
+                let pulled: Vec<[u8; 3]> =
+                    map.iter().map(|&y| target_colours[y as usize]).collect();
+                io::write_coloured_ply(
+                    out.join("colour").join(&m.name).join(format!("{stem}.ply")),
+                    &s.mesh,
+                    &pulled,
+                )?;
+                written += 1;
+            }
+        }
+    }
+    if !a.quiet {
+        println!("wrote {written} files to {}", out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
