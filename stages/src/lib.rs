@@ -4,6 +4,7 @@
 //! cache keys and stores what these functions return.
 
 pub mod eigen;
+pub mod cycles;
 pub mod eval;
 pub mod fmap;
 pub mod geodesic;

@@ -1,0 +1,163 @@
+//! The collection stages (ALGORITHM.md §11–15): the shape graph, the cycle-consistency basis,
+//! the cycle weights, importance sampling and the consistency refinement of Eq. 12.
+//!
+//! # Convention
+//!
+//! For a directed edge i → j, `C_ij` is `k × k` with `Φ_i C_ij ≈ Φ_j[T_ij, :]` (see
+//! `fmap`). Maps compose left to right along a path: `Φ_i C_ij C_jl ≈ Φ_l[T_jl[T_ij], :]`, so the
+//! cycle `(i1 → i2 → … → im → i1)` has the product `C_{i1 i2} C_{i2 i3} ⋯ C_{im i1}`, which is
+//! `≈ I` for a consistent collection.
+//!
+//! | piece | file |
+//! |---|---|
+//! | directed shape graph, complete / edge list / k-nearest, shape-DNA distance | `graph.rs` |
+//! | cycle basis (Guibas, Huang & Liang 2019): C_sup, C_min, orientation | `basis.rs` |
+//! | cycle weights (Eq. 9 as coded), first-order solver with a certificate | `weights.rs` |
+//! | importance sampling (Eqs. 10–11) | `sampling.rs` |
+//! | consistency refinement (Eq. 12), L-BFGS with Armijo backtracking | `refine.rs` |
+//! | functional cycle residual for logging | `residual.rs` |
+//!
+//! Each step is a pure function with typed parameters; the marker types at the bottom of this
+//! file give the pipeline their cache identities.
+
+pub mod basis;
+pub mod graph;
+pub mod refine;
+pub mod residual;
+pub mod sampling;
+pub mod weights;
+
+#[cfg(test)]
+mod tests;
+
+pub use basis::{cycle_basis, orient, Cycle, CycleBasis, WeightedCycle};
+pub use graph::{shape_dna_distance, GraphKind, GraphParams, ShapeGraph};
+pub use refine::{refine_consistency, ConsistencyParams, ConsistencyReport};
+pub use residual::cycle_residuals;
+pub use sampling::{sample, SampledCycles, SamplingParams};
+pub use weights::{cycle_weights, WeightParams, Weights};
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum CyclesError {
+    #[error("invalid parameter {name} = {value}: {expected}")]
+    Parameter {
+        name: &'static str,
+        value: String,
+        expected: &'static str,
+    },
+    #[error("the shape graph needs at least {needed} vertices, got {n}")]
+    TooFewVertices { n: usize, needed: usize },
+    #[error("edge ({i}, {j}) names a vertex outside 0..{n}")]
+    VertexOutOfRange { i: usize, j: usize, n: usize },
+    #[error("edge ({i}, {i}) is a self-loop: a shape is not matched to itself in the graph")]
+    SelfLoop { i: usize },
+    #[error("edge ({i}, {j}) is listed more than once")]
+    DuplicateEdge { i: usize, j: usize },
+    #[error("the shape graph is not connected: {components} components (vertex {unreached} is not reachable from vertex 0); add edges or raise graph.k")]
+    Disconnected { components: usize, unreached: usize },
+    #[error("the distance matrix has {got} entries, but {n} shapes need {n} × {n}")]
+    DistanceMatrix { n: usize, got: usize },
+    #[error("distance ({i}, {j}) = {value} is not a finite non-negative number")]
+    BadDistance { i: usize, j: usize, value: f64 },
+    #[error("{which} has {got} eigenvalues after the zero modes, but shape_dna_count = {needed} are needed: compute more eigenpairs or lower shape_dna_count")]
+    TooFewEigenvalues {
+        which: &'static str,
+        got: usize,
+        needed: usize,
+    },
+    #[error("cycle {cycle:?} can be traversed in neither direction: the directed graph lacks one of its edges in each")]
+    NoOrientation { cycle: Vec<usize> },
+    #[error("cycle {cycle:?} uses the directed edge ({i}, {j}), which is not in the graph")]
+    MissingEdge {
+        cycle: Vec<usize>,
+        i: usize,
+        j: usize,
+    },
+    #[error("{what}: expected {expected} entries, got {got}")]
+    Length {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("map {edge} is {rows} × {cols}; it must be square")]
+    MapShape {
+        edge: usize,
+        rows: usize,
+        cols: usize,
+    },
+    #[error("map {edge} has a non-finite entry")]
+    NonFiniteMap { edge: usize },
+    #[error("cycle weight {index} = {value} is not finite and non-negative")]
+    BadWeight { index: usize, value: f64 },
+    #[error("the cycles do not span the cycle space: rank {rank}, expected |E| − |V| + 1 = {expected}")]
+    Rank { rank: usize, expected: usize },
+    #[error("symmetric eigendecomposition failed to converge")]
+    Eigen,
+}
+
+/// Everything between the graph and the refinement: basis, weights and sampling.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CycleBasisParams {
+    pub weights: WeightParams,
+    pub sampling: SamplingParams,
+}
+
+/// The output of [`weighted_cycles`]: each step's result, for logging and caching.
+#[derive(Debug, Clone)]
+pub struct CycleSet {
+    pub basis: CycleBasis,
+    pub weights: Weights,
+    pub sampled: SampledCycles,
+    /// The sampled cycles oriented along the directed graph, ready for [`refine_consistency`].
+    pub cycles: Vec<WeightedCycle>,
+}
+
+/// Basis → weights → sampling → orientation, with the given parameters.
+pub fn weighted_cycles(
+    graph: &ShapeGraph,
+    params: &CycleBasisParams,
+) -> Result<CycleSet, CyclesError> {
+    let basis = cycle_basis(graph);
+    let weights = cycle_weights(graph, &basis, &params.weights)?;
+    let sampled = sample(&basis, &weights.w, &params.sampling)?;
+    let chosen: Vec<Cycle> = sampled
+        .cycles
+        .iter()
+        .map(|&c| basis.sup[c].clone())
+        .collect();
+    let cycles = orient(graph, &chosen, &sampled.weights)?;
+    Ok(CycleSet {
+        basis,
+        weights,
+        sampled,
+        cycles,
+    })
+}
+
+/// Stage marker: the shape graph.
+pub struct GraphStage;
+impl crate::Stage for GraphStage {
+    const NAME: &'static str = "shape_graph";
+    const VERSION: u32 = 1;
+    type Params = GraphParams;
+}
+
+/// Stage marker: cycle basis, weights and sampling ([`weighted_cycles`]).
+pub struct CycleBasisStage;
+impl crate::Stage for CycleBasisStage {
+    const NAME: &'static str = "cycle_basis";
+    const VERSION: u32 = 1;
+    type Params = CycleBasisParams;
+}
+
+/// Stage marker: the consistency refinement of Eq. 12 ([`refine_consistency`]).
+pub struct ConsistencyStage;
+impl crate::Stage for ConsistencyStage {
+    const NAME: &'static str = "consistency";
+    const VERSION: u32 = 1;
+    type Params = ConsistencyParams;
+}

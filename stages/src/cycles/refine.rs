@@ -1,0 +1,497 @@
+//! The consistency refinement of Eq. 12 (ALGORITHM.md §15), by L-BFGS with an Armijo line search.
+//!
+//! `F(C) = (1/|E|) Σ_e ‖C_e − C⁰_e‖² + β Σ_e ‖C_eᵀ C_e − I‖² + μ Σ_c w_c ‖C_{c1} ⋯ C_{cm} − I‖²`.
+//!
+//! The reference solves it by an ADMM that, as released, barely moves the maps (ALGORITHM.md
+//! §15). This solver minimises F itself: every accepted step satisfies the Armijo condition
+//! `F(x + αd) ≤ F(x) + c₁ α ∇F·d` along a descent direction (`∇F·d < 0`; the L-BFGS direction
+//! falls back to steepest descent when it is not one), so the logged objective strictly
+//! decreases. Gradients are analytic: for `P = A_1 ⋯ A_m`,
+//! `∂‖P − I‖²/∂A_t = 2 (A_1 ⋯ A_{t−1})ᵀ (P − I) (A_{t+1} ⋯ A_m)ᵀ`, from prefix and suffix
+//! products; `∂‖XᵀX − I‖²/∂X = 4 X (XᵀX − I)`.
+//!
+//! **Only the leading `k × k` block of each map is optimised** (`k` = [`ConsistencyParams::k`],
+//! clipped to the smallest map dimension and reported as `block`); entries outside it are
+//! returned unchanged. Full 500 × 500 products for hundreds of cycles are far too costly, and
+//! the leading block holds the low frequencies where near-isometric maps carry their energy.
+//! The orthogonality and cycle terms are then those of the blocks, which is exact when maps are
+//! block-diagonal beyond `k` and an approximation otherwise.
+//!
+//! Work is parallel over cycles and edges (rayon), each small product sequential; the partial
+//! gradients are summed in a fixed order, so results do not depend on the thread count.
+
+use super::basis::WeightedCycle;
+use super::graph::ShapeGraph;
+use super::residual::cycle_residuals;
+use super::CyclesError;
+use faer::{Accum, Mat, MatRef, Par};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConsistencyParams {
+    /// Size of the leading block that is optimised (see the module docs).
+    pub k: usize,
+    /// Weight of the orthogonality term.
+    pub beta: f64,
+    /// Weight of the cycle term.
+    pub mu: f64,
+    pub max_iterations: usize,
+    /// Stop when one iteration lowers F by less than `tolerance × F`.
+    pub tolerance: f64,
+    /// Stop when `‖∇F‖ ≤ gradient_tolerance`.
+    pub gradient_tolerance: f64,
+    /// L-BFGS memory (pairs kept).
+    pub memory: usize,
+}
+
+impl Default for ConsistencyParams {
+    fn default() -> Self {
+        ConsistencyParams {
+            k: 50,
+            beta: 1.0,
+            mu: 1.0,
+            max_iterations: 200,
+            tolerance: 1e-6,
+            gradient_tolerance: 1e-10,
+            memory: 8,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ConsistencyReport {
+    /// The refined maps, in graph edge order, each the shape of its input.
+    pub maps: Vec<Mat<f64>>,
+    /// F at the start and after every accepted iteration (non-increasing).
+    pub objective_history: Vec<f64>,
+    /// The three terms of F at the end: data, orthogonality, cycle.
+    pub final_terms: [f64; 3],
+    /// The block size actually used.
+    pub block: usize,
+    pub iterations: usize,
+    /// Whether a tolerance (not the iteration cap) ended the run.
+    pub converged: bool,
+    /// `Σ_c ‖Π_c − I‖_F` over the given cycles on the block, before and after.
+    pub initial_cycle_residual: f64,
+    pub final_cycle_residual: f64,
+}
+
+/// F and its gradient over the flattened blocks (edge after edge, each column-major).
+struct Objective<'a> {
+    k: usize,
+    edges: usize,
+    x0: Vec<f64>,
+    cycles: &'a [WeightedCycle],
+    beta: f64,
+    mu: f64,
+}
+
+fn view(x: &[f64], e: usize, k: usize) -> MatRef<'_, f64> {
+    MatRef::from_column_major_slice(&x[e * k * k..(e + 1) * k * k], k, k)
+}
+
+fn mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    let mut c = Mat::zeros(a.nrows(), b.ncols());
+    faer::linalg::matmul::matmul(&mut c, Accum::Replace, a, b, 1.0, Par::Seq);
+    c
+}
+
+fn minus_identity_sq(p: &Mat<f64>) -> f64 {
+    let mut s = 0.0;
+    for j in 0..p.ncols() {
+        for i in 0..p.nrows() {
+            let v = p[(i, j)] - if i == j { 1.0 } else { 0.0 };
+            s += v * v;
+        }
+    }
+    s
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl Objective<'_> {
+    fn terms(&self, x: &[f64]) -> [f64; 3] {
+        let k = self.k;
+        let per_edge: Vec<(f64, f64)> = (0..self.edges)
+            .into_par_iter()
+            .map(|e| {
+                let xe = &x[e * k * k..(e + 1) * k * k];
+                let x0 = &self.x0[e * k * k..(e + 1) * k * k];
+                let data: f64 = xe.iter().zip(x0).map(|(a, b)| (a - b) * (a - b)).sum();
+                let v = view(x, e, k);
+                let orth = minus_identity_sq(&mul(v.transpose(), v));
+                (data, orth)
+            })
+            .collect();
+        let per_cycle: Vec<f64> = self
+            .cycles
+            .par_iter()
+            .map(|c| {
+                let mut p = view(x, c.edges[0], k).to_owned();
+                for &e in &c.edges[1..] {
+                    p = mul(p.as_ref(), view(x, e, k));
+                }
+                c.weight * minus_identity_sq(&p)
+            })
+            .collect();
+        let data: f64 = per_edge.iter().map(|t| t.0).sum::<f64>() / self.edges as f64;
+        let orth: f64 = self.beta * per_edge.iter().map(|t| t.1).sum::<f64>();
+        let cyc: f64 = self.mu * per_cycle.iter().sum::<f64>();
+        [data, orth, cyc]
+    }
+
+    fn value(&self, x: &[f64]) -> f64 {
+        self.terms(x).iter().sum()
+    }
+
+    fn value_grad(&self, x: &[f64]) -> (f64, Vec<f64>) {
+        let k = self.k;
+        let kk = k * k;
+        let mut grad = vec![0.0; x.len()];
+        let edge_values: Vec<(f64, f64)> = grad
+            .par_chunks_mut(kk)
+            .enumerate()
+            .map(|(e, g)| {
+                let xe = &x[e * kk..(e + 1) * kk];
+                let x0 = &self.x0[e * kk..(e + 1) * kk];
+                let scale = 2.0 / self.edges as f64;
+                let mut data = 0.0;
+                for ((gi, a), b) in g.iter_mut().zip(xe).zip(x0) {
+                    data += (a - b) * (a - b);
+                    *gi = scale * (a - b);
+                }
+                let v = view(x, e, k);
+                let mut r = mul(v.transpose(), v);
+                for i in 0..k {
+                    r[(i, i)] -= 1.0;
+                }
+                let orth: f64 = (0..k)
+                    .flat_map(|j| (0..k).map(move |i| (i, j)))
+                    .map(|(i, j)| r[(i, j)] * r[(i, j)])
+                    .sum();
+                let vr = mul(v, r.as_ref());
+                for j in 0..k {
+                    for i in 0..k {
+                        g[j * k + i] += 4.0 * self.beta * vr[(i, j)];
+                    }
+                }
+                (data, orth)
+            })
+            .collect();
+        let cycle_parts: Vec<(f64, Vec<Mat<f64>>)> = self
+            .cycles
+            .par_iter()
+            .map(|c| {
+                let m = c.edges.len();
+                let a: Vec<MatRef<'_, f64>> = c.edges.iter().map(|&e| view(x, e, k)).collect();
+                // prefix[t] = A_1 ⋯ A_t (prefix[0] = I), suffix[t] = A_{t+1} ⋯ A_m (suffix[m] = I).
+                let mut prefix = Vec::with_capacity(m + 1);
+                prefix.push(Mat::<f64>::identity(k, k));
+                for t in 0..m {
+                    let next = mul(prefix[t].as_ref(), a[t]);
+                    prefix.push(next);
+                }
+                let mut suffix = vec![Mat::<f64>::identity(k, k); m + 1];
+                for t in (0..m).rev() {
+                    suffix[t] = mul(a[t], suffix[t + 1].as_ref());
+                }
+                let mut r = prefix[m].clone();
+                for i in 0..k {
+                    r[(i, i)] -= 1.0;
+                }
+                let value = c.weight * minus_identity_sq(&prefix[m]);
+                let s = 2.0 * self.mu * c.weight;
+                let grads = (0..m)
+                    .map(|t| {
+                        let left = mul(prefix[t].transpose(), r.as_ref());
+                        let mut g = mul(left.as_ref(), suffix[t + 1].transpose());
+                        g *= faer::Scale(s);
+                        g
+                    })
+                    .collect();
+                (value, grads)
+            })
+            .collect();
+        let mut cyc = 0.0;
+        for (c, (value, grads)) in self.cycles.iter().zip(&cycle_parts) {
+            cyc += value;
+            for (&e, g) in c.edges.iter().zip(grads) {
+                let dst = &mut grad[e * kk..(e + 1) * kk];
+                for j in 0..k {
+                    for i in 0..k {
+                        dst[j * k + i] += g[(i, j)];
+                    }
+                }
+            }
+        }
+        let data: f64 = edge_values.iter().map(|t| t.0).sum::<f64>() / self.edges as f64;
+        let orth: f64 = self.beta * edge_values.iter().map(|t| t.1).sum::<f64>();
+        (data + orth + self.mu * cyc, grad)
+    }
+}
+
+fn check_params(p: &ConsistencyParams) -> Result<(), CyclesError> {
+    let bad = |name: &'static str, value: String, expected: &'static str| {
+        Err(CyclesError::Parameter {
+            name,
+            value,
+            expected,
+        })
+    };
+    if p.k == 0 {
+        return bad("consistency.k", p.k.to_string(), "at least 1");
+    }
+    if !(p.beta.is_finite() && p.beta >= 0.0) {
+        return bad("consistency.beta", p.beta.to_string(), "a finite number ≥ 0");
+    }
+    if !(p.mu.is_finite() && p.mu >= 0.0) {
+        return bad("consistency.mu", p.mu.to_string(), "a finite number ≥ 0");
+    }
+    if !(p.tolerance.is_finite() && p.tolerance >= 0.0) {
+        return bad("consistency.tolerance", p.tolerance.to_string(), "a finite number ≥ 0");
+    }
+    if !(p.gradient_tolerance.is_finite() && p.gradient_tolerance >= 0.0) {
+        return bad(
+            "consistency.gradient_tolerance",
+            p.gradient_tolerance.to_string(),
+            "a finite number ≥ 0",
+        );
+    }
+    if p.memory == 0 {
+        return bad("consistency.memory", p.memory.to_string(), "at least 1");
+    }
+    Ok(())
+}
+
+/// Refine the maps (one per directed edge of `graph`, in its edge order) by minimising Eq. 12
+/// over the given oriented, weighted cycles.
+pub fn refine_consistency(
+    graph: &ShapeGraph,
+    maps: &[Mat<f64>],
+    cycles: &[WeightedCycle],
+    params: &ConsistencyParams,
+) -> Result<ConsistencyReport, CyclesError> {
+    check_params(params)?;
+    let edges = graph.edges().len();
+    if maps.len() != edges {
+        return Err(CyclesError::Length {
+            what: "functional maps (one per directed edge)",
+            expected: edges,
+            got: maps.len(),
+        });
+    }
+    for (e, m) in maps.iter().enumerate() {
+        if m.nrows() != m.ncols() {
+            return Err(CyclesError::MapShape {
+                edge: e,
+                rows: m.nrows(),
+                cols: m.ncols(),
+            });
+        }
+        for j in 0..m.ncols() {
+            for i in 0..m.nrows() {
+                if !m[(i, j)].is_finite() {
+                    return Err(CyclesError::NonFiniteMap { edge: e });
+                }
+            }
+        }
+    }
+    for (index, c) in cycles.iter().enumerate() {
+        if !(c.weight.is_finite() && c.weight >= 0.0) {
+            return Err(CyclesError::BadWeight {
+                index,
+                value: c.weight,
+            });
+        }
+        let m = c.vertices.len();
+        if c.edges.len() != m || m == 0 {
+            return Err(CyclesError::Length {
+                what: "cycle edges (one per cycle vertex)",
+                expected: m,
+                got: c.edges.len(),
+            });
+        }
+        for t in 0..m {
+            let (i, j) = (c.vertices[t], c.vertices[(t + 1) % m]);
+            if graph.edge_index(i, j) != Some(c.edges[t]) {
+                return Err(CyclesError::MissingEdge {
+                    cycle: c.vertices.clone(),
+                    i,
+                    j,
+                });
+            }
+        }
+    }
+    let block = maps
+        .iter()
+        .map(|m| m.nrows())
+        .min()
+        .unwrap_or(0)
+        .min(params.k);
+    let k = block;
+    let kk = k * k;
+    let mut x0 = vec![0.0; edges * kk];
+    for (e, m) in maps.iter().enumerate() {
+        for j in 0..k {
+            for i in 0..k {
+                x0[e * kk + j * k + i] = m[(i, j)];
+            }
+        }
+    }
+    let initial_cycle_residual: f64 = cycle_residuals(maps, cycles, k)?.iter().sum();
+    let objective = Objective {
+        k,
+        edges,
+        x0: x0.clone(),
+        cycles,
+        beta: params.beta,
+        mu: params.mu,
+    };
+
+    let mut x = x0;
+    let (mut f, mut g) = objective.value_grad(&x);
+    let mut history = vec![f];
+    let mut memory: VecDeque<(Vec<f64>, Vec<f64>, f64)> = VecDeque::new();
+    let mut iterations = 0;
+    let mut converged = false;
+    const ARMIJO: f64 = 1e-4;
+    while iterations < params.max_iterations {
+        let gnorm = dot(&g, &g).sqrt();
+        if gnorm <= params.gradient_tolerance || f == 0.0 {
+            converged = true;
+            break;
+        }
+        let mut direction = lbfgs_direction(&g, &memory);
+        let mut slope = dot(&g, &direction);
+        if !(slope < 0.0) {
+            memory.clear();
+            direction = g.iter().map(|v| -v).collect();
+            slope = -gnorm * gnorm;
+        }
+        let mut alpha = if memory.is_empty() {
+            (1.0 / gnorm).min(1.0)
+        } else {
+            1.0
+        };
+        let mut accepted = None;
+        for _ in 0..60 {
+            let trial: Vec<f64> = x
+                .iter()
+                .zip(&direction)
+                .map(|(a, d)| a + alpha * d)
+                .collect();
+            let ft = objective.value(&trial);
+            if ft.is_finite() && ft <= f + ARMIJO * alpha * slope && ft < f {
+                accepted = Some(trial);
+                break;
+            }
+            alpha *= 0.5;
+        }
+        let Some(x_new) = accepted else {
+            if memory.is_empty() {
+                // Not even a tiny steepest-descent step lowers F: at numerical precision.
+                converged = true;
+                break;
+            }
+            memory.clear();
+            continue;
+        };
+        let (f_new, g_new) = objective.value_grad(&x_new);
+        iterations += 1;
+        let s: Vec<f64> = x_new.iter().zip(&x).map(|(a, b)| a - b).collect();
+        let y: Vec<f64> = g_new.iter().zip(&g).map(|(a, b)| a - b).collect();
+        let sy = dot(&s, &y);
+        if sy > 1e-12 * dot(&s, &s).sqrt() * dot(&y, &y).sqrt() {
+            if memory.len() == params.memory {
+                memory.pop_front();
+            }
+            memory.push_back((s, y, sy));
+        }
+        let decrease = f - f_new;
+        history.push(f_new);
+        x = x_new;
+        f = f_new;
+        g = g_new;
+        if decrease <= params.tolerance * f.abs().max(f64::MIN_POSITIVE) {
+            converged = true;
+            break;
+        }
+    }
+    let final_terms = objective.terms(&x);
+    let mut out = maps.to_vec();
+    for (e, m) in out.iter_mut().enumerate() {
+        for j in 0..k {
+            for i in 0..k {
+                m[(i, j)] = x[e * kk + j * k + i];
+            }
+        }
+    }
+    let final_cycle_residual: f64 = cycle_residuals(&out, cycles, k)?.iter().sum();
+    Ok(ConsistencyReport {
+        maps: out,
+        objective_history: history,
+        final_terms,
+        block,
+        iterations,
+        converged,
+        initial_cycle_residual,
+        final_cycle_residual,
+    })
+}
+
+/// The L-BFGS two-loop recursion: `−H g` with the initial scaling `sᵀy / yᵀy`.
+fn lbfgs_direction(g: &[f64], memory: &VecDeque<(Vec<f64>, Vec<f64>, f64)>) -> Vec<f64> {
+    let mut q = g.to_vec();
+    let mut alphas = Vec::with_capacity(memory.len());
+    for (s, y, sy) in memory.iter().rev() {
+        let a = dot(s, &q) / sy;
+        for (qi, yi) in q.iter_mut().zip(y) {
+            *qi -= a * yi;
+        }
+        alphas.push(a);
+    }
+    if let Some((_, y, sy)) = memory.back() {
+        let gamma = sy / dot(y, y);
+        for qi in &mut q {
+            *qi *= gamma;
+        }
+    }
+    for ((s, y, sy), a) in memory.iter().zip(alphas.iter().rev()) {
+        let b = dot(y, &q) / sy;
+        for (qi, si) in q.iter_mut().zip(s) {
+            *qi += (a - b) * si;
+        }
+    }
+    q.iter().map(|v| -v).collect()
+}
+
+#[doc(hidden)]
+/// Objective and gradient at the given maps' leading blocks, for tests (gradient checks).
+pub fn objective_and_gradient(
+    maps: &[Mat<f64>],
+    initial: &[Mat<f64>],
+    cycles: &[WeightedCycle],
+    beta: f64,
+    mu: f64,
+) -> (f64, Vec<f64>) {
+    let k = maps.first().map(|m| m.nrows()).unwrap_or(0);
+    let flat = |ms: &[Mat<f64>]| -> Vec<f64> {
+        ms.iter()
+            .flat_map(|m| (0..k).flat_map(move |j| (0..k).map(move |i| m[(i, j)])))
+            .collect()
+    };
+    let objective = Objective {
+        k,
+        edges: maps.len(),
+        x0: flat(initial),
+        cycles,
+        beta,
+        mu,
+    };
+    objective.value_grad(&flat(maps))
+}
