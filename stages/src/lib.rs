@@ -3,8 +3,8 @@
 //! This crate knows nothing of files or caches: the `cycomatch` crate loads meshes, derives
 //! cache keys and stores what these functions return.
 
-pub mod eigen;
 pub mod cycles;
+pub mod eigen;
 pub mod eval;
 pub mod fmap;
 pub mod geodesic;

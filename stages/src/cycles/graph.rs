@@ -171,10 +171,7 @@ impl ShapeGraph {
 
     /// Build the graph the parameters ask for; `eigenvalues[i]` is shape i's spectrum
     /// (ascending), read only for [`GraphKind::KNearest`].
-    pub fn from_params(
-        params: &GraphParams,
-        eigenvalues: &[&[f64]],
-    ) -> Result<Self, CyclesError> {
+    pub fn from_params(params: &GraphParams, eigenvalues: &[&[f64]]) -> Result<Self, CyclesError> {
         let n = eigenvalues.len();
         match params.kind {
             GraphKind::Complete => Self::complete(n),
@@ -182,8 +179,11 @@ impl ShapeGraph {
                 let mut d = vec![0.0; n * n];
                 for i in 0..n {
                     for j in (i + 1)..n {
-                        let v =
-                            shape_dna_distance(eigenvalues[i], eigenvalues[j], params.shape_dna_count)?;
+                        let v = shape_dna_distance(
+                            eigenvalues[i],
+                            eigenvalues[j],
+                            params.shape_dna_count,
+                        )?;
                         d[i * n + j] = v;
                         d[j * n + i] = v;
                     }

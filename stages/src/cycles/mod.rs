@@ -92,7 +92,9 @@ pub enum CyclesError {
     NonFiniteMap { edge: usize },
     #[error("cycle weight {index} = {value} is not finite and non-negative")]
     BadWeight { index: usize, value: f64 },
-    #[error("the cycles do not span the cycle space: rank {rank}, expected |E| − |V| + 1 = {expected}")]
+    #[error(
+        "the cycles do not span the cycle space: rank {rank}, expected |E| − |V| + 1 = {expected}"
+    )]
     Rank { rank: usize, expected: usize },
     #[error("symmetric eigendecomposition failed to converge")]
     Eigen,

@@ -247,13 +247,21 @@ fn check_params(p: &ConsistencyParams) -> Result<(), CyclesError> {
         return bad("consistency.k", p.k.to_string(), "at least 1");
     }
     if !(p.beta.is_finite() && p.beta >= 0.0) {
-        return bad("consistency.beta", p.beta.to_string(), "a finite number ≥ 0");
+        return bad(
+            "consistency.beta",
+            p.beta.to_string(),
+            "a finite number ≥ 0",
+        );
     }
     if !(p.mu.is_finite() && p.mu >= 0.0) {
         return bad("consistency.mu", p.mu.to_string(), "a finite number ≥ 0");
     }
     if !(p.tolerance.is_finite() && p.tolerance >= 0.0) {
-        return bad("consistency.tolerance", p.tolerance.to_string(), "a finite number ≥ 0");
+        return bad(
+            "consistency.tolerance",
+            p.tolerance.to_string(),
+            "a finite number ≥ 0",
+        );
     }
     if !(p.gradient_tolerance.is_finite() && p.gradient_tolerance >= 0.0) {
         return bad(
@@ -368,7 +376,7 @@ pub fn refine_consistency(
         }
         let mut direction = lbfgs_direction(&g, &memory);
         let mut slope = dot(&g, &direction);
-        if !(slope < 0.0) {
+        if slope >= 0.0 || slope.is_nan() {
             memory.clear();
             direction = g.iter().map(|v| -v).collect();
             slope = -gnorm * gnorm;

@@ -42,7 +42,10 @@ pub fn cycle_residuals(
         .min()
         .unwrap_or(0)
         .min(k);
-    let blocks: Vec<MatRef<'_, f64>> = maps.iter().map(|m| m.as_ref().submatrix(0, 0, k, k)).collect();
+    let blocks: Vec<MatRef<'_, f64>> = maps
+        .iter()
+        .map(|m| m.as_ref().submatrix(0, 0, k, k))
+        .collect();
     Ok(cycles
         .par_iter()
         .map(|c| {

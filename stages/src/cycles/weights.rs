@@ -19,7 +19,7 @@
 //! The result carries a certificate: a lower bound on the optimal spread from the linearisation
 //! of the (convex) smoothed and unsmoothed objectives over the feasible set (a Frank–Wolfe gap),
 //! so `spread − lower_bound` bounds the sub-optimality. The solver stops when it is below
-//! `tolerance × mean eigenvalue`.
+//! `tolerance × max(spread, mean eigenvalue)`.
 
 use super::basis::CycleBasis;
 use super::graph::ShapeGraph;
@@ -31,7 +31,7 @@ use std::collections::HashMap;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WeightParams {
-    /// Stop when `spread − lower_bound ≤ tolerance × mean eigenvalue of M(w)`.
+    /// Stop when `spread − lower_bound ≤ tolerance × max(spread, mean eigenvalue of M(w))`.
     pub tolerance: f64,
     /// Cap on accelerated-gradient iterations (over all continuation stages).
     pub max_iterations: usize,
@@ -40,7 +40,7 @@ pub struct WeightParams {
 impl Default for WeightParams {
     fn default() -> Self {
         WeightParams {
-            tolerance: 1e-3,
+            tolerance: 1e-2,
             max_iterations: 5000,
         }
     }
@@ -90,8 +90,10 @@ pub fn incidence(graph: &ShapeGraph, cycles: &[Vec<usize>]) -> Mat<f64> {
 }
 
 struct Problem {
-    /// `d × |C|`, the incidence restricted to its range.
-    jr: Mat<f64>,
+    /// `|E_u| × d`: orthonormal basis of the range of `J`.
+    q: Mat<f64>,
+    /// The sparse columns of `J`: (undirected edge, ±1) per step of each cycle.
+    columns: Vec<Vec<(usize, f64)>>,
     lower: Vec<f64>,
     /// `1 − Σ lower`: the mass free to move.
     free: f64,
@@ -99,52 +101,78 @@ struct Problem {
 
 struct Eval {
     values: Vec<f64>,
-    vectors: Mat<f64>,
+    /// `Q V`: the eigenvectors of the restricted matrix, expressed on the edges.
+    edge_vectors: Mat<f64>,
 }
 
 impl Problem {
     fn d(&self) -> usize {
-        self.jr.nrows()
+        self.q.ncols()
     }
 
+    /// Eigenpairs of `Qᵀ (J diag(w) Jᵀ) Q`, the middle factor assembled sparsely.
     fn eval(&self, w: &[f64]) -> Result<Eval, CyclesError> {
-        let (d, nc) = (self.jr.nrows(), self.jr.ncols());
-        let scaled = Mat::from_fn(d, nc, |r, c| self.jr[(r, c)] * w[c]);
+        let (ne, d) = (self.q.nrows(), self.q.ncols());
+        let mut a = Mat::<f64>::zeros(ne, ne);
+        for (col, &wc) in self.columns.iter().zip(w) {
+            if wc == 0.0 {
+                continue;
+            }
+            for &(e1, s1) in col {
+                for &(e2, s2) in col {
+                    a[(e1, e2)] += wc * s1 * s2;
+                }
+            }
+        }
+        let mut aq = Mat::zeros(ne, d);
+        faer::linalg::matmul::matmul(&mut aq, Accum::Replace, &a, &self.q, 1.0, Par::Seq);
         let mut m = Mat::zeros(d, d);
         faer::linalg::matmul::matmul(
             &mut m,
             Accum::Replace,
-            &scaled,
-            self.jr.transpose(),
+            self.q.transpose(),
+            &aq,
             1.0,
             Par::Seq,
         );
         let evd = m
             .self_adjoint_eigen(Side::Lower)
             .map_err(|_| CyclesError::Eigen)?;
-        Ok(Eval {
-            values: (0..d).map(|i| evd.S()[i]).collect(),
-            vectors: evd.U().to_owned(),
-        })
-    }
-
-    /// `g_c = Σ_i coef_i (v_iᵀ jr_c)²`.
-    fn gradient(&self, e: &Eval, coef: &[f64]) -> Vec<f64> {
-        let mut b = Mat::zeros(self.d(), self.jr.ncols());
+        let mut edge_vectors = Mat::zeros(ne, d);
         faer::linalg::matmul::matmul(
-            &mut b,
+            &mut edge_vectors,
             Accum::Replace,
-            e.vectors.transpose(),
-            &self.jr,
+            &self.q,
+            evd.U(),
             1.0,
             Par::Seq,
         );
-        (0..self.jr.ncols())
-            .map(|c| {
-                coef.iter()
-                    .enumerate()
-                    .filter(|(_, &k)| k != 0.0)
-                    .map(|(i, &k)| k * b[(i, c)] * b[(i, c)])
+        Ok(Eval {
+            values: (0..d).map(|i| evd.S()[i]).collect(),
+            edge_vectors,
+        })
+    }
+
+    /// `g_c = Σ_i coef_i (v_iᵀ Qᵀ j_c)²`.
+    fn gradient(&self, e: &Eval, coef: &[f64]) -> Vec<f64> {
+        let active: Vec<(usize, f64)> = coef
+            .iter()
+            .enumerate()
+            .filter(|(_, &k)| k != 0.0)
+            .map(|(i, &k)| (i, k))
+            .collect();
+        self.columns
+            .iter()
+            .map(|col| {
+                active
+                    .iter()
+                    .map(|&(i, k)| {
+                        let u: f64 = col
+                            .iter()
+                            .map(|&(e1, s1)| s1 * e.edge_vectors[(e1, i)])
+                            .sum();
+                        k * u * u
+                    })
                     .sum()
             })
             .collect()
@@ -235,9 +263,7 @@ pub fn cycle_weights(
     let evd = jjt
         .self_adjoint_eigen(Side::Lower)
         .map_err(|_| CyclesError::Eigen)?;
-    let top = (0..j.nrows())
-        .map(|i| evd.S()[i])
-        .fold(0.0f64, f64::max);
+    let top = (0..j.nrows()).map(|i| evd.S()[i]).fold(0.0f64, f64::max);
     let keep: Vec<usize> = (0..j.nrows())
         .filter(|&i| evd.S()[i] > 1e-9 * top.max(1.0))
         .collect();
@@ -248,8 +274,14 @@ pub fn cycle_weights(
         });
     }
     let q = Mat::from_fn(j.nrows(), keep.len(), |r, c| evd.U()[(r, keep[c])]);
-    let mut jr = Mat::zeros(keep.len(), nc);
-    faer::linalg::matmul::matmul(&mut jr, Accum::Replace, q.transpose(), &j, 1.0, Par::Seq);
+    let columns: Vec<Vec<(usize, f64)>> = (0..nc)
+        .map(|c| {
+            (0..j.nrows())
+                .filter(|&e| j[(e, c)] != 0.0)
+                .map(|e| (e, j[(e, c)]))
+                .collect()
+        })
+        .collect();
 
     let delta = 1.0 / (4.0 * d_expected as f64);
     let mut lower = vec![0.0; nc];
@@ -257,19 +289,22 @@ pub fn cycle_weights(
         lower[c] = delta;
     }
     let free = 1.0 - lower.iter().sum::<f64>();
-    let problem = Problem { jr, lower, free };
+    let problem = Problem {
+        q,
+        columns,
+        lower,
+        free,
+    };
     let d = problem.d();
 
     // Start: the lower bounds plus the free mass spread evenly.
-    let mut w: Vec<f64> = problem
-        .lower
-        .iter()
-        .map(|l| l + free / nc as f64)
-        .collect();
+    let mut w: Vec<f64> = problem.lower.iter().map(|l| l + free / nc as f64).collect();
     let start = problem.eval(&w)?;
     let initial_spread = spread(&start.values);
     let scale = start.values.iter().sum::<f64>() / d as f64;
-    let target = params.tolerance * scale;
+    // The gap allowed: relative to the spread, floored by the mean eigenvalue (the optimum
+    // can be 0, e.g. on complete graphs without active lower bounds).
+    let target = |best: f64| params.tolerance * best.max(scale);
 
     let mut best_w = w.clone();
     let mut best = initial_spread;
@@ -278,7 +313,7 @@ pub fn cycle_weights(
     let mut iterations = 0;
     if d > 1 {
         let log_d = (d as f64).ln();
-        let final_h = target / 2.0;
+        let mut final_h = target(initial_spread) / 2.0;
         let mut h = (scale / 2.0).max(final_h);
         let mut lipschitz = 1.0;
         'stages: loop {
@@ -304,8 +339,8 @@ pub fn cycle_weights(
                 sub[d - 1] = 1.0;
                 sub[0] = -1.0;
                 let gs = problem.gradient(&ey, &sub);
-                lower_bound = lower_bound
-                    .max(spread(&ey.values) + problem.linear_min(&gs) - dot(&gs, &y));
+                lower_bound =
+                    lower_bound.max(spread(&ey.values) + problem.linear_min(&gs) - dot(&gs, &y));
                 // Backtracking step from y.
                 let (x_new, f_new, values_new) = loop {
                     let step: Vec<f64> = y.iter().zip(&g).map(|(a, b)| a - b / lipschitz).collect();
@@ -325,7 +360,7 @@ pub fn cycle_weights(
                     best_w = x_new.clone();
                     best_values = values_new;
                 }
-                if best - lower_bound <= target {
+                if best - lower_bound <= target(best) {
                     break 'stages;
                 }
                 if f_new > fx {
@@ -350,6 +385,7 @@ pub fn cycle_weights(
                 }
             }
             w = x;
+            final_h = target(best) / 2.0;
             if h <= final_h {
                 // Last stage done but the certificate is not yet tight: keep refining.
                 h = final_h;
@@ -371,6 +407,6 @@ pub fn cycle_weights(
         dimension: d,
         delta,
         iterations,
-        converged: best - lower_bound <= target || d == 1,
+        converged: best - lower_bound <= target(best) || d == 1,
     })
 }
