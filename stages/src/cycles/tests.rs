@@ -822,22 +822,27 @@ fn refine_timing_10_shapes_k50() {
     let k = 50;
     let truth = consistent_maps(&g, k, 30);
     let mut rng = SplitMix64::new(31);
-    let maps = noisy(&truth, &mut rng, 0.02);
+    let noise: f64 = std::env::var("NOISE").ok().and_then(|v| v.parse().ok()).unwrap_or(0.02);
+    let maps = noisy(&truth, &mut rng, noise);
     let t0 = std::time::Instant::now();
     let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
     let t1 = std::time::Instant::now();
     let report = refine_consistency(&g, &maps, &set.cycles, &ConsistencyParams::default()).unwrap();
     let t2 = std::time::Instant::now();
     eprintln!(
-        "weights+sampling {:.3} s ({} iterations, spread {:.3e} ≥ {:.3e}); refinement {:.2} s, {} iterations, F {:.4e} -> {:.4e}, cycle residual {:.3} -> {:.3}",
+        "weights+sampling {:.3} s ({} iterations, spread {:.3e} ≥ {:.3e}); refinement {:.2} s, {} iterations (converged {}), F {:.4e} -> {:.4e} (data, orth, cycle = {:.3e}, {:.3e}, {:.3e}), cycle residual {:.3} -> {:.3}",
         (t1 - t0).as_secs_f64(),
         set.weights.iterations,
         set.weights.spread,
         set.weights.lower_bound,
         (t2 - t1).as_secs_f64(),
         report.iterations,
+        report.converged,
         report.objective_history[0],
         report.objective_history.last().unwrap(),
+        report.final_terms[0],
+        report.final_terms[1],
+        report.final_terms[2],
         report.initial_cycle_residual,
         report.final_cycle_residual
     );
