@@ -17,6 +17,13 @@
 //! The orthogonality and cycle terms are then those of the blocks, which is exact when maps are
 //! block-diagonal beyond `k` and an approximation otherwise.
 //!
+//! How strongly a bad map is repaired is set by the weights of Eq. 12, not by the solver: an
+//! edge's data term has weight `1/|E|` and its cycle terms `μ Σ_{c ∋ e} w_c`. On the complete
+//! graph of n shapes with near-uniform weights (Σ w = 1 over the n(n−1)(n−2)/6 triangles, each
+//! orientation of an edge in n − 2 of them) the two are `1/(n(n−1))` and about `6/(n(n−1))`, so a
+//! single corrupted map moves about 6/7 of the way back to consistency (measured: distance to
+//! the truth 4.7 → 0.79 for 8 shapes). Raise `mu` for a stronger pull.
+//!
 //! Work is parallel over cycles and edges (rayon), each small product sequential; the partial
 //! gradients are summed in a fixed order, so results do not depend on the thread count.
 

@@ -822,7 +822,10 @@ fn refine_timing_10_shapes_k50() {
     let k = 50;
     let truth = consistent_maps(&g, k, 30);
     let mut rng = SplitMix64::new(31);
-    let noise: f64 = std::env::var("NOISE").ok().and_then(|v| v.parse().ok()).unwrap_or(0.02);
+    let noise: f64 = std::env::var("NOISE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.02);
     let maps = noisy(&truth, &mut rng, noise);
     let t0 = std::time::Instant::now();
     let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
@@ -899,4 +902,41 @@ fn weights_timing() {
             w.converged
         );
     }
+}
+
+#[test]
+fn refinement_on_a_sparse_graph_with_long_cycles() {
+    // A 3 × 3 grid (cycle rank 4, BFS cycles of length 4 to 8), both directions.
+    let mut pairs = Vec::new();
+    for r in 0..3 {
+        for c in 0..3 {
+            let v = r * 3 + c;
+            if c < 2 {
+                pairs.push((v, v + 1));
+            }
+            if r < 2 {
+                pairs.push((v, v + 3));
+            }
+        }
+    }
+    let g = undirected(9, &pairs);
+    let truth = consistent_maps(&g, 8, 14);
+    let mut rng = SplitMix64::new(15);
+    let maps = noisy(&truth, &mut rng, 0.05);
+    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    assert!(set.cycles.iter().any(|c| c.vertices.len() > 4));
+    let report = refine_consistency(
+        &g,
+        &maps,
+        &set.cycles,
+        &ConsistencyParams {
+            k: 8,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let h = &report.objective_history;
+    assert!(h.windows(2).all(|w| w[1] <= w[0]));
+    assert!(h[h.len() - 1] < 0.2 * h[0]);
+    assert!(report.final_cycle_residual < 0.3 * report.initial_cycle_residual);
 }
