@@ -57,10 +57,7 @@ fn face_terms(p: [[f64; 3]; 3]) -> FaceTerms {
     let area = 0.5 * twice_area;
     let longest2 = len2[0].max(len2[1]).max(len2[2]);
     if !(twice_area > DEGENERATE_RATIO * longest2) {
-        return FaceTerms {
-            cot: None,
-            mass: [area / 3.0; 3],
-        };
+        return FaceTerms { cot: None, mass: [area / 3.0; 3] };
     }
     // cot at corner i = (u·v)/|u×v| with u, v the two edges leaving corner i; u·v = −e_{i+1}·e_{i+2}.
     let cot = [
@@ -80,15 +77,8 @@ fn face_terms(p: [[f64; 3]; 3]) -> FaceTerms {
         })
     };
     let largest = cot.iter().fold(0.0f64, |a, c| a.max(c.abs()));
-    let cot = if largest > MAX_COT {
-        cot.map(|c| c * (MAX_COT / largest))
-    } else {
-        cot
-    };
-    FaceTerms {
-        cot: Some(cot),
-        mass,
-    }
+    let cot = if largest > MAX_COT { cot.map(|c| c * (MAX_COT / largest)) } else { cot };
+    FaceTerms { cot: Some(cot), mass }
 }
 
 /// Cotangent stiffness W (n × n, PSD, zero row sums) and lumped Meyer mass A (length n).
@@ -179,11 +169,7 @@ mod tests {
 
     #[test]
     fn obtuse_triangle_gets_half_and_quarters() {
-        let mesh = Mesh::new(
-            vec![[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 0.2, 0.0]],
-            vec![[0, 1, 2]],
-        )
-        .unwrap();
+        let mesh = Mesh::new(vec![[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 0.2, 0.0]], vec![[0, 1, 2]]).unwrap();
         let (_, mass) = cotangent_laplacian(&mesh);
         let area = 0.2;
         assert!((mass[2] - 0.5 * area).abs() < 1e-15);
@@ -200,18 +186,11 @@ mod tests {
             [1.0, 0.0, 0.0],
             [1.0, 1.0, 0.0],
             [0.0, 1.0, 0.0],
-            [0.5, 0.0, 0.0],        // on edge 0–1: face (0, 4, 1) is collinear
-            [7.0, 7.0, 7.0],        // unreferenced
+            [0.5, 0.0, 0.0],          // on edge 0–1: face (0, 4, 1) is collinear
+            [7.0, 7.0, 7.0],          // unreferenced
             [0.5, 1.0 + 1e-9, 0.0], // needle on top edge
         ];
-        let faces = vec![
-            [0, 1, 2],
-            [0, 2, 3],
-            [0, 3, 2],
-            [0, 4, 1],
-            [1, 1, 2],
-            [3, 2, 6],
-        ];
+        let faces = vec![[0, 1, 2], [0, 2, 3], [0, 3, 2], [0, 4, 1], [1, 1, 2], [3, 2, 6]];
         let mesh = Mesh::new(vertices, faces).unwrap();
         let (w, mass) = cotangent_laplacian(&mesh);
         let d = dense(&w);
@@ -219,10 +198,7 @@ mod tests {
         assert!(mass.iter().all(|m| m.is_finite() && *m >= 0.0));
         assert_eq!(mass[5], 0.0);
         let total: f64 = mass.iter().sum();
-        assert!(
-            (total - 1.0).abs() < 1e-8,
-            "duplicate counted once: {total}"
-        );
+        assert!((total - 1.0).abs() < 1e-8, "duplicate counted once: {total}");
         let ev = d.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
         let scale = ev.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
         assert!(ev[0] > -1e-12 * scale, "W must stay PSD: {ev:?}");

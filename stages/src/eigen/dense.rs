@@ -18,9 +18,7 @@ pub fn smallest(problem: &ActiveProblem, k: usize) -> Result<(Vec<f64>, Mat<f64>
             m[(i, j)] += d[i] * w.val()[p] * d[j];
         }
     }
-    let evd = m
-        .self_adjoint_eigen(Side::Lower)
-        .map_err(|e| format!("dense eigen: {e:?}"))?;
+    let evd = m.self_adjoint_eigen(Side::Lower).map_err(|e| format!("dense eigen: {e:?}"))?;
     let values = (0..k).map(|i| evd.S()[i]).collect();
     let vectors = Mat::from_fn(n, k, |i, j| evd.U()[(i, j)] * d[i]);
     Ok((values, vectors))

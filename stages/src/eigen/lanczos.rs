@@ -64,15 +64,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         let n_locked = locked.ncols();
         let mut basis = Mat::zeros(n, n_locked + b);
         basis.as_mut().get_mut(.., 0..n_locked).copy_from(locked);
-        let mut this = Self {
-            op,
-            b,
-            basis,
-            n_locked,
-            m: 0,
-            t: Mat::zeros(b, b),
-            rng: SplitMix(seed),
-        };
+        let mut this = Self { op, b, basis, n_locked, m: 0, t: Mat::zeros(b, b), rng: SplitMix(seed) };
         let mut start = Mat::zeros(n, b);
         for j in 0..b {
             for i in 0..n {
@@ -81,10 +73,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         }
         let _ = this.orthogonalise_against(start.as_mut(), n_locked);
         let _ = this.orthonormalise_block(start.as_mut(), n_locked);
-        this.basis
-            .as_mut()
-            .get_mut(.., n_locked..n_locked + b)
-            .copy_from(&start);
+        this.basis.as_mut().get_mut(.., n_locked..n_locked + b).copy_from(&start);
         this
     }
 
@@ -94,9 +83,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
 
     /// The Krylov columns of the basis (n × m).
     pub fn krylov_basis(&self) -> MatRef<'_, f64> {
-        self.basis
-            .as_ref()
-            .get(.., self.n_locked..self.n_locked + self.m)
+        self.basis.as_ref().get(.., self.n_locked..self.n_locked + self.m)
     }
 
     /// Two passes of block classical Gram–Schmidt of `x` against the first `c` basis columns.
@@ -109,14 +96,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         }
         let mut h = Mat::<f64>::zeros(c, x.ncols());
         for _ in 0..2 {
-            matmul(
-                h.as_mut(),
-                Accum::Replace,
-                q.transpose(),
-                x.rb(),
-                1.0,
-                par(),
-            );
+            matmul(h.as_mut(), Accum::Replace, q.transpose(), x.rb(), 1.0, par());
             matmul(x.rb_mut(), Accum::Add, q, h.as_ref(), -1.0, par());
             h_total += &h;
         }
@@ -134,32 +114,17 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         let mut h_total = Mat::<f64>::zeros(c, b);
         let local = self.basis.as_ref().get(.., lo..c);
         let mut h = Mat::<f64>::zeros(c - lo, b);
-        matmul(
-            h.as_mut(),
-            Accum::Replace,
-            local.transpose(),
-            x.rb(),
-            1.0,
-            par(),
-        );
+        matmul(h.as_mut(), Accum::Replace, local.transpose(), x.rb(), 1.0, par());
         matmul(x.rb_mut(), Accum::Add, local, h.as_ref(), -1.0, par());
         h_total.as_mut().get_mut(lo..c, ..).copy_from(&h);
         let q = self.basis.as_ref().get(.., 0..c);
         let mut h = Mat::<f64>::zeros(c, b);
         for pass in 0..2 {
             let before: Vec<f64> = (0..b).map(|j| x.rb().col(j).norm_l2()).collect();
-            matmul(
-                h.as_mut(),
-                Accum::Replace,
-                q.transpose(),
-                x.rb(),
-                1.0,
-                par(),
-            );
+            matmul(h.as_mut(), Accum::Replace, q.transpose(), x.rb(), 1.0, par());
             matmul(x.rb_mut(), Accum::Add, q, h.as_ref(), -1.0, par());
             h_total += &h;
-            let enough = (0..b)
-                .all(|j| x.rb().col(j).norm_l2() >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
+            let enough = (0..b).all(|j| x.rb().col(j).norm_l2() >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
             if enough || pass == 1 {
                 break;
             }
@@ -205,11 +170,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
                     for i in 0..j {
                         let d = x.rb().col(i).transpose() * fresh.col(0);
                         let xi = x.rb().col(i).to_owned();
-                        fresh
-                            .col_mut(0)
-                            .iter_mut()
-                            .zip(xi.iter())
-                            .for_each(|(f, v)| *f -= d * v);
+                        fresh.col_mut(0).iter_mut().zip(xi.iter()).for_each(|(f, v)| *f -= d * v);
                     }
                 }
                 let norm = fresh.col(0).norm_l2();
@@ -251,16 +212,10 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
                 .as_mut()
                 .get_mut(0..m + b, m..m + b)
                 .copy_from(h.as_ref().get(self.n_locked..j0 + b, ..));
-            self.t
-                .as_mut()
-                .get_mut(m + b..m + 2 * b, m..m + b)
-                .copy_from(&r);
+            self.t.as_mut().get_mut(m + b..m + 2 * b, m..m + b).copy_from(&r);
             let cols = self.basis.ncols();
             self.basis.resize_with(n, cols + b, |_, _| 0.0);
-            self.basis
-                .as_mut()
-                .get_mut(.., cols..cols + b)
-                .copy_from(&x);
+            self.basis.as_mut().get_mut(.., cols..cols + b).copy_from(&x);
             self.m += b;
         }
     }
@@ -277,9 +232,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         let p = p.min(m);
         let t = self.t.as_ref().get(0..m, 0..m);
         let sym = Mat::<f64>::from_fn(m, m, |i, j| 0.5 * (t[(i, j)] + t[(j, i)]));
-        let evd = sym
-            .self_adjoint_eigen(Side::Lower)
-            .map_err(|e| format!("projected eigen: {e:?}"))?;
+        let evd = sym.self_adjoint_eigen(Side::Lower).map_err(|e| format!("projected eigen: {e:?}"))?;
         let s = evd.S();
         let u = evd.U();
         let r_last = self.t.as_ref().get(m..m + b, m - b..m);
@@ -293,11 +246,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             residuals.push((r_last * tail).norm_l2());
             coords.col_mut(c).copy_from(u.col(idx));
         }
-        Ok(Ritz {
-            values,
-            residuals,
-            coords,
-        })
+        Ok(Ritz { values, residuals, coords })
     }
 }
 

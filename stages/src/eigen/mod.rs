@@ -33,8 +33,8 @@ use crate::laplacian::cotangent_laplacian;
 use crate::mesh::Mesh;
 use crate::stage::Stage;
 use faer::linalg::matmul::matmul;
-use faer::prelude::*;
 use faer::sparse::linalg::matmul::sparse_dense_matmul;
+use faer::prelude::*;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use lanczos::BlockLanczos;
 use problem::ActiveProblem;
@@ -59,12 +59,7 @@ pub struct EigenParams {
 
 impl Default for EigenParams {
     fn default() -> Self {
-        Self {
-            k: 500,
-            shift: -0.01,
-            tolerance: 1e-8,
-            block_size: 16,
-        }
+        Self { k: 500, shift: -0.01, tolerance: 1e-8, block_size: 16 }
     }
 }
 
@@ -145,17 +140,10 @@ pub fn eigenbasis_with_stats(
     let problem = ActiveProblem::new(&w, &mass);
     let n_active = problem.n();
     if params.k == 0 || params.k > n_active {
-        return Err(EigenError::InvalidK {
-            k: params.k,
-            n_active,
-        });
+        return Err(EigenError::InvalidK { k: params.k, n_active });
     }
     let sigma = params.shift * 4.0 * std::f64::consts::PI / problem.total_mass();
-    let mut stats = SolveStats {
-        n_active,
-        sigma,
-        ..Default::default()
-    };
+    let mut stats = SolveStats { n_active, sigma, ..Default::default() };
     let b = params.block_size;
     let wanted = params.k + (params.k / 10).max(b);
     let (values, vectors) = if n_active <= dense_limit(wanted, b) {
@@ -177,14 +165,7 @@ pub fn eigenbasis_with_stats(
             full[(i, j)] = vectors[(ia, j)];
         }
     }
-    Ok((
-        Eigenbasis {
-            values,
-            vectors: full,
-            mass,
-        },
-        stats,
-    ))
+    Ok((Eigenbasis { values, vectors: full, mass }, stats))
 }
 
 /// Up to this many active vertices the dense decomposition is used.
@@ -222,8 +203,7 @@ fn krylov(
     let mut lambda: Vec<f64> = Vec::new();
     let mut wanted = k + (k / 10).max(b);
     for round in 0..4 {
-        let (new_lambda, new_psi, dim) =
-            lanczos_run(&op, problem, psi.as_ref(), wanted, params, sigma, round)?;
+        let (new_lambda, new_psi, dim) = lanczos_run(&op, problem, psi.as_ref(), wanted, params, sigma, round)?;
         stats.krylov_dims.push(dim);
         // Merge and sort ascending.
         let mut all = psi.clone();
@@ -246,11 +226,7 @@ fn krylov(
                 cut_at = j;
             }
         }
-        let tau = if cut_at < found {
-            0.5 * (lambda[cut_at - 1] + lambda[cut_at])
-        } else {
-            lambda[found - 1]
-        };
+        let tau = if cut_at < found { 0.5 * (lambda[cut_at - 1] + lambda[cut_at]) } else { lambda[found - 1] };
         let count = negative_inertia(&problem.shifted(tau)).map_err(EigenError::Factorisation)?;
         stats.inertia_count = count;
         stats.inertia_cut = tau;
@@ -268,9 +244,7 @@ fn krylov(
         psi = psi.as_ref().get(.., 0..cut_at).to_owned();
         wanted = (count - cut_at) + (k - k.min(cut_at)) + b.max(8);
     }
-    Err(EigenError::NotConverged(
-        "eigenvalues still missing after 4 deflated runs".into(),
-    ))
+    Err(EigenError::NotConverged("eigenvalues still missing after 4 deflated runs".into()))
 }
 
 /// One block Lanczos run, deflated against `locked`, returning `wanted` converged pairs
@@ -288,12 +262,7 @@ fn lanczos_run<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)>(
     let b = params.block_size;
     let cap = n.saturating_sub(locked.ncols() + 2 * b);
     let wanted = wanted.min(cap);
-    let mut lanczos = BlockLanczos::new(
-        |x: MatRef<'_, f64>, y: MatMut<'_, f64>| op(x, y),
-        locked,
-        b,
-        0x5eed + round as u64,
-    );
+    let mut lanczos = BlockLanczos::new(|x: MatRef<'_, f64>, y: MatMut<'_, f64>| op(x, y), locked, b, 0x5eed + round as u64);
     let round_up = |m: usize| m.div_ceil(b) * b;
     let mut target = round_up(((wanted as f64) * 1.5) as usize + 2 * b).min(round_up(cap) - b);
     // The Krylov residual is on the shift-inverted operator; the true residual of (W, A) is
@@ -311,33 +280,16 @@ fn lanczos_run<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)>(
             .count();
         let dim = lanczos.krylov_dim();
         if std::env::var_os("CYCO_EIGEN_DEBUG").is_some() {
-            eprintln!(
-                "dim {dim} converged {converged}/{wanted} est_tol {est_tol:e} worst {:e}",
-                ritz.residuals
-                    .iter()
-                    .zip(&ritz.values)
-                    .map(|(r, v)| r / v)
-                    .fold(0.0, f64::max)
-            );
+            eprintln!("dim {dim} converged {converged}/{wanted} est_tol {est_tol:e} worst {:e}", ritz.residuals.iter().zip(&ritz.values).map(|(r, v)| r / v).fold(0.0, f64::max));
         }
         if converged >= wanted {
             let mut psi = Mat::<f64>::zeros(n, wanted);
-            matmul(
-                psi.as_mut(),
-                Accum::Replace,
-                lanczos.krylov_basis(),
-                ritz.coords.as_ref(),
-                1.0,
-                Par::rayon(0),
-            );
+            matmul(psi.as_mut(), Accum::Replace, lanczos.krylov_basis(), ritz.coords.as_ref(), 1.0, Par::rayon(0));
             let lambda: Vec<f64> = ritz.values.iter().map(|mu| sigma + 1.0 / mu).collect();
             let phi = Mat::from_fn(n, wanted, |i, j| psi[(i, j)] * problem.inv_sqrt_mass[i]);
             let res = residuals(problem, phi.as_ref(), &lambda, sigma);
             if std::env::var_os("CYCO_EIGEN_DEBUG").is_some() {
-                eprintln!(
-                    "true residual max {:e}",
-                    res.iter().copied().fold(0.0, f64::max)
-                );
+                eprintln!("true residual max {:e}", res.iter().copied().fold(0.0, f64::max));
             }
             if res.iter().all(|&r| r <= params.tolerance) {
                 return Ok((lambda, psi, dim));
@@ -357,37 +309,18 @@ fn lanczos_run<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)>(
                 "{converged} of {wanted} pairs converged with a Krylov basis of {dim} (limit {cap})"
             )));
         }
-        target = round_up(dim + (wanted / 4).max(2 * b))
-            .min(round_up(cap) - b)
-            .max(dim + b);
+        target = round_up(dim + (wanted / 4).max(2 * b)).min(round_up(cap) - b).max(dim + b);
     }
 }
 
 /// Relative residuals ‖Wφ − λAφ‖/‖λAφ‖. For a zero mode (|λ| ≤ 1e-6 |σ|, i.e. a constant
 /// per component) the denominator is ‖W‖_∞ ‖φ‖ instead: Wφ is then pure rounding.
-fn residuals(
-    problem: &ActiveProblem,
-    phi: MatRef<'_, f64>,
-    lambda: &[f64],
-    sigma: f64,
-) -> Vec<f64> {
+fn residuals(problem: &ActiveProblem, phi: MatRef<'_, f64>, lambda: &[f64], sigma: f64) -> Vec<f64> {
     let mut wphi = Mat::<f64>::zeros(phi.nrows(), phi.ncols());
-    sparse_dense_matmul(
-        wphi.as_mut(),
-        Accum::Replace,
-        problem.w.as_ref(),
-        phi,
-        1.0,
-        Par::rayon(0),
-    );
+    sparse_dense_matmul(wphi.as_mut(), Accum::Replace, problem.w.as_ref(), phi, 1.0, Par::rayon(0));
     let w = problem.w.as_ref();
     let w_norm = (0..w.ncols())
-        .map(|j| {
-            w.val()[w.col_ptr()[j]..w.col_ptr()[j + 1]]
-                .iter()
-                .map(|v| v.abs())
-                .sum::<f64>()
-        })
+        .map(|j| w.val()[w.col_ptr()[j]..w.col_ptr()[j + 1]].iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0, f64::max);
     (0..phi.ncols())
         .map(|j| {
@@ -417,14 +350,7 @@ fn polish(
 ) -> (Vec<f64>, Mat<f64>, Vec<f64>) {
     let n = problem.n();
     let mut wphi = Mat::<f64>::zeros(n, k);
-    sparse_dense_matmul(
-        wphi.as_mut(),
-        Accum::Replace,
-        problem.w.as_ref(),
-        vectors.as_ref(),
-        1.0,
-        Par::rayon(0),
-    );
+    sparse_dense_matmul(wphi.as_mut(), Accum::Replace, problem.w.as_ref(), vectors.as_ref(), 1.0, Par::rayon(0));
     let rq: Vec<f64> = (0..k)
         .map(|j| {
             let (mut num, mut den) = (0.0, 0.0);
@@ -469,11 +395,7 @@ fn fix_signs(mass: &[f64], mut vectors: MatMut<'_, f64>) {
             big < 0.0
         };
         if flip {
-            vectors
-                .rb_mut()
-                .col_mut(j)
-                .iter_mut()
-                .for_each(|v| *v = -*v);
+            vectors.rb_mut().col_mut(j).iter_mut().for_each(|v| *v = -*v);
         }
     }
 }

@@ -49,13 +49,7 @@ impl ActiveProblem {
         let mass: Vec<f64> = to_mesh.iter().map(|&i| mass[i]).collect();
         let sqrt_mass: Vec<f64> = mass.iter().map(|m| m.sqrt()).collect();
         let inv_sqrt_mass = sqrt_mass.iter().map(|s| 1.0 / s).collect();
-        Self {
-            w,
-            mass,
-            sqrt_mass,
-            inv_sqrt_mass,
-            to_mesh,
-        }
+        Self { w, mass, sqrt_mass, inv_sqrt_mass, to_mesh }
     }
 
     pub fn n(&self) -> usize {

@@ -3,18 +3,13 @@ use crate::primitives::{grid, icosphere};
 use faer::Side;
 
 fn params(k: usize) -> EigenParams {
-    EigenParams {
-        k,
-        ..Default::default()
-    }
+    EigenParams { k, ..Default::default() }
 }
 
 /// Φᵀ A Φ − I, largest entry.
 fn orthonormality_error(basis: &Eigenbasis) -> f64 {
     let k = basis.vectors.ncols();
-    let aphi = Mat::from_fn(basis.vectors.nrows(), k, |i, j| {
-        basis.mass[i] * basis.vectors[(i, j)]
-    });
+    let aphi = Mat::from_fn(basis.vectors.nrows(), k, |i, j| basis.mass[i] * basis.vectors[(i, j)]);
     let g = basis.vectors.transpose() * &aphi;
     let mut worst = 0.0f64;
     for i in 0..k {
@@ -67,10 +62,7 @@ fn icosphere_spectrum_is_l_l_plus_one_with_multiplicities() {
     for (i, &v) in basis.values.iter().enumerate().skip(1) {
         let l = (i as f64).sqrt().floor();
         let exact = l * (l + 1.0);
-        assert!(
-            (v - exact).abs() <= 0.01 * exact,
-            "λ{i} = {v}, expected {exact} (l = {l})"
-        );
+        assert!((v - exact).abs() <= 0.01 * exact, "λ{i} = {v}, expected {exact} (l = {l})");
     }
     assert!(orthonormality_error(&basis) < 1e-8);
     assert!(max_residual(&mesh, &basis) < 1e-6);
@@ -104,19 +96,9 @@ fn rigid_motion_and_vertex_order_invariance() {
     assert!(orthonormality_error(&base) < 1e-8);
     assert!(max_residual(&mesh, &base) < 1e-6);
     let (c, s) = (0.6f64.cos(), 0.6f64.sin());
-    let moved = mesh
-        .map_vertices(|q| {
-            [
-                c * q[0] - s * q[1] + 3.0,
-                s * q[0] + c * q[1] - 1.0,
-                q[2] + 0.5,
-            ]
-        })
-        .unwrap();
+    let moved = mesh.map_vertices(|q| [c * q[0] - s * q[1] + 3.0, s * q[0] + c * q[1] - 1.0, q[2] + 0.5]).unwrap();
     let n = mesh.n_vertices();
-    let perm: Vec<u32> = (0..n as u32)
-        .map(|i| ((i as u64 * 7919 + 13) % n as u64) as u32)
-        .collect();
+    let perm: Vec<u32> = (0..n as u32).map(|i| ((i as u64 * 7919 + 13) % n as u64) as u32).collect();
     let shuffled = mesh.permuted(&perm);
     for (other, map) in [(moved, None), (shuffled, Some(&perm))] {
         let o = eigenbasis(&other, &p).unwrap();
@@ -138,9 +120,7 @@ fn rigid_motion_and_vertex_order_invariance() {
 fn components_and_unreferenced_vertices() {
     // Two disjoint spheres of radii 1 and 2, plus one vertex no face uses.
     let small = icosphere(3);
-    let big = small
-        .map_vertices(|q| [2.0 * q[0] + 5.0, 2.0 * q[1], 2.0 * q[2]])
-        .unwrap();
+    let big = small.map_vertices(|q| [2.0 * q[0] + 5.0, 2.0 * q[1], 2.0 * q[2]]).unwrap();
     let (mut vertices, mut faces) = small.clone().into_parts();
     let offset = vertices.len() as u32;
     let (bv, bf) = big.into_parts();
@@ -175,10 +155,7 @@ fn inertia_counts_eigenvalues_below_a_shift() {
     let (w, mass) = cotangent_laplacian(&mesh);
     let problem = ActiveProblem::new(&w, &mass);
     let (values, _) = dense::smallest(&problem, problem.n()).unwrap();
-    for tau in [
-        0.5 * (values[10] + values[11]),
-        0.5 * (values[40] + values[41]),
-    ] {
+    for tau in [0.5 * (values[10] + values[11]), 0.5 * (values[40] + values[41])] {
         let count = negative_inertia(&problem.shifted(tau)).unwrap();
         assert_eq!(count, values.iter().filter(|&&v| v < tau).count());
     }
@@ -195,14 +172,7 @@ fn invalid_parameters_are_named() {
     assert!(e.to_string().contains("k = 0"), "{e}");
     let e = eigenbasis(&mesh, &params(43)).unwrap_err();
     assert!(e.to_string().contains("42"), "{e}");
-    let e = eigenbasis(
-        &mesh,
-        &EigenParams {
-            shift: 0.1,
-            ..params(5)
-        },
-    )
-    .unwrap_err();
+    let e = eigenbasis(&mesh, &EigenParams { shift: 0.1, ..params(5) }).unwrap_err();
     assert!(e.to_string().contains("shift"), "{e}");
     // Small meshes go dense and still satisfy the properties.
     let basis = eigenbasis(&icosphere(3), &params(16)).unwrap();

@@ -36,14 +36,7 @@ pub fn procrustes(
     let a = Mat::from_fn(landmarks.len(), k, |r, c| phi_i[(landmarks[r] as usize, c)]);
     let b = Mat::from_fn(images.len(), k, |r, c| phi_j[(images[r] as usize, c)]);
     let mut h = Mat::zeros(k, k);
-    faer::linalg::matmul::matmul(
-        &mut h,
-        Accum::Replace,
-        a.transpose(),
-        &b,
-        1.0,
-        Par::rayon(0),
-    );
+    faer::linalg::matmul::matmul(&mut h, Accum::Replace, a.transpose(), &b, 1.0, Par::rayon(0));
     let svd = h.svd().map_err(|_| FmapError::Svd)?;
     let mut c = Mat::zeros(k, k);
     faer::linalg::matmul::matmul(
