@@ -139,6 +139,12 @@ pub fn execute(
             maps: finished(slots),
         });
     }
+    if let Some(maps) = outputs.consistent.get() {
+        methods.push(MethodMaps {
+            name: "refined".into(),
+            maps: maps.clone(),
+        });
+    }
     Ok(Executed {
         pipeline,
         collection,

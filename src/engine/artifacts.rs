@@ -20,7 +20,7 @@ pub enum ArtifactError {
     MissingOutput {
         key: String,
         stage: String,
-        output: &'static str,
+        output: String,
     },
     #[error("cache entry {key}: output {output:?} has shape {shape:?}, expected {expected}")]
     Shape {
@@ -34,7 +34,7 @@ pub enum ArtifactError {
 fn output<T: cycomatch_cache::Element>(
     store: &Store,
     m: &Manifest,
-    name: &'static str,
+    name: &str,
 ) -> Result<ArrayBlob<T>, ArtifactError> {
     let r = m
         .outputs
@@ -42,7 +42,7 @@ fn output<T: cycomatch_cache::Element>(
         .ok_or_else(|| ArtifactError::MissingOutput {
             key: m.key.to_hex(),
             stage: m.description.stage.clone(),
-            output: name,
+            output: name.to_string(),
         })?;
     Ok(store.open_array::<T>(r)?)
 }
@@ -200,6 +200,8 @@ pub struct MapArtifact {
 }
 
 impl MapArtifact {
+    /// The entry's `map` (and `fmap`); its digest is that of all the entry's outputs, as
+    /// `status` derives it.
     pub fn open(store: &Store, m: &Manifest) -> Result<Self, ArtifactError> {
         let map = output::<u32>(store, m, "map")?;
         let fmap = match m.outputs.contains_key("fmap") {
@@ -208,6 +210,30 @@ impl MapArtifact {
         };
         Ok(MapArtifact {
             digest: outputs_digest(m),
+            map,
+            fmap,
+        })
+    }
+
+    /// One map among several in an entry (the collection stage stores `map/{edge}`), with
+    /// its digest taken from just those outputs.
+    pub fn open_named(
+        store: &Store,
+        m: &Manifest,
+        map_name: &str,
+        fmap_name: Option<&str>,
+    ) -> Result<Self, ArtifactError> {
+        let map = output::<u32>(store, m, map_name)?;
+        let fmap = match fmap_name {
+            Some(f) => Some(output::<f64>(store, m, f)?),
+            None => None,
+        };
+        let mut bytes = map.digest().to_hex().into_bytes();
+        if let Some(f) = &fmap {
+            bytes.extend_from_slice(f.digest().to_hex().as_bytes());
+        }
+        Ok(MapArtifact {
+            digest: Digest::of_bytes(&bytes),
             map,
             fmap,
         })

@@ -11,6 +11,7 @@
 //! | initial_map (fit) | method, `[descriptor_fit]` | both shapes' eigenbasis outputs |
 //! | algorithm1 | `[refine]` | initial map, both eigenbases, both geodesic matrices |
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
+//! | consistency | `[consistency]`, `[cycles]`, the edge list | every edge's pairwise map, every eigenbasis |
 //!
 //! Inputs are digests of the upstream *outputs*, never of upstream keys: a recomputation
 //! that reproduces the same bytes leaves everything downstream valid.
@@ -93,4 +94,63 @@ pub fn zoomout(d: &PairDigests, p: &ZoomOutParams) -> Result<KeyDescription, Eng
         .input("initial", d.initial)
         .input("source_eigen", d.source_eigen)
         .input("target_eigen", d.target_eigen))
+}
+
+/// The collection stage: parameters include the graph (shape names and edge list), inputs
+/// every edge's pairwise output and every shape's eigenbasis.
+pub fn consistency(
+    edges: &[(usize, usize)],
+    names: &[String],
+    pairwise: &[std::sync::Arc<super::MapArtifact>],
+    eigen: &[std::sync::Arc<super::EigenArtifact>],
+    cycles: &cycomatch_stages::cycles::CycleBasisParams,
+    p: &cycomatch_stages::cycles::ConsistencyParams,
+) -> Result<KeyDescription, EngineError> {
+    consistency_from_digests(
+        edges,
+        names,
+        &pairwise.iter().map(|m| m.digest).collect::<Vec<_>>(),
+        &eigen.iter().map(|e| e.digest).collect::<Vec<_>>(),
+        cycles,
+        p,
+    )
+}
+
+pub fn consistency_from_digests(
+    edges: &[(usize, usize)],
+    names: &[String],
+    pairwise: &[Digest],
+    eigen: &[Digest],
+    cycles: &cycomatch_stages::cycles::CycleBasisParams,
+    p: &cycomatch_stages::cycles::ConsistencyParams,
+) -> Result<KeyDescription, EngineError> {
+    #[derive(serde::Serialize)]
+    struct Params<'a> {
+        consistency: &'a cycomatch_stages::cycles::ConsistencyParams,
+        cycles: &'a cycomatch_stages::cycles::CycleBasisParams,
+        shapes: &'a [String],
+        edges: Vec<[usize; 2]>,
+    }
+    let params = Params {
+        consistency: p,
+        cycles,
+        shapes: names,
+        edges: edges.iter().map(|&(i, j)| [i, j]).collect(),
+    };
+    let mut d = KeyDescription::from_serialize(
+        <cycomatch_stages::cycles::ConsistencyStage as cycomatch_stages::Stage>::NAME,
+        <cycomatch_stages::cycles::ConsistencyStage as cycomatch_stages::Stage>::VERSION,
+        &params,
+    )
+    .map_err(|e| EngineError::stage("consistency", "parameters", e))?;
+    for (e, digest) in pairwise.iter().enumerate() {
+        d = d.input(
+            &format!("pairwise/{}->{}", names[edges[e].0], names[edges[e].1]),
+            *digest,
+        );
+    }
+    for (i, digest) in eigen.iter().enumerate() {
+        d = d.input(&format!("eigenbasis/{}", names[i]), *digest);
+    }
+    Ok(d)
 }

@@ -10,6 +10,7 @@
 //! | counting what ran and what was reused | `counters.rs` |
 
 pub mod artifacts;
+pub mod collection_stages;
 pub mod counters;
 pub mod edge_stages;
 pub mod keys;

@@ -37,6 +37,12 @@ pub struct PipelineConfig {
     pub refine: Algorithm1Params,
     #[serde(default)]
     pub zoomout: ZoomOutParams,
+    /// The collection stage: consistency refinement over the cycle basis (Eq. 12).
+    #[serde(default)]
+    pub consistency: ConsistencyConfig,
+    /// Cycle basis, weights and sampling.
+    #[serde(default)]
+    pub cycles: crate::stages::cycles::CycleBasisParams,
     #[serde(default)]
     pub export: ExportConfig,
     #[serde(default)]
@@ -210,4 +216,64 @@ impl Default for RunConfig {
 
 fn one() -> usize {
     1
+}
+
+/// `[consistency]`: whether the collection stage runs, and its solver's parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConsistencyConfig {
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Leading block refined (the rest of each map is kept).
+    #[serde(default = "default_block")]
+    pub k: usize,
+    #[serde(default = "one_f")]
+    pub beta: f64,
+    #[serde(default = "one_f")]
+    pub mu: f64,
+    #[serde(default = "default_iterations")]
+    pub max_iterations: usize,
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+}
+
+fn default_block() -> usize {
+    crate::stages::cycles::ConsistencyParams::default().k
+}
+fn one_f() -> f64 {
+    1.0
+}
+fn default_iterations() -> usize {
+    crate::stages::cycles::ConsistencyParams::default().max_iterations
+}
+fn default_tolerance() -> f64 {
+    crate::stages::cycles::ConsistencyParams::default().tolerance
+}
+
+impl Default for ConsistencyConfig {
+    fn default() -> Self {
+        let d = crate::stages::cycles::ConsistencyParams::default();
+        ConsistencyConfig {
+            enabled: true,
+            k: d.k,
+            beta: d.beta,
+            mu: d.mu,
+            max_iterations: d.max_iterations,
+            tolerance: d.tolerance,
+        }
+    }
+}
+
+impl ConsistencyConfig {
+    /// The solver's parameters (the others keep their defaults).
+    pub fn params(&self) -> crate::stages::cycles::ConsistencyParams {
+        crate::stages::cycles::ConsistencyParams {
+            k: self.k,
+            beta: self.beta,
+            mu: self.mu,
+            max_iterations: self.max_iterations,
+            tolerance: self.tolerance,
+            ..Default::default()
+        }
+    }
 }

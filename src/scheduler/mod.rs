@@ -29,6 +29,8 @@ pub enum Task {
     Shot(usize),
     Initial(usize),
     Refine(usize, RefinerKind),
+    /// The collection stage, over every edge's pairwise map.
+    Consistency,
 }
 
 impl Task {
@@ -40,6 +42,7 @@ impl Task {
             Task::Shot(_) => "shot",
             Task::Initial(_) => "initial_map",
             Task::Refine(_, r) => r.name(),
+            Task::Consistency => "consistency",
         }
     }
 }
@@ -61,6 +64,15 @@ pub struct Outputs {
     pub initial: Vec<OnceLock<Arc<MapArtifact>>>,
     /// Per refiner in the order of `pairwise.refiners`, per edge.
     pub refined: Vec<(RefinerKind, Vec<OnceLock<Arc<MapArtifact>>>)>,
+    /// The consistency-refined maps, per edge (when the collection stage runs).
+    pub consistent: OnceLock<Vec<Arc<MapArtifact>>>,
+}
+
+impl Plan<'_> {
+    /// The collection stage runs when enabled and the graph has a cycle.
+    pub fn consistency(&self) -> bool {
+        self.config.consistency.enabled && self.edges.len() >= 3 && self.shapes.len() >= 3
+    }
 }
 
 fn slots<T>(n: usize) -> Vec<OnceLock<T>> {
@@ -86,6 +98,9 @@ impl Plan<'_> {
                 t.push(Task::Refine(e, r));
             }
         }
+        if self.consistency() {
+            t.push(Task::Consistency);
+        }
         t
     }
 
@@ -98,6 +113,14 @@ impl Plan<'_> {
                     InitKind::Shot => vec![Task::Shot(i), Task::Shot(j)],
                     InitKind::DescriptorFit => vec![Task::Eigenbasis(i), Task::Eigenbasis(j)],
                 }
+            }
+            Task::Consistency => {
+                let first = self.config.pairwise.refiners[0];
+                let mut d: Vec<Task> = (0..self.edges.len())
+                    .map(|e| Task::Refine(e, first))
+                    .collect();
+                d.extend((0..self.shapes.len()).map(Task::Eigenbasis));
+                d
             }
             Task::Refine(e, r) => {
                 let (i, j) = self.edges[e];
@@ -211,6 +234,21 @@ fn execute(
                 .expect("a slot per refiner");
             let _ = slot.1[e].set(Arc::new(m));
         }
+        Task::Consistency => {
+            let pairwise: Vec<Arc<MapArtifact>> =
+                out.refined[0].1.iter().map(|s| get(s).clone()).collect();
+            let eigen: Vec<Arc<EigenArtifact>> = out.eigen.iter().map(|s| get(s).clone()).collect();
+            let names: Vec<String> = plan.shapes.iter().map(|s| s.name.clone()).collect();
+            let maps = engine.consistency(
+                &names,
+                plan.edges,
+                &pairwise,
+                &eigen,
+                &c.cycles,
+                &c.consistency.params(),
+            )?;
+            let _ = out.consistent.set(maps.into_iter().map(Arc::new).collect());
+        }
     }
     Ok(())
 }
@@ -250,6 +288,7 @@ pub fn run(
             .iter()
             .map(|&r| (r, slots(plan.edges.len())))
             .collect(),
+        consistent: OnceLock::new(),
     };
     let (ready_tx, ready_rx) = unbounded::<usize>();
     let (done_tx, done_rx) = unbounded::<(usize, Result<(), EngineError>)>();
