@@ -152,6 +152,7 @@ pub fn status(
             .map(|(stage, t, _)| format!("waits on {stage}/{t}"))
             .collect()
     };
+    let mut pairwise: Vec<(String, Option<Digest>)> = Vec::new();
     for &(i, j) in edges {
         let (a, b) = (&collection.shapes[i].name, &collection.shapes[j].name);
         let target = format!("{a}->{b}");
@@ -169,7 +170,7 @@ pub fn status(
             },
         };
         let initial = p.check("initial_map", &target, initial_desc, initial_waits)?;
-        for &r in &c.pairwise.refiners {
+        for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
             let mut deps = vec![
                 ("initial_map", target.as_str(), initial),
                 ("eigenbasis", a.as_str(), eigen[i]),
@@ -201,8 +202,42 @@ pub fn status(
                 _ => None,
             };
             let w = waits(&deps);
-            p.check(r.name(), &target, desc, w)?;
+            let d = p.check(r.name(), &target, desc, w)?;
+            if ri == 0 {
+                pairwise.push((target.clone(), d));
+            }
         }
+    }
+    if c.consistency.enabled && edges.len() >= 3 && collection.shapes.len() >= 3 {
+        let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
+        let first = c.pairwise.refiners[0].name();
+        let mut waiting: Vec<String> = pairwise
+            .iter()
+            .filter(|(_, d)| d.is_none())
+            .map(|(t, _)| format!("waits on {first}/{t}"))
+            .collect();
+        waiting.extend(
+            names
+                .iter()
+                .zip(&eigen)
+                .filter(|(_, d)| d.is_none())
+                .map(|(n, _)| format!("waits on eigenbasis/{n}")),
+        );
+        let desc = if waiting.is_empty() {
+            let pw: Vec<Digest> = pairwise.iter().map(|(_, d)| d.expect("fresh")).collect();
+            let eg: Vec<Digest> = eigen.iter().map(|d| d.expect("fresh")).collect();
+            Some(keys::consistency_from_digests(
+                edges,
+                &names,
+                &pw,
+                &eg,
+                &c.cycles,
+                &c.consistency.params(),
+            )?)
+        } else {
+            None
+        };
+        p.check("consistency", "collection", desc, waiting)?;
     }
     Ok(p.out)
 }

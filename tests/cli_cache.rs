@@ -35,8 +35,8 @@ fn cache_commands() {
     let entries = ls.as_array().unwrap();
     assert_eq!(
         entries.len(),
-        3 * 3 + 6 * 2,
-        "3 shapes x 3 stages + 6 edges x 2 stages"
+        3 * 3 + 6 * 2 + 1,
+        "3 shapes x 3 stages + 6 edges x 2 stages + the collection stage"
     );
     let eigen = entries.iter().find(|e| e["stage"] == "eigenbasis").unwrap();
     let key = eigen["key"].as_str().unwrap();

@@ -88,7 +88,28 @@ fn reruns_only_what_changed() {
     // A refinement parameter: no per-shape stage and no initial map reruns.
     let alpha = run(d, &["--set", &shapes(5), "--set", "refine.alpha=0.4"]);
     assert_eq!(computed(&alpha, "algorithm1"), 20);
-    assert_eq!(total_computed(&alpha), 20, "{}", alpha["stages"]);
+    assert_eq!(
+        computed(&alpha, "consistency"),
+        1,
+        "the collection stage depends on every edge"
+    );
+    assert_eq!(total_computed(&alpha), 21, "{}", alpha["stages"]);
+
+    // A consistency parameter: only the collection stage reruns.
+    let mu = run(d, &["--set", &shapes(5), "--set", "consistency.mu=2.0"]);
+    assert_eq!(computed(&mu, "consistency"), 1);
+    assert_eq!(
+        total_computed(&mu),
+        1,
+        "no per-shape or per-edge stage reruns: {}",
+        mu["stages"]
+    );
+    let m = &mu["evaluation"]["methods"];
+    assert!(
+        m["refined"]["cycle_error"].as_f64().unwrap()
+            < m["pairwise"]["cycle_error"].as_f64().unwrap(),
+        "{m}"
+    );
 
     // An eigenbasis parameter: everything that depends on the eigenbasis, nothing else.
     let eig = run(d, &["--set", &shapes(5), "--set", "eigenbasis.k=41"]);
@@ -100,6 +121,7 @@ fn reruns_only_what_changed() {
         eig["stages"]
     );
     assert_eq!(computed(&eig, "algorithm1"), 20);
+    assert_eq!(computed(&eig, "consistency"), 1);
 }
 
 fn read_maps(dir: &Path) -> Vec<(String, Vec<u8>)> {

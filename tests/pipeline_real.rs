@@ -161,5 +161,18 @@ fn faust_r_subject_incremental() {
     // A refinement parameter: only the refiner reruns.
     let alpha = run(&ten, &["--set", "refine.alpha=0.4"]);
     assert_eq!(computed(&alpha, "algorithm1"), 90);
-    assert_eq!(total_computed(&alpha), 90, "{}", alpha["stages"]);
+    assert_eq!(
+        total_computed(&alpha),
+        91,
+        "the refiner and the collection stage only: {}",
+        alpha["stages"]
+    );
+
+    // A consistency parameter: no per-shape and no per-edge stage reruns.
+    let mu = run(
+        &ten,
+        &["--set", "refine.alpha=0.4", "--set", "consistency.mu=2.0"],
+    );
+    assert_eq!(total_computed(&mu), 1, "{}", mu["stages"]);
+    assert_eq!(computed(&mu, "consistency"), 1);
 }
