@@ -231,14 +231,15 @@ def main():
     print(f"\n{args.dataset}, {len(pairs)} pairs ({args.select}; test_pairs.txt line indices, 0-based: "
           f"{idx}); ZoomOut k {args.k_start}->{args.k_end} step {args.step}"
           + (f"; cycomatch --set {' '.join(args.set)}" if args.set else "") + "\n")
-    print("| method | mean err / diameter | mean err / sqrt(area) | flip rate | "
+    print("| method | mean err / diameter | median err / diameter | mean err / sqrt(area) | flip rate | "
           "refinement s / pair | pairs better than pyFM ZoomOut |")
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     pyfm_err = {(r["source"], r["target"]): r["mean_error_diameter"] for r in rows if r["method"] == "pyfm_zoomout"}
     for m in METHODS:
         mr = [r for r in rows if r["method"] == m]
         better = sum(r["mean_error_diameter"] < pyfm_err[(r["source"], r["target"])] for r in mr)
         print(f"| {LABELS[m]} | {fmt(mean(r['mean_error_diameter'] for r in mr))} | "
+              f"{fmt(float(np.median([r['mean_error_diameter'] for r in mr])))} | "
               f"{fmt(mean(r['mean_error_sqrt_area'] for r in mr))} | {fmt(mean(r['flip_rate'] for r in mr), 3)} | "
               f"{fmt(mean(r['seconds'] for r in mr), 2)} | "
               f"{'-' if m == 'pyfm_zoomout' else f'{better}/{len(mr)}'} |")
