@@ -32,7 +32,11 @@ pub struct Algorithm1Params {
     /// Rounds of wavelet reconstruction per outer iteration.
     pub wavelet_iterations: usize,
     /// Floor on the number of landmarks (the least distorted vertices make up the count).
-    pub min_landmarks: usize,
+    /// `None` means `k`: with fewer landmarks than basis functions the k × k landmark
+    /// Procrustes problem is underdetermined, and on real data (FAUST_r, TOSCA_r from SHOT
+    /// maps, whose distortion is mostly above the first ε) a handful of landmarks drives the
+    /// map to the left/right mirror (BENCHMARKS.md, "Pairwise matching vs pyFM").
+    pub min_landmarks: Option<usize>,
 }
 
 impl Default for Algorithm1Params {
@@ -45,7 +49,7 @@ impl Default for Algorithm1Params {
             dimension_threshold: 0.1,
             min_dimension: 5,
             wavelet_iterations: 7,
-            min_landmarks: 10,
+            min_landmarks: None,
         }
     }
 }
@@ -55,7 +59,7 @@ pub struct Algorithm1;
 
 impl Stage for Algorithm1 {
     const NAME: &'static str = "algorithm1";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     type Params = Algorithm1Params;
 }
 
@@ -133,7 +137,7 @@ pub fn refine(
             &map,
             params.lmd,
         )?;
-        let chosen = landmarks::select(&lmd, epsilon, params.min_landmarks);
+        let chosen = landmarks::select(&lmd, epsilon, params.min_landmarks.unwrap_or(k));
         let images: Vec<u32> = chosen.iter().map(|&v| map[v as usize]).collect();
         let (c_landmark, sigma) = landmarks::procrustes(source, target, &chosen, &images, k)?;
         let dim =
