@@ -2,6 +2,9 @@
 //! and a run killed with SIGKILL resumes to bit-identical results. On a small synthetic
 //! collection so that it runs in seconds; the real-data version is in `pipeline_real.rs`.
 
+mod common;
+
+use common::{computed, read_maps, run_json, total_computed};
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
@@ -20,34 +23,8 @@ const SMALL: &[&str] = &[
 ];
 
 fn run(dir: &Path, extra: &[&str]) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
-        .current_dir(dir)
-        .arg("run")
-        .arg("--json")
-        .args(SMALL)
-        .args(extra)
-        .env_remove("CYCOMATCH_CACHE")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "run failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
-fn computed(v: &Value, stage: &str) -> u64 {
-    v["stages"][stage]["computed"].as_u64().unwrap_or(0)
-}
-
-fn total_computed(v: &Value) -> u64 {
-    v["stages"]
-        .as_object()
-        .unwrap()
-        .values()
-        .map(|s| s["computed"].as_u64().unwrap())
-        .sum()
+    let args: Vec<&str> = SMALL.iter().chain(extra).copied().collect();
+    run_json(dir, &args)
 }
 
 #[test]
@@ -122,22 +99,6 @@ fn reruns_only_what_changed() {
     );
     assert_eq!(computed(&eig, "algorithm1"), 20);
     assert_eq!(computed(&eig, "consistency"), 1);
-}
-
-fn read_maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    for method in std::fs::read_dir(dir).unwrap() {
-        let method = method.unwrap().path();
-        for f in std::fs::read_dir(&method).unwrap() {
-            let f = f.unwrap().path();
-            out.push((
-                f.strip_prefix(dir).unwrap().display().to_string(),
-                std::fs::read(&f).unwrap(),
-            ));
-        }
-    }
-    out.sort();
-    out
 }
 
 #[test]

@@ -4,6 +4,9 @@
 //! killed with SIGKILL and resumed gives bit-identical maps. The eigenbasis is cut to k = 40
 //! to keep the test to a few minutes on 2 cores; the stages are the same.
 
+mod common;
+
+use common::{computed, read_maps as maps, run_json, total_computed};
 use cycomatch::data::shared_data_or_skip;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -23,48 +26,11 @@ fn pipeline_file(dir: &Path, data: &Path, shapes: usize) -> PathBuf {
 }
 
 fn run(pipeline: &Path, extra: &[&str]) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
-        .arg("run")
-        .arg(pipeline)
-        .arg("--json")
-        .args(extra)
-        .env_remove("CYCOMATCH_CACHE")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "run failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
-
-fn computed(v: &Value, stage: &str) -> u64 {
-    v["stages"][stage]["computed"].as_u64().unwrap_or(0)
-}
-
-fn total_computed(v: &Value) -> u64 {
-    v["stages"]
-        .as_object()
-        .unwrap()
-        .values()
-        .map(|s| s["computed"].as_u64().unwrap())
-        .sum()
-}
-
-fn maps(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    for m in std::fs::read_dir(dir).unwrap() {
-        for f in std::fs::read_dir(m.unwrap().path()).unwrap() {
-            let f = f.unwrap().path();
-            out.push((
-                f.strip_prefix(dir).unwrap().display().to_string(),
-                std::fs::read(&f).unwrap(),
-            ));
-        }
-    }
-    out.sort();
-    out
+    let p = pipeline.display().to_string();
+    let args: Vec<&str> = std::iter::once(p.as_str())
+        .chain(extra.iter().copied())
+        .collect();
+    run_json(Path::new("."), &args)
 }
 
 #[test]
