@@ -90,6 +90,9 @@ struct MatchReport {
     flip_rate: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     map_file: Option<String>,
+    /// Algorithm 1's outer iterations: threshold, landmarks kept, extracted dimension, mean LMD.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    algorithm1_rounds: Option<Vec<crate::stages::fmap::algorithm1::IterationReport>>,
     seconds: f64,
     stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
 }
@@ -200,6 +203,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         initial_mean_error_diameter: None,
         flip_rate: None,
         map_file: None,
+        algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
         seconds: 0.0,
         stages: Default::default(),
     };

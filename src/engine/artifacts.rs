@@ -197,6 +197,8 @@ pub struct MapArtifact {
     pub digest: Digest,
     map: ArrayBlob<u32>,
     fmap: Option<ArrayBlob<f64>>,
+    /// What each outer iteration of Algorithm 1 did (landmarks, dimension), when it made this map.
+    pub rounds: Option<Vec<cycomatch_stages::fmap::algorithm1::IterationReport>>,
 }
 
 impl MapArtifact {
@@ -208,10 +210,15 @@ impl MapArtifact {
             true => Some(output::<f64>(store, m, "fmap")?),
             false => None,
         };
+        let rounds = match m.outputs.get("iterations") {
+            Some(r) => Some(store.get_value(r)?),
+            None => None,
+        };
         Ok(MapArtifact {
             digest: outputs_digest(m),
             map,
             fmap,
+            rounds,
         })
     }
 
@@ -236,6 +243,7 @@ impl MapArtifact {
             digest: Digest::of_bytes(&bytes),
             map,
             fmap,
+            rounds: None,
         })
     }
 
