@@ -3,7 +3,7 @@
 use crate::engine::edge_stages::EdgeName;
 use crate::engine::{Engine, MapArtifact, ShapeInput};
 use crate::io;
-use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
+use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::load::apply_overrides;
 use crate::stages::eval;
 use anyhow::Context;
@@ -246,7 +246,6 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     }
     report.seconds = started.elapsed().as_secs_f64();
     report.stages = engine.counts.snapshot();
-    let _ = (InitKind::Shot, RefinerKind::Algorithm1);
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -64,7 +64,7 @@ impl Engine {
         source: &ShotArtifact,
         target: &ShotArtifact,
     ) -> Result<MapArtifact, EngineError> {
-        let stage = InitialMap::NAME_FOR_COUNTS;
+        let stage = <InitialMap as cycomatch_stages::Stage>::NAME;
         let desc = keys::initial_shot(source.digest, target.digest)?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
             let map = knn::nearest_neighbors(source.matrix(), target.matrix())
@@ -96,7 +96,7 @@ impl Engine {
         target: &EigenArtifact,
         fit: &DescriptorFitParams,
     ) -> Result<MapArtifact, EngineError> {
-        let stage = InitialMap::NAME_FOR_COUNTS;
+        let stage = <InitialMap as cycomatch_stages::Stage>::NAME;
         let desc = keys::initial_fit(source.digest, target.digest, fit)?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
             let (c, map) = fmap::descriptor_fit(&source.spectrum(), &target.spectrum(), fit)
@@ -170,8 +170,4 @@ impl Engine {
         })?;
         Ok(MapArtifact::open(&self.store, &m)?)
     }
-}
-
-impl InitialMap {
-    const NAME_FOR_COUNTS: &'static str = <InitialMap as cycomatch_stages::Stage>::NAME;
 }

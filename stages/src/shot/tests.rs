@@ -4,53 +4,13 @@
 use super::*;
 use crate::mesh::{add, cross};
 use crate::primitives::icosphere;
+use crate::synth::SplitMix64 as Rng;
 
 /// Relative eigenvalue gap under which a frame counts as ill-defined (see
 /// [`LocalFrame::is_ambiguous`]). Rounding perturbs the covariance by ~1e-16 relative, which
 /// turns the eigenvectors by ~1e-16 / gap: at gaps ≥ 1e-6 that is ≤ 1e-10, far inside the
 /// 1e-6 tolerance of the comparisons.
 const GAP_TOL: f64 = 1e-6;
-
-struct Rng(u64);
-impl Rng {
-    fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// A uniformly random rotation (unit quaternion from 4 Gaussians-ish via normalisation of
-    /// uniform samples in the unit 4-ball, rejection sampled).
-    fn rotation(&mut self) -> [[f64; 3]; 3] {
-        let q = loop {
-            let q: [f64; 4] = [0; 4].map(|_| 2.0 * self.uniform() - 1.0);
-            let l = q.iter().map(|x| x * x).sum::<f64>();
-            if l > 1e-3 && l <= 1.0 {
-                break q.map(|x| x / l.sqrt());
-            }
-        };
-        let [w, x, y, z] = q;
-        [
-            [
-                1.0 - 2.0 * (y * y + z * z),
-                2.0 * (x * y - w * z),
-                2.0 * (x * z + w * y),
-            ],
-            [
-                2.0 * (x * y + w * z),
-                1.0 - 2.0 * (x * x + z * z),
-                2.0 * (y * z - w * x),
-            ],
-            [
-                2.0 * (x * z - w * y),
-                2.0 * (y * z + w * x),
-                1.0 - 2.0 * (x * x + y * y),
-            ],
-        ]
-    }
-}
 
 /// A generic, asymmetric closed surface: an ellipsoid (axes 1, 0.8, 0.65) carrying five
 /// Gaussian bumps and dents of different sizes, on an icosphere of 2562 vertices.
@@ -143,7 +103,7 @@ fn invariant_to_rotation_and_translation() {
         "{:.2}% of the frames are ambiguous on a generic surface",
         100.0 * excluded
     );
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     for _ in 0..3 {
         let r = rng.rotation();
         let t = [3.0 * rng.uniform() - 1.5, 40.0 * rng.uniform(), -7.0];
@@ -200,7 +160,7 @@ fn equivariant_to_vertex_shuffling() {
     let mesh = bumpy();
     let params = ShotParams::default();
     let n = mesh.n_vertices();
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let mut perm: Vec<u32> = (0..n as u32).collect();
     for i in (1..n).rev() {
         perm.swap(i, (rng.uniform() * (i + 1) as f64) as usize);
