@@ -47,6 +47,8 @@ pub struct EntryDetail {
     pub label: String,
     pub created: u64,
     pub last_used: u64,
+    /// Wall seconds the computation took, when its writer recorded it.
+    pub compute_seconds: Option<f64>,
     pub outputs: Vec<OutputDetail>,
 }
 
@@ -174,6 +176,7 @@ impl<B: Backend> Store<B> {
             label: m.label,
             created: m.created,
             last_used: info.modified,
+            compute_seconds: m.compute_seconds,
             outputs,
         })
     }

@@ -13,7 +13,8 @@ use crate::blob::BlobRef;
 use crate::digest::ActionKey;
 use crate::key::KeyDescription;
 
-const RECORD_MAGIC: &[u8; 8] = b"CYCOREC1";
+/// Version 2 added `Manifest::compute_seconds`; a version-1 record reads as a clear miss.
+const RECORD_MAGIC: &[u8; 8] = b"CYCOREC2";
 
 /// What an action entry records: its decoded key and its named outputs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -25,6 +26,9 @@ pub struct Manifest {
     pub outputs: BTreeMap<String, BlobRef>,
     /// Seconds since the Unix epoch.
     pub created: u64,
+    /// How long the computation that produced the outputs took (wall seconds), when the writer
+    /// said: lets reports show what each stage cost after the fact, when every entry is a hit.
+    pub compute_seconds: Option<f64>,
 }
 
 impl Manifest {
@@ -79,7 +83,11 @@ pub fn unseal<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
         ));
     }
     if &bytes[..8] != RECORD_MAGIC {
-        return Err("not a cycomatch record (bad magic)".into());
+        return Err(if bytes.starts_with(b"CYCOREC") {
+            "a record of another cycomatch cache format version (recomputed on use)".into()
+        } else {
+            "not a cycomatch record (bad magic)".into()
+        });
     }
     let payload = &bytes[40..];
     if blake3::hash(payload).as_bytes() != &bytes[8..40] {
@@ -124,6 +132,7 @@ mod tests {
             )]
             .into(),
             created: 5,
+            compute_seconds: Some(1.5),
         }
     }
 

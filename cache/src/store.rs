@@ -326,6 +326,19 @@ impl<B: Backend> Store<B> {
         label: &str,
         outputs: BTreeMap<String, BlobRef>,
     ) -> Result<Manifest> {
+        self.put_action_timed(description, label, outputs, None)
+    }
+
+    /// [`Store::put_action`], recording how long the computation took (see
+    /// [`Manifest::compute_seconds`]). First writer wins here too: a concurrent writer's manifest,
+    /// with its own timing, is the one kept.
+    pub fn put_action_timed(
+        &self,
+        description: &KeyDescription,
+        label: &str,
+        outputs: BTreeMap<String, BlobRef>,
+        compute_seconds: Option<f64>,
+    ) -> Result<Manifest> {
         let key = description.key();
         let manifest = Manifest {
             key,
@@ -333,6 +346,7 @@ impl<B: Backend> Store<B> {
             label: label.to_string(),
             outputs,
             created: now_secs(),
+            compute_seconds,
         };
         let bytes = seal(&manifest).map_err(encode_err("manifest"))?;
         self.backend.lease(&[key], &[])?;

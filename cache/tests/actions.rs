@@ -255,3 +255,25 @@ fn store_dir_env_override() {
     assert_eq!(resolve_store_dir(default), default);
     std::env::remove_var(cycomatch_cache::STORE_ENV);
 }
+
+#[test]
+fn compute_time_is_recorded_and_survives_reopening() {
+    let dir = common::scratch();
+    let d = refine_desc(0.3, 1, Digest::of_bytes(b"mesh"));
+    {
+        let store = Store::open(dir.path()).unwrap();
+        let m = store
+            .put_action_timed(&d, "refine/a", one_output(&store, "x", &[1.0]), Some(2.25))
+            .unwrap();
+        assert_eq!(m.compute_seconds, Some(2.25));
+        let untimed = refine_desc(0.4, 1, Digest::of_bytes(b"mesh"));
+        let u = store
+            .put_action(&untimed, "refine/b", one_output(&store, "x", &[2.0]))
+            .unwrap();
+        assert_eq!(u.compute_seconds, None);
+    }
+    let store = Store::open(dir.path()).unwrap();
+    let hit = store.lookup(&d.key()).unwrap().hit().unwrap();
+    assert_eq!(hit.compute_seconds, Some(2.25));
+    assert_eq!(store.show(&d.key().to_hex()).unwrap().compute_seconds, Some(2.25));
+}

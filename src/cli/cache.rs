@@ -155,6 +155,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                     k.version
                 );
                 println!("created  {}\nused     {}", age(d.created), age(d.last_used));
+                if let Some(s) = d.compute_seconds {
+                    println!("compute  {s:.3} s");
+                }
                 println!("parameters:");
                 for (name, value) in k.params.iter() {
                     println!("  {name} = {value}");

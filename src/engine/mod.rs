@@ -124,9 +124,14 @@ impl Engine {
         }
         let started = std::time::Instant::now();
         let outputs = compute(&self.store)?;
-        let manifest = self.store.put_action(description, label, outputs)?;
-        self.counts
-            .record(stage, StageEvent::Computed(started.elapsed()));
+        let elapsed = started.elapsed();
+        let manifest = self.store.put_action_timed(
+            description,
+            label,
+            outputs,
+            Some(elapsed.as_secs_f64()),
+        )?;
+        self.counts.record(stage, StageEvent::Computed(elapsed));
         Ok(manifest)
     }
 }
