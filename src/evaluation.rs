@@ -1,6 +1,7 @@
 //! Evaluation of a run: per edge and per method, the geodesic error against ground truth
 //! (diameter- and √area-normalised), the symmetric-flip rate where a symmetric ground truth
-//! exists, and the cycle error over every directed 3-cycle of the graph.
+//! exists, the cycle error over every directed 3-cycle of the graph (each cycle's value kept),
+//! and the CQC curve of each method (fraction of ground-truth points within each error).
 
 use crate::collection::Collection;
 use crate::engine::{GeodesicArtifact, MapArtifact};
@@ -32,12 +33,32 @@ pub struct MethodEvaluation {
     /// Mean over all directed 3-cycles of the graph (None when it has none).
     pub cycle_error: Option<f64>,
     pub cycles: usize,
+    /// Fraction of all ground-truth points (pooled over edges) whose diameter-normalised error
+    /// is at most each of [`RunEvaluation::cqc_thresholds`]; None without ground truth.
+    pub cqc: Option<Vec<f64>>,
     pub edges: Vec<EdgeEvaluation>,
+    /// Every directed 3-cycle's error (mean over the first shape's vertices, diameter-normalised).
+    pub cycle_errors: Vec<CycleEvaluation>,
+}
+
+/// The composite map around one directed 3-cycle.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct CycleEvaluation {
+    /// The shapes in the order the cycle visits them (it returns to the first).
+    pub shapes: [String; 3],
+    pub error: f64,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct RunEvaluation {
+    /// The error radii of every method's `cqc` curve.
+    pub cqc_thresholds: Vec<f64>,
     pub methods: BTreeMap<String, MethodEvaluation>,
+}
+
+/// CQC radii: 0 to 0.25 of the diameter in 101 steps (the range of the paper's curves).
+pub fn cqc_thresholds() -> Vec<f64> {
+    (0..=100).map(|i| 0.0025 * i as f64).collect()
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
@@ -72,9 +93,11 @@ pub fn evaluate(
 ) -> Result<RunEvaluation, eval::EvalError> {
     let geo = |i: usize| geodesics[i].get();
     let triangles = directed_triangles(edges);
+    let thresholds = cqc_thresholds();
     let mut out = BTreeMap::new();
     for m in methods {
         let mut per_edge = Vec::with_capacity(edges.len());
+        let mut pooled: Vec<f64> = Vec::new();
         for (e, &(i, j)) in edges.iter().enumerate() {
             let (si, sj) = (&collection.shapes[i], &collection.shapes[j]);
             let mut ev = EdgeEvaluation {
@@ -97,6 +120,7 @@ pub fn evaluate(
                     area,
                 )?;
                 ev.mean_error_diameter = Some(err.mean_error_diameter);
+                pooled.extend(err.per_point.iter().copied());
                 ev.mean_error_sqrt_area = Some(err.mean_error_sqrt_area);
                 if let Some(sym) = collection.symmetric_pairs(i, j) {
                     let s = eval::geodesic_error(
@@ -112,15 +136,18 @@ pub fn evaluate(
             }
             per_edge.push(ev);
         }
-        let cycle_errors: Vec<f64> = triangles
+        let cycle_errors: Vec<CycleEvaluation> = triangles
             .iter()
             .filter_map(|t| {
                 let first = edges[t[0]].0;
                 let g = geo(first)?;
                 let maps: Vec<&[u32]> = t.iter().map(|&e| m.maps[e].map()).collect();
-                eval::cycle_error(&maps, g.matrix(), g.diameter)
-                    .ok()
-                    .map(|(mean, _)| mean)
+                let (error, _) = eval::cycle_error(&maps, g.matrix(), g.diameter).ok()?;
+                let name = |e: usize| collection.shapes[edges[e].0].name.clone();
+                Some(CycleEvaluation {
+                    shapes: [name(t[0]), name(t[1]), name(t[2])],
+                    error,
+                })
             })
             .collect();
         out.insert(
@@ -129,11 +156,16 @@ pub fn evaluate(
                 mean_error_diameter: mean(per_edge.iter().filter_map(|e| e.mean_error_diameter)),
                 mean_error_sqrt_area: mean(per_edge.iter().filter_map(|e| e.mean_error_sqrt_area)),
                 flip_rate: mean(per_edge.iter().filter_map(|e| e.flip_rate)),
-                cycle_error: mean(cycle_errors.iter().copied()),
+                cycle_error: mean(cycle_errors.iter().map(|c| c.error)),
                 cycles: cycle_errors.len(),
+                cqc: (!pooled.is_empty()).then(|| eval::cqc_curve(&pooled, &thresholds)),
                 edges: per_edge,
+                cycle_errors,
             },
         );
     }
-    Ok(RunEvaluation { methods: out })
+    Ok(RunEvaluation {
+        cqc_thresholds: thresholds,
+        methods: out,
+    })
 }

@@ -275,5 +275,8 @@ fn compute_time_is_recorded_and_survives_reopening() {
     let store = Store::open(dir.path()).unwrap();
     let hit = store.lookup(&d.key()).unwrap().hit().unwrap();
     assert_eq!(hit.compute_seconds, Some(2.25));
-    assert_eq!(store.show(&d.key().to_hex()).unwrap().compute_seconds, Some(2.25));
+    assert_eq!(
+        store.show(&d.key().to_hex()).unwrap().compute_seconds,
+        Some(2.25)
+    );
 }

@@ -3,6 +3,7 @@
 
 pub mod cache;
 pub mod clean;
+pub mod eval;
 pub mod export;
 pub mod graph;
 pub mod inspect;
@@ -10,6 +11,7 @@ pub mod match_pair;
 pub mod run;
 pub mod status;
 pub mod synth;
+pub mod table;
 
 use clap::{Parser, Subcommand};
 
@@ -49,6 +51,8 @@ pub enum Command {
     Clean(clean::Args),
     /// Match one pair of meshes end to end (with ground truth: print the geodesic error).
     Match(match_pair::Args),
+    /// Evaluate every method a pipeline ran: errors, flip rates, cycle errors, CQC (CSV/JSON).
+    Eval(eval::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
@@ -62,5 +66,6 @@ pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
         Command::Inspect(a) => inspect::run(a),
         Command::Match(a) => match_pair::run(a),
         Command::Clean(a) => clean::run(a),
+        Command::Eval(a) => eval::run(a),
     }
 }

@@ -237,21 +237,7 @@ fn print_summary(s: &RunSummary) {
         );
     }
     if let Some(e) = &s.evaluation {
-        println!(
-            "  {:<14} {:>12} {:>12} {:>10} {:>12}",
-            "method", "err/diam", "err/sqrtA", "flips", "cycle err"
-        );
-        for (name, m) in &e.methods {
-            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.5}"));
-            println!(
-                "  {:<14} {:>12} {:>12} {:>10} {:>12}",
-                name,
-                f(m.mean_error_diameter),
-                f(m.mean_error_sqrt_area),
-                f(m.flip_rate),
-                f(m.cycle_error)
-            );
-        }
+        print!("{}", super::table::methods_table(e));
     }
     println!(
         "results: {} (maps/, summary.json); cache: {}",

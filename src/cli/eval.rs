@@ -1,0 +1,136 @@
+//! `cycomatch eval PIPELINE`: the evaluation of every method the pipeline ran, as a table in
+//! the terminal and as CSV / JSON files (`<export dir>/eval/`).
+
+use super::run::{execute, Executed};
+use super::table;
+use crate::evaluation::{evaluate, RunEvaluation};
+use crate::io;
+use anyhow::Context;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+#[command(
+    long_about = "Evaluate a pipeline's results: per edge and per method (initial, pairwise, each \
+refiner, refined, consistent_zoomout — whichever ran) the mean geodesic error against ground truth \
+normalised by the target's geodesic diameter and by sqrt(area), the symmetric-flip rate where the \
+collection has symmetric ground truth, the cycle error over every directed 3-cycle, and the CQC \
+curves. The pipeline is run first through the cache, so after `run` this only reads.\n\n\
+Writes methods.csv, edges.csv, cycles.csv, cqc.csv and evaluation.json to --out (default: the \
+pipeline's export folder + /eval).\n\n\
+Examples:\n  cycomatch eval pipelines/faust_r_subject.toml\n  cycomatch eval pipelines/tosca_r.toml --set collection.glob='dog*' --json"
+)]
+pub struct Args {
+    /// Pipeline file (TOML). Default: the built-in demo.
+    pub pipeline: Option<PathBuf>,
+    /// Override a key of the pipeline: --set refine.alpha=0.4 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Folder for the CSV and JSON files.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long, short)]
+    pub quiet: bool,
+    /// Print the evaluation as one JSON document (its `methods` object is keyed by method).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The JSON document of `eval --json` and `evaluation.json`.
+#[derive(Serialize)]
+pub struct EvalDocument<'a> {
+    pub pipeline: String,
+    pub collection: &'a str,
+    pub shapes: usize,
+    pub edges: usize,
+    pub output: String,
+    #[serde(flatten)]
+    pub evaluation: &'a RunEvaluation,
+}
+
+/// Evaluates an executed pipeline; an error when there is nothing to measure.
+pub fn evaluate_executed(x: &Executed) -> anyhow::Result<RunEvaluation> {
+    anyhow::ensure!(
+        x.collection.truth.is_known() || x.geodesics,
+        "collection {} has no ground truth and the pipeline computes no geodesic matrices \
+         (they come with Algorithm 1): there is nothing to evaluate; set \
+         collection.ground_truth or use refiners = [\"algorithm1\"]",
+        x.collection.source
+    );
+    Ok(evaluate(
+        &x.collection,
+        &x.edges,
+        &x.methods,
+        &x.outputs.geodesics,
+    )?)
+}
+
+/// Writes the CSV files and `evaluation.json` into `dir`; returns the paths written.
+pub fn write_files(dir: &Path, doc: &EvalDocument) -> anyhow::Result<Vec<PathBuf>> {
+    let e = doc.evaluation;
+    let files = [
+        ("methods.csv", table::methods_csv(e)),
+        ("edges.csv", table::edges_csv(e)),
+        ("cycles.csv", table::cycles_csv(e)),
+        ("cqc.csv", table::cqc_csv(e)),
+        ("evaluation.json", serde_json::to_string_pretty(doc)?),
+    ];
+    let mut written = Vec::new();
+    for (name, text) in files {
+        let path = dir.join(name);
+        io::write_atomically(&path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+pub fn pipeline_label(x: &Executed) -> String {
+    x.pipeline
+        .file
+        .as_ref()
+        .map_or("<built-in demo>".into(), |p| p.display().to_string())
+}
+
+pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let x = execute(a.pipeline.as_deref(), &a.set, !a.quiet && !a.json)?;
+    let evaluation = evaluate_executed(&x)?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| x.pipeline.export_dir().join("eval"));
+    let doc = EvalDocument {
+        pipeline: pipeline_label(&x),
+        collection: &x.collection.source,
+        shapes: x.collection.shapes.len(),
+        edges: x.edges.len(),
+        output: out.display().to_string(),
+        evaluation: &evaluation,
+    };
+    let written = write_files(&out, &doc)?;
+    x.engine
+        .store
+        .record_run(&x.pipeline.name, &x.engine.used_keys())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        println!(
+            "{} on {} ({} shapes, {} directed edges)",
+            doc.pipeline, doc.collection, doc.shapes, doc.edges
+        );
+        print!("{}", table::methods_table(&evaluation));
+        println!(
+            "wrote {} files to {} ({})",
+            written.len(),
+            out.display(),
+            written
+                .iter()
+                .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
