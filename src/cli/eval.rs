@@ -46,6 +46,8 @@ pub struct EvalDocument<'a> {
     pub shapes: usize,
     pub edges: usize,
     pub output: String,
+    /// Per stage kind, how many instances this invocation computed and took from the cache.
+    pub stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
     #[serde(flatten)]
     pub evaluation: &'a RunEvaluation,
 }
@@ -107,6 +109,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         shapes: x.collection.shapes.len(),
         edges: x.edges.len(),
         output: out.display().to_string(),
+        stages: x.engine.counts.snapshot(),
         evaluation: &evaluation,
     };
     let written = write_files(&out, &doc)?;
