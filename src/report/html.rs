@@ -130,9 +130,9 @@ pub fn render(r: &Report) -> String {
         out.push_str("</dl>\n");
     }
     for s in &r.sections {
-        let _ = write!(
+        let _ = writeln!(
             out,
-            "<section id=\"{}\"><h2>{}</h2>\n",
+            "<section id=\"{}\"><h2>{}</h2>",
             escape(&s.id),
             escape(&s.title)
         );
