@@ -148,3 +148,51 @@ fn eval_without_anything_to_measure_says_why() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("nothing to evaluate"), "{err}");
 }
+
+#[test]
+fn external_maps_are_evaluated_like_the_pipelines_own() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    run_json(d, SMALL);
+    let exported = d.join("exported");
+    let o = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .current_dir(d)
+        .args([
+            "export", "--quiet", "--what", "maps", "--method", "pairwise", "--out",
+        ])
+        .arg(&exported)
+        .args(SMALL)
+        .env_remove("CYCOMATCH_CACHE")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = exported.join("maps").join("pairwise");
+    let spec = format!("copy={}", dir.display());
+    let eval = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+            .current_dir(d)
+            .args(["eval", "--json", "--external", &spec])
+            .args(extra)
+            .args(SMALL)
+            .env_remove("CYCOMATCH_CACHE")
+            .output()
+            .unwrap()
+    };
+    let o = eval(&[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let m = &v["methods"];
+    for key in ["mean_error_diameter", "cycle_error", "cqc", "edges"] {
+        assert_eq!(m["copy"][key], m["pairwise"][key], "{key}");
+    }
+    // One map missing: the error names the edge and the file.
+    let gone = dir.join("synth_01-to-synth_02.map.txt");
+    std::fs::remove_file(&gone).unwrap();
+    let o = eval(&[]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("synth_01 → synth_02") && err.contains("synth_01-to-synth_02.map.txt"),
+        "{err}"
+    );
+}

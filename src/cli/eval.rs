@@ -3,12 +3,14 @@
 
 use super::run::{execute, Executed};
 use super::table;
-use crate::evaluation::{evaluate, RunEvaluation};
+use crate::engine::edge_stages::EdgeName;
+use crate::evaluation::{evaluate, MethodMaps, RunEvaluation};
 use crate::io;
 use anyhow::Context;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -36,6 +38,60 @@ pub struct Args {
     /// Print the evaluation as one JSON document (its `methods` object is keyed by method).
     #[arg(long)]
     pub json: bool,
+    /// Also evaluate maps made elsewhere, as method NAME: DIR holds one point-map file per
+    /// edge, `SOURCE-to-TARGET.map.txt` (one target vertex per source vertex, per line), as
+    /// `cycomatch export` writes them (repeatable).
+    #[arg(long, value_name = "NAME=DIR")]
+    pub external: Vec<String>,
+    /// Index base of the --external map files.
+    #[arg(long, default_value = "0")]
+    pub external_base: io::groundtruth::IndexBase,
+}
+
+/// Reads one external method's maps, one file per edge of the pipeline, into the cache (as
+/// `given_map` entries, so they are evaluated exactly like the pipeline's own maps).
+fn external_method(
+    x: &Executed,
+    spec: &str,
+    base: io::groundtruth::IndexBase,
+) -> anyhow::Result<MethodMaps> {
+    let (name, dir) = spec
+        .split_once('=')
+        .with_context(|| format!("--external {spec:?}: expected NAME=DIR"))?;
+    anyhow::ensure!(
+        !name.is_empty() && !x.methods.iter().any(|m| m.name == name),
+        "--external {spec:?}: the name must be new (this pipeline's methods are {:?})",
+        x.methods
+            .iter()
+            .map(|m| m.name.as_str())
+            .collect::<Vec<_>>()
+    );
+    let dir = Path::new(dir);
+    let shapes = &x.collection.shapes;
+    let maps = x
+        .edges
+        .iter()
+        .map(|&(i, j)| {
+            let (s, t) = (&shapes[i], &shapes[j]);
+            let path = dir.join(io::groundtruth::map_file_name(&s.name, &t.name));
+            let map = io::read_map(
+                &path,
+                base,
+                Some(s.mesh.n_vertices()),
+                Some(t.mesh.n_vertices()),
+            )
+            .with_context(|| format!("--external {name}: the map {} → {}", s.name, t.name))?;
+            let edge = EdgeName {
+                source: s.name.clone(),
+                target: t.name.clone(),
+            };
+            Ok(Arc::new(x.engine.given_map(&edge, &map)?))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok(MethodMaps {
+        name: name.to_string(),
+        maps,
+    })
 }
 
 /// The JSON document of `eval --json` and `evaluation.json`.
@@ -97,7 +153,11 @@ pub fn pipeline_label(x: &Executed) -> String {
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let x = execute(a.pipeline.as_deref(), &a.set, !a.quiet && !a.json)?;
+    let mut x = execute(a.pipeline.as_deref(), &a.set, !a.quiet && !a.json)?;
+    for spec in &a.external {
+        let m = external_method(&x, spec, a.external_base)?;
+        x.methods.push(m);
+    }
     let evaluation = evaluate_executed(&x)?;
     let out = a
         .out
