@@ -11,6 +11,7 @@ pub mod engine;
 pub mod evaluation;
 pub mod io;
 pub mod pipeline;
+pub mod report;
 pub mod scheduler;
 pub mod status;
 

@@ -1,7 +1,7 @@
 //! `cycomatch export PIPELINE`: maps, functional maps and colour-transfer meshes.
 
 use crate::io;
-use crate::stages::Mesh;
+use crate::report::colour::{position_colours, pull_back};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -37,21 +37,6 @@ pub enum What {
     Maps,
     Fmaps,
     Colour,
-}
-
-/// A smooth, injective-ish colour of every vertex: its position in the bounding box as RGB.
-pub fn position_colours(mesh: &Mesh) -> Vec<[u8; 3]> {
-    let (lo, hi) = mesh.bounding_box();
-    mesh.vertices()
-        .iter()
-        .map(|p| {
-            std::array::from_fn(|d| {
-                (255.0 * (p[d] - lo[d]) / (hi[d] - lo[d]).max(f64::MIN_POSITIVE))
-                    .round()
-                    .clamp(0.0, 255.0) as u8
-            })
-        })
-        .collect()
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
@@ -115,8 +100,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             }
             if a.what.contains(&What::Colour) {
                 let target_colours = position_colours(&t.mesh);
-                let pulled: Vec<[u8; 3]> =
-                    map.iter().map(|&y| target_colours[y as usize]).collect();
+                let pulled = pull_back(&target_colours, map)?;
                 io::write_coloured_ply(
                     out.join("colour").join(&m.name).join(format!("{stem}.ply")),
                     &s.mesh,
