@@ -8,11 +8,11 @@
 //! linear in screen space, so no perspective correction is needed.
 //!
 //! Conventions. The camera looks at the mesh from the front, along −z, with +y up and +x to the
-//! right (how the FAUST/SCAPE scans are stored). [`View::azimuth_deg`] orbits the camera about
+//! right (how the FAUST scans are stored). [`View::azimuth_deg`] orbits the camera about
 //! the up axis towards +x (90° looks from the +x side, 180° shows the back),
-//! [`View::elevation_deg`] then raises it towards +y (90° looks down from above). The mesh's
-//! projected vertex bounding box is scaled uniformly to fill the image less a margin, and
-//! centred. Pixel (i, j) is covered by a triangle when its centre (i + ½, j + ½) is inside.
+//! [`View::elevation_deg`] then raises it towards +y (90° looks down from above). The projected
+//! bounding box of the vertices that faces use is scaled uniformly to fill the image less a
+//! margin, and centred. Pixel (i, j) is covered by a triangle when its centre (i + ½, j + ½) is inside.
 //! Lighting is two-sided (`|n·l|`), so meshes with inverted or inconsistent winding are not
 //! drawn black.
 
@@ -146,7 +146,7 @@ pub fn render(mesh: &Mesh, colours: &[[u8; 3]], view: &View) -> Result<Image, Re
         .map(|p| std::array::from_fn(|i| (0..3).map(|k| rot[i][k] * p[k]).sum()))
         .collect();
     let (w, h) = (view.width as f64, view.height as f64);
-    let screen = fit(&cam, w, h, view.margin)?;
+    let screen = fit(&cam, mesh.faces(), w, h, view.margin)?;
     let light = {
         let l = norm(view.light);
         view.light.map(|c| c / l)
@@ -172,11 +172,24 @@ pub fn render(mesh: &Mesh, colours: &[[u8; 3]], view: &View) -> Result<Image, Re
     Ok(image)
 }
 
-/// Pixel coordinates (x right, y down) of the camera-space points, the xy bounding box scaled
-/// uniformly into the image less the margin, and centred.
-fn fit(cam: &[[f64; 3]], w: f64, h: f64, margin: f64) -> Result<Vec<[f64; 2]>, ReportError> {
+/// Pixel coordinates (x right, y down) of the camera-space points: the xy bounding box of the
+/// vertices that faces use (an unreferenced stray vertex, common in raw scans, must not shrink
+/// the figure) scaled uniformly into the image less the margin, and centred.
+fn fit(
+    cam: &[[f64; 3]],
+    faces: &[[u32; 3]],
+    w: f64,
+    h: f64,
+    margin: f64,
+) -> Result<Vec<[f64; 2]>, ReportError> {
+    let mut used = vec![false; cam.len()];
+    for f in faces {
+        for &v in f {
+            used[v as usize] = true;
+        }
+    }
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in cam {
+    for p in cam.iter().zip(&used).filter(|(_, &u)| u).map(|(p, _)| p) {
         for d in 0..2 {
             lo[d] = lo[d].min(p[d]);
             hi[d] = hi[d].max(p[d]);

@@ -67,6 +67,24 @@ fn a_facing_triangle_covers_its_outline_and_nothing_else() {
 }
 
 #[test]
+fn an_unreferenced_vertex_does_not_change_the_picture() {
+    let tri = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    let alone = render(
+        &mesh(tri.clone(), vec![[0, 1, 2]]),
+        &[[9, 99, 199]; 3],
+        &View::default(),
+    );
+    let mut stray = tri;
+    stray.push([50.0, -40.0, 3.0]);
+    let with_stray = render(
+        &mesh(stray, vec![[0, 1, 2]]),
+        &[[9, 99, 199]; 4],
+        &View::default(),
+    );
+    assert_eq!(alone.unwrap(), with_stray.unwrap());
+}
+
+#[test]
 fn the_nearer_triangle_wins_whatever_the_draw_order() {
     // Two overlapping triangles: red at z = 0, blue at z = 0.5 (nearer: the camera is at +z).
     let vertices = vec![
