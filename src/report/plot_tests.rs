@@ -306,3 +306,10 @@ fn bad_input_gives_typed_errors() {
         })
     ));
 }
+
+#[test]
+fn names_are_escaped_in_the_svg() {
+    let svg = cqc_svg(&[constant("a<b & c", 0.5)], &PlotOptions::default()).unwrap();
+    assert!(svg.contains("a&lt;b &amp; c"));
+    assert!(!svg.contains("a<b"));
+}
