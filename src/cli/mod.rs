@@ -8,6 +8,7 @@ pub mod export;
 pub mod graph;
 pub mod inspect;
 pub mod match_pair;
+pub mod report;
 pub mod run;
 pub mod status;
 pub mod synth;
@@ -53,6 +54,8 @@ pub enum Command {
     Match(match_pair::Args),
     /// Evaluate every method a pipeline ran: errors, flip rates, cycle errors, CQC (CSV/JSON).
     Eval(eval::Args),
+    /// One self-contained HTML report: tables, CQC plot, colour-transfer pictures, stage times.
+    Report(report::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
@@ -67,5 +70,6 @@ pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
         Command::Match(a) => match_pair::run(a),
         Command::Clean(a) => clean::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Report(a) => report::run(a),
     }
 }
