@@ -95,6 +95,12 @@ fn eval_reports_every_method_and_writes_csv_and_json() {
     assert_eq!(lines("edges.csv"), 1 + 4 * 12);
     assert_eq!(lines("cycles.csv"), 1 + 4 * 24);
     assert_eq!(lines("cqc.csv"), 1 + 101);
+    let svg = std::fs::read_to_string(out.join("cqc.svg")).unwrap();
+    for name in ["initial", "pairwise", "zoomout", "refined"] {
+        assert!(svg.contains(name), "the CQC plot lacks {name}");
+    }
+    let png = std::fs::read(out.join("cqc.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     let file: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("evaluation.json")).unwrap())
             .unwrap();

@@ -6,6 +6,7 @@ use super::table;
 use crate::engine::edge_stages::EdgeName;
 use crate::evaluation::{evaluate, MethodMaps, RunEvaluation};
 use crate::io;
+use crate::report::{cqc_png, cqc_svg, CqcSeries, PlotOptions};
 use anyhow::Context;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -19,7 +20,7 @@ refiner, refined, consistent_zoomout — whichever ran) the mean geodesic error 
 normalised by the target's geodesic diameter and by sqrt(area), the symmetric-flip rate where the \
 collection has symmetric ground truth, the cycle error over every directed 3-cycle, and the CQC \
 curves. The pipeline is run first through the cache, so after `run` this only reads.\n\n\
-Writes methods.csv, edges.csv, cycles.csv, cqc.csv and evaluation.json to --out (default: the \
+Writes methods.csv, edges.csv, cycles.csv, cqc.csv, evaluation.json and the CQC plot (cqc.svg, cqc.png) to --out (default: the \
 pipeline's export folder + /eval).\n\n\
 Examples:\n  cycomatch eval pipelines/faust_r_subject.toml\n  cycomatch eval pipelines/tosca_r.toml --set collection.glob='dog*' --json"
 )]
@@ -125,20 +126,53 @@ pub fn evaluate_executed(x: &Executed) -> anyhow::Result<RunEvaluation> {
     )?)
 }
 
-/// Writes the CSV files and `evaluation.json` into `dir`; returns the paths written.
+/// One CQC curve per method with ground truth, in the evaluation's (alphabetical) method
+/// order, so a method keeps its colour from one figure to the next.
+pub fn cqc_series(e: &RunEvaluation) -> Vec<CqcSeries> {
+    e.methods
+        .iter()
+        .filter_map(|(name, m)| {
+            m.cqc.as_ref().map(|c| CqcSeries {
+                name: name.clone(),
+                thresholds: e.cqc_thresholds.clone(),
+                fractions: c.clone(),
+            })
+        })
+        .collect()
+}
+
+/// The CQC figure's options for an evaluation's radii.
+pub fn cqc_options(e: &RunEvaluation) -> PlotOptions {
+    PlotOptions {
+        r_max: *e.cqc_thresholds.last().unwrap_or(&0.25),
+        ..Default::default()
+    }
+}
+
+/// Writes the CSV files, `evaluation.json` and (with ground truth) `cqc.svg` / `cqc.png` into
+/// `dir`; returns the paths written.
 pub fn write_files(dir: &Path, doc: &EvalDocument) -> anyhow::Result<Vec<PathBuf>> {
     let e = doc.evaluation;
-    let files = [
-        ("methods.csv", table::methods_csv(e)),
-        ("edges.csv", table::edges_csv(e)),
-        ("cycles.csv", table::cycles_csv(e)),
-        ("cqc.csv", table::cqc_csv(e)),
-        ("evaluation.json", serde_json::to_string_pretty(doc)?),
+    let mut files: Vec<(&str, Vec<u8>)> = vec![
+        ("methods.csv", table::methods_csv(e).into_bytes()),
+        ("edges.csv", table::edges_csv(e).into_bytes()),
+        ("cycles.csv", table::cycles_csv(e).into_bytes()),
+        ("cqc.csv", table::cqc_csv(e).into_bytes()),
+        (
+            "evaluation.json",
+            serde_json::to_string_pretty(doc)?.into_bytes(),
+        ),
     ];
+    let series = cqc_series(e);
+    if !series.is_empty() {
+        let opts = cqc_options(e);
+        files.push(("cqc.svg", cqc_svg(&series, &opts)?.into_bytes()));
+        files.push(("cqc.png", cqc_png(&series, &opts)?));
+    }
     let mut written = Vec::new();
-    for (name, text) in files {
+    for (name, bytes) in files {
         let path = dir.join(name);
-        io::write_atomically(&path, text.as_bytes())
+        io::write_atomically(&path, &bytes)
             .with_context(|| format!("writing {}", path.display()))?;
         written.push(path);
     }

@@ -8,7 +8,7 @@ use crate::evaluation::{directed_triangles, RunEvaluation};
 use crate::io;
 use crate::report::colour::{position_colours, pull_back};
 use crate::report::html::{self, Picture, Section, Table};
-use crate::report::{cqc_svg, render, side_by_side, CqcSeries, Image, PlotOptions, View};
+use crate::report::{cqc_svg, render, side_by_side, Image, View};
 use anyhow::Context;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -277,22 +277,9 @@ pub fn build(x: &Executed, a: &Args) -> anyhow::Result<html::Report> {
             details: vec![edges_table(e)],
             ..Default::default()
         });
-        let series: Vec<CqcSeries> = e
-            .methods
-            .iter()
-            .filter_map(|(name, m)| {
-                m.cqc.as_ref().map(|c| CqcSeries {
-                    name: name.clone(),
-                    thresholds: e.cqc_thresholds.clone(),
-                    fractions: c.clone(),
-                })
-            })
-            .collect();
+        let series = super::eval::cqc_series(e);
         if !series.is_empty() {
-            let opts = PlotOptions {
-                r_max: *e.cqc_thresholds.last().unwrap_or(&0.25),
-                ..Default::default()
-            };
+            let opts = super::eval::cqc_options(e);
             sections.push(Section {
                 id: "cqc".into(),
                 title: "CQC curves".into(),

@@ -74,8 +74,8 @@ caption{text-align:left;font-weight:600;padding:.3em 0}\
 th,td{border:1px solid #d0d7de;padding:.25em .6em}th{background:#f3f5f7}\
 td.num{text-align:right;font-variant-numeric:tabular-nums}\
 tbody tr:nth-child(even){background:#fafbfc}\
-figure{display:inline-block;margin:.5em 1em .5em 0;vertical-align:top}\
-figure img{border:1px solid #d0d7de;max-width:100%}figcaption{font-size:.88em;color:#444;max-width:820px}\
+figure{display:inline-block;margin:.5em 1em .5em 0;vertical-align:top;width:calc(50% - 1.2em)}\
+figure img{border:1px solid #d0d7de;width:100%;height:auto}figcaption{font-size:.88em;color:#444}\
 .plot svg{max-width:100%;height:auto}details{margin:.6em 0}summary{cursor:pointer;font-weight:600}";
 
 fn is_number(s: &str) -> bool {
