@@ -5,6 +5,7 @@
 
 use crate::collection::Collection;
 use crate::engine::{GeodesicArtifact, MapArtifact};
+use crate::stages::cycles::{self, ShapeGraph};
 use crate::stages::eval;
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
@@ -39,6 +40,19 @@ pub struct MethodEvaluation {
     pub edges: Vec<EdgeEvaluation>,
     /// Every directed 3-cycle's error (mean over the first shape's vertices, diameter-normalised).
     pub cycle_errors: Vec<CycleEvaluation>,
+    /// Mean cycle error over the cycles of the graph's cycle-consistency basis (the minimum-depth
+    /// root's fundamental cycles, oriented along the directed edges): on a graph that is not
+    /// complete these are the cycles that exist, of any length.
+    pub basis_cycle_error: Option<f64>,
+    pub basis_cycle_errors: Vec<BasisCycleEvaluation>,
+}
+
+/// The composite map around one cycle of the basis.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct BasisCycleEvaluation {
+    /// The shapes in the order the cycle visits them (it returns to the first).
+    pub shapes: Vec<String>,
+    pub error: f64,
 }
 
 /// The composite map around one directed 3-cycle.
@@ -64,6 +78,20 @@ pub fn cqc_thresholds() -> Vec<f64> {
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
     (n > 0).then(|| s / n as f64)
+}
+
+/// The basis cycles of the graph as directed edge-index lists in traversal order (empty when
+/// the graph has none, or one of them cannot be traversed along the directed edges).
+pub fn basis_cycles(n_shapes: usize, edges: &[(usize, usize)]) -> Vec<Vec<usize>> {
+    let Ok(graph) = ShapeGraph::new(n_shapes, edges.to_vec()) else {
+        return Vec::new();
+    };
+    let basis = cycles::cycle_basis(&graph);
+    let chosen: Vec<cycles::Cycle> = basis.min.iter().map(|&c| basis.sup[c].clone()).collect();
+    let ones = vec![1.0; chosen.len()];
+    cycles::orient(&graph, &chosen, &ones)
+        .map(|w| w.into_iter().map(|c| c.edges).collect())
+        .unwrap_or_default()
 }
 
 /// Directed 3-cycles (i → j → k → i) whose three edges are all in the graph.
@@ -93,6 +121,7 @@ pub fn evaluate(
 ) -> Result<RunEvaluation, eval::EvalError> {
     let geo = |i: usize| geodesics[i].get();
     let triangles = directed_triangles(edges);
+    let basis = basis_cycles(collection.shapes.len(), edges);
     let thresholds = cqc_thresholds();
     let mut out = BTreeMap::new();
     for m in methods {
@@ -150,6 +179,21 @@ pub fn evaluate(
                 })
             })
             .collect();
+        let basis_cycle_errors: Vec<BasisCycleEvaluation> = basis
+            .iter()
+            .filter_map(|c| {
+                let g = geo(edges[c[0]].0)?;
+                let maps: Vec<&[u32]> = c.iter().map(|&e| m.maps[e].map()).collect();
+                let (error, _) = eval::cycle_error(&maps, g.matrix(), g.diameter).ok()?;
+                Some(BasisCycleEvaluation {
+                    shapes: c
+                        .iter()
+                        .map(|&e| collection.shapes[edges[e].0].name.clone())
+                        .collect(),
+                    error,
+                })
+            })
+            .collect();
         out.insert(
             m.name.clone(),
             MethodEvaluation {
@@ -161,6 +205,8 @@ pub fn evaluate(
                 cqc: (!pooled.is_empty()).then(|| eval::cqc_curve(&pooled, &thresholds)),
                 edges: per_edge,
                 cycle_errors,
+                basis_cycle_error: mean(basis_cycle_errors.iter().map(|c| c.error)),
+                basis_cycle_errors,
             },
         );
     }

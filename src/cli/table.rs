@@ -43,21 +43,24 @@ fn num(v: Option<f64>) -> String {
     v.map_or(String::new(), |v| format!("{v}"))
 }
 
-/// `method,mean_error_diameter,mean_error_sqrt_area,flip_rate,cycle_error,cycles,edges`.
+/// `method,mean_error_diameter,mean_error_sqrt_area,flip_rate,cycle_error,cycles,
+/// basis_cycle_error,basis_cycles,edges`.
 pub fn methods_csv(e: &RunEvaluation) -> String {
     let mut t = String::from(
-        "method,mean_error_diameter,mean_error_sqrt_area,flip_rate,cycle_error,cycles,edges\n",
+        "method,mean_error_diameter,mean_error_sqrt_area,flip_rate,cycle_error,cycles,basis_cycle_error,basis_cycles,edges\n",
     );
     for (name, m) in &e.methods {
         let _ = writeln!(
             t,
-            "{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{}",
             field(name),
             num(m.mean_error_diameter),
             num(m.mean_error_sqrt_area),
             num(m.flip_rate),
             num(m.cycle_error),
             m.cycles,
+            num(m.basis_cycle_error),
+            m.basis_cycle_errors.len(),
             m.edges.len()
         );
     }
