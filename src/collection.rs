@@ -119,11 +119,28 @@ impl Collection {
     }
 }
 
+/// Per-shape overrides must name shapes of the collection: an error for a name the source does
+/// not have, a warning (on stderr) for one the filter leaves out (see `check_shape_names`).
+fn check_overrides(
+    pipeline: &Pipeline,
+    available: &[String],
+    selected: &[String],
+) -> Result<(), CollectionError> {
+    let warnings =
+        crate::pipeline::overrides::check_shape_names(&pipeline.config, available, selected)
+            .map_err(CollectionError::Invalid)?;
+    for w in warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(())
+}
+
 /// Loads the collection a pipeline names.
 pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionError> {
     let c: &CollectionConfig = &pipeline.config.collection;
     if let Some(params) = &c.synthetic {
         let mut shapes = synth_collection(params);
+        let available: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
         if let Some(list) = &c.shapes {
             let mut kept = Vec::new();
             for n in list {
@@ -137,6 +154,8 @@ pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionErro
         if let Some(g) = &c.glob {
             shapes.retain(|s| wildcard_match(g, &s.name));
         }
+        let selected: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
+        check_overrides(pipeline, &available, &selected)?;
         let truth = match c.ground_truth {
             GroundTruthKind::None => GroundTruth::None,
             _ => GroundTruth::Template(shapes.iter().map(|s| s.template.clone()).collect()),
@@ -173,6 +192,7 @@ pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionErro
             .unwrap_or_default()
             .to_string()
     };
+    let available: Vec<String> = files.iter().map(|p| name_of(p)).collect();
     let mut selected: Vec<std::path::PathBuf> = match &c.shapes {
         Some(list) => list
             .iter()
@@ -194,6 +214,8 @@ pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionErro
     if let Some(g) = &c.glob {
         selected.retain(|p| wildcard_match(g, &name_of(p)));
     }
+    let names: Vec<String> = selected.iter().map(|p| name_of(p)).collect();
+    check_overrides(pipeline, &available, &names)?;
     if selected.len() < 2 {
         return Err(CollectionError::Invalid(format!(
             "the collection in {} has {} shape(s) after filtering; a collection needs at least 2",

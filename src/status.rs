@@ -6,8 +6,10 @@ use crate::collection::Collection;
 use crate::engine::artifacts::outputs_digest;
 use crate::engine::{keys, EngineError};
 use crate::pipeline::config::{InitKind, RefinerKind};
+use crate::pipeline::overrides::toml_key;
 use crate::pipeline::Pipeline;
-use cycomatch_cache::{Digest, KeyDescription, Lookup, Store};
+use crate::pipeline::ShapeParams;
+use cycomatch_cache::{Digest, DirtyReason, KeyDescription, Lookup, Store};
 use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -36,6 +38,9 @@ pub struct TaskStatus {
 struct Probe<'a> {
     store: &'a Store,
     out: Vec<TaskStatus>,
+    /// The parameters of the shape being probed, while probing its per-shape stages: a changed
+    /// key it overrides is named `shapes.<name>.<section>.<key>`, as the user wrote it.
+    shape: Option<ShapeParams>,
 }
 
 impl Probe<'_> {
@@ -68,8 +73,17 @@ impl Probe<'_> {
                     .iter()
                     .map(|r| match section {
                         Some(sec) => {
-                            r.to_string()
-                                .replacen("parameter `", &format!("parameter `{sec}."), 1)
+                            let prefix = match (param_name(r), &self.shape) {
+                                (Some(key), Some(sp)) if sp.is_overridden(sec, key) => {
+                                    format!("shapes.{}.{sec}.", toml_key(target))
+                                }
+                                _ => format!("{sec}."),
+                            };
+                            r.to_string().replacen(
+                                "parameter `",
+                                &format!("parameter `{prefix}"),
+                                1,
+                            )
                         }
                         None => r.to_string(),
                     })
@@ -85,6 +99,16 @@ impl Probe<'_> {
             reasons,
         });
         Ok(digest)
+    }
+}
+
+/// The parameter a reason is about, if it is about one.
+fn param_name(r: &DirtyReason) -> Option<&str> {
+    match r {
+        DirtyReason::ParamChanged { name, .. }
+        | DirtyReason::ParamAdded { name, .. }
+        | DirtyReason::ParamRemoved { name, .. } => Some(name),
+        _ => None,
     }
 }
 
@@ -111,6 +135,7 @@ pub fn status(
     let mut p = Probe {
         store,
         out: Vec::new(),
+        shape: None,
     };
     let geodesics =
         c.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
@@ -118,17 +143,21 @@ pub fn status(
     let mut geo = Vec::new();
     let mut shot = Vec::new();
     for s in &collection.shapes {
+        let sp = c
+            .shape_params(&s.name)
+            .map_err(|e| EngineError::stage("pipeline", &s.name, e))?;
+        p.shape = Some(sp.clone());
         eigen.push(p.check(
             "eigenbasis",
             &s.name,
-            Some(keys::eigenbasis(s.digest, &c.eigenbasis)?),
+            Some(keys::eigenbasis(s.digest, &sp.eigenbasis)?),
             vec![],
         )?);
         geo.push(if geodesics {
             p.check(
                 "geodesics",
                 &s.name,
-                Some(keys::geodesics(s.digest, &c.geodesics)?),
+                Some(keys::geodesics(s.digest, &sp.geodesics)?),
                 vec![],
             )?
         } else {
@@ -138,13 +167,14 @@ pub fn status(
             p.check(
                 "shot",
                 &s.name,
-                Some(keys::shot(s.digest, &c.shot)?),
+                Some(keys::shot(s.digest, &sp.shot)?),
                 vec![],
             )?
         } else {
             None
         });
     }
+    p.shape = None;
     let waits = |names: &[(&str, &str, Option<Digest>)]| -> Vec<String> {
         names
             .iter()

@@ -28,12 +28,29 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let mut dot =
         String::from("digraph pipeline {\n  rankdir=LR;\n  node [shape=box, fontsize=10];\n");
     for s in &collection.shapes {
-        let _ = writeln!(dot, "  \"eigenbasis/{0}\";", s.name);
+        // Per-shape nodes carry the keys the shape overrides, from the same function the run uses.
+        let params = c.shape_params(&s.name)?;
+        let mut node = |stage: &str| {
+            let over = params.overridden_in(stage);
+            let id = format!("{stage}/{}", s.name);
+            if over.is_empty() {
+                let _ = writeln!(dot, "  {};", quoted(&id));
+            } else {
+                let label = format!("{id}\\n{}", over.join("\\n"));
+                let _ = writeln!(
+                    dot,
+                    "  {} [label={}, color=blue];",
+                    quoted(&id),
+                    quoted(&label)
+                );
+            }
+        };
+        node("eigenbasis");
         if geodesics {
-            let _ = writeln!(dot, "  \"geodesics/{0}\";", s.name);
+            node("geodesics");
         }
         if c.pairwise.init == InitKind::Shot {
-            let _ = writeln!(dot, "  \"shot/{0}\";", s.name);
+            node("shot");
         }
     }
     for &(i, j) in &edges {
@@ -61,4 +78,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     dot.push_str("}\n");
     print!("{dot}");
     Ok(ExitCode::SUCCESS)
+}
+
+/// A DOT string literal (`\n` stays a DOT line break; quotes are escaped).
+fn quoted(s: &str) -> String {
+    format!("\"{}\"", s.replace('"', "\\\""))
 }

@@ -106,6 +106,11 @@ fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
     )?;
     let config: PipelineConfig =
         toml::from_str(&text).map_err(|e| anyhow::anyhow!("--set: {e}"))?;
+    anyhow::ensure!(
+        config.shapes.is_empty(),
+        "--set shapes.*: per-shape overrides belong to pipelines (`cycomatch run PIPELINE`); \
+         `match` runs both shapes with the same [eigenbasis], [geodesics] and [shot]"
+    );
     Ok(config)
 }
 

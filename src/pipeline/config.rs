@@ -28,6 +28,10 @@ pub struct PipelineConfig {
     pub geodesics: GeodesicParams,
     #[serde(default)]
     pub shot: crate::stages::shot::ShotParams,
+    /// Per-shape overrides of the per-shape sections: `[shapes.<name>.eigenbasis]` etc.
+    /// (see `overrides`; read them through `PipelineConfig::shape_params`).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub shapes: super::overrides::RawOverrides,
     #[serde(default)]
     pub pairwise: PairwiseConfig,
     #[serde(default)]

@@ -1,6 +1,7 @@
 //! Reading a pipeline file, applying `--set` overrides, and resolving its paths.
 
-use super::config::{PipelineConfig, RefinerKind};
+use super::config::{InitKind, PipelineConfig, RefinerKind};
+use super::overrides::toml_key;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -67,6 +68,7 @@ impl Pipeline {
             message: e.to_string(),
         })?;
         check(&config, &shown)?;
+        check_overrides(&config, &shown, &text, overrides)?;
         let name = config.name.clone().unwrap_or(stem);
         Ok(Pipeline {
             config,
@@ -137,6 +139,12 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
             c.zoomout.k_end, c.eigenbasis.k
         ));
     }
+    if c.pairwise.init == InitKind::DescriptorFit && c.descriptor_fit.k > c.eigenbasis.k {
+        return invalid(format!(
+            "descriptor_fit.k = {} needs at least that many eigenpairs, but eigenbasis.k = {}",
+            c.descriptor_fit.k, c.eigenbasis.k
+        ));
+    }
     if c.run.max_concurrent_geodesics == 0 {
         return invalid("run.max_concurrent_geodesics must be at least 1".into());
     }
@@ -144,6 +152,108 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
         return invalid("run.workers must be at least 1".into());
     }
     Ok(())
+}
+
+/// Checks every per-shape override (`[shapes.<name>.<section>]`) as its global section is
+/// checked, and that a shape's own eigenbasis still has the eigenpairs its edges need. Errors
+/// name the key and where it was written: the line of the file, or the `--set` argument.
+///
+/// A shape with fewer eigenpairs than an edge stage's k is an error, not a truncation: the
+/// refiners (refine.k, zoomout.k_end) and the descriptor fit (descriptor_fit.k) compute a
+/// k × k map from the leading k eigenfunctions of *both* shapes, so cutting k on one shape
+/// would silently change the size of every map of its edges (and the consistency stage
+/// would then see maps of different sizes). The consistency stage itself needs no check: it
+/// refines the leading min(consistency.k, map size) block of each map, whatever the bases.
+fn check_overrides(
+    c: &PipelineConfig,
+    path: &Path,
+    text: &str,
+    set: &[String],
+) -> Result<(), PipelineError> {
+    let at = |key_path: &str, span: Option<std::ops::Range<usize>>, message: String| {
+        if let Some(arg) = set_argument(set, key_path) {
+            return PipelineError::Override {
+                arg: arg.clone(),
+                message,
+            };
+        }
+        let message = match span {
+            Some(span) => format!("{}: {message}", line_of(text, span.start)),
+            None => message,
+        };
+        PipelineError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        }
+    };
+    for shape in c.shapes.keys() {
+        let p = c.shape_params(shape).map_err(|e| {
+            let span = c.override_span(shape, &e.section, e.key.as_deref());
+            at(&e.path(), span, e.to_string())
+        })?;
+        if !p.is_overridden("eigenbasis", "k") {
+            continue;
+        }
+        let k = p.eigenbasis.k;
+        let uses = |r| c.pairwise.refiners.contains(&r);
+        let needs = [
+            (
+                uses(RefinerKind::Algorithm1),
+                "algorithm1",
+                "refine.k",
+                c.refine.k,
+            ),
+            (
+                uses(RefinerKind::Zoomout),
+                "zoomout",
+                "zoomout.k_end",
+                c.zoomout.k_end,
+            ),
+            (
+                c.pairwise.init == InitKind::DescriptorFit,
+                "initial_map (descriptor fit)",
+                "descriptor_fit.k",
+                c.descriptor_fit.k,
+            ),
+        ];
+        if let Some((_, stage, key, need)) = needs.iter().find(|(on, _, _, need)| *on && k < *need)
+        {
+            let override_key = super::overrides::key_path(shape, "eigenbasis", "k");
+            return Err(at(
+                &override_key,
+                c.override_span(shape, "eigenbasis", Some("k")),
+                format!(
+                    "`{override_key}` = {k} gives {shape:?} {k} eigenpairs, but the {stage} stage \
+                     on its edges uses {key} = {need} eigenfunctions of both shapes: raise the \
+                     override to at least {need} or lower {key}"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `line N (`text`)` for a byte offset of `text`.
+fn line_of(text: &str, offset: usize) -> String {
+    let before = &text[..offset.min(text.len())];
+    let n = before.matches('\n').count() + 1;
+    let line = text.lines().nth(n - 1).unwrap_or_default().trim();
+    format!("line {n} (`{line}`)")
+}
+
+/// The `--set` argument that wrote `key_path` (or a key under it), if one did.
+fn set_argument<'a>(set: &'a [String], key_path: &str) -> Option<&'a String> {
+    set.iter().rev().find(|arg| {
+        let Some((key, _)) = arg.split_once('=') else {
+            return false;
+        };
+        let Ok(parts) = toml_edit::Key::parse(key.trim()) else {
+            return false;
+        };
+        let dotted: Vec<String> = parts.iter().map(|k| toml_key(k.get())).collect();
+        let dotted = dotted.join(".");
+        dotted == key_path || dotted.starts_with(&format!("{key_path}."))
+    })
 }
 
 /// Applies `key.path=value` overrides to the TOML text, keeping its other lines (and so the
@@ -170,8 +280,16 @@ pub fn apply_overrides(
         let (key, value) = arg
             .split_once('=')
             .ok_or_else(|| bad("expected KEY=VALUE, e.g. refine.alpha=0.4"))?;
-        let parts: Vec<&str> = key.trim().split('.').map(str::trim).collect();
-        if parts.iter().any(|p| p.is_empty()) {
+        // A TOML dotted key, so a shape name with spaces or dots can be quoted:
+        // shapes."cat 2".shot.radius_factor=0.08
+        let keys = toml_edit::Key::parse(key.trim()).map_err(|_| {
+            bad(
+                "cannot read the key: write section.key, e.g. collection.dir, quoting a part \
+                 with spaces or dots: shapes.\"cat 2\".shot.radius_factor=0.08",
+            )
+        })?;
+        let parts: Vec<&str> = keys.iter().map(|k| k.get()).collect();
+        if parts.is_empty() || parts.iter().any(|p| p.is_empty()) {
             return Err(bad(
                 "the key has an empty part: write section.key, e.g. collection.dir",
             ));

@@ -2,6 +2,8 @@
 
 pub mod config;
 pub mod load;
+pub mod overrides;
 
 pub use config::PipelineConfig;
 pub use load::{Pipeline, PipelineError, BUILTIN_DEMO};
+pub use overrides::ShapeParams;

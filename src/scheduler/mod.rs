@@ -18,6 +18,7 @@ use crate::engine::{
     EigenArtifact, Engine, EngineError, GeodesicArtifact, MapArtifact, ShapeInput, ShotArtifact,
 };
 use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
+use crate::pipeline::ShapeParams;
 use crossbeam_channel::unbounded;
 use std::sync::{Arc, OnceLock};
 
@@ -175,24 +176,43 @@ impl Slots {
     }
 }
 
+impl Plan<'_> {
+    /// Each shape's per-shape parameters (the global sections with its overrides), by shape
+    /// index, from the one function that derives them (`PipelineConfig::shape_params`).
+    pub fn shape_params(&self) -> Result<Vec<ShapeParams>, EngineError> {
+        self.shapes
+            .iter()
+            .map(|s| {
+                self.config
+                    .shape_params(&s.name)
+                    .map_err(|e| EngineError::stage("pipeline", &s.name, e))
+            })
+            .collect()
+    }
+}
+
 fn execute(
     plan: &Plan,
     engine: &Engine,
     out: &Outputs,
+    shape_params: &[ShapeParams],
     geodesic_slots: &Slots,
     task: Task,
 ) -> Result<(), EngineError> {
     let c = plan.config;
     match task {
         Task::Eigenbasis(i) => {
-            let _ = out.eigen[i].set(Arc::new(engine.eigenbasis(&plan.shapes[i], &c.eigenbasis)?));
+            let e = engine.eigenbasis(&plan.shapes[i], &shape_params[i].eigenbasis)?;
+            let _ = out.eigen[i].set(Arc::new(e));
         }
         Task::Geodesics(i) => {
-            let g = geodesic_slots.hold(|| engine.geodesics(&plan.shapes[i], &c.geodesics))?;
+            let p = &shape_params[i].geodesics;
+            let g = geodesic_slots.hold(|| engine.geodesics(&plan.shapes[i], p))?;
             let _ = out.geodesics[i].set(Arc::new(g));
         }
         Task::Shot(i) => {
-            let _ = out.shot[i].set(Arc::new(engine.shot(&plan.shapes[i], &c.shot)?));
+            let s = engine.shot(&plan.shapes[i], &shape_params[i].shot)?;
+            let _ = out.shot[i].set(Arc::new(s));
         }
         Task::Initial(e) => {
             let (i, j) = plan.edges[e];
@@ -261,6 +281,7 @@ pub fn run(
     workers: usize,
     progress: &Progress,
 ) -> Result<Outputs, EngineError> {
+    let shape_params = plan.shape_params()?;
     let tasks = plan.tasks();
     let index: std::collections::HashMap<Task, usize> =
         tasks.iter().enumerate().map(|(k, t)| (*t, k)).collect();
@@ -298,9 +319,10 @@ pub fn run(
         for _ in 0..workers.max(1) {
             let (ready_rx, done_tx) = (ready_rx.clone(), done_tx.clone());
             let (tasks, outputs, slots) = (&tasks, &outputs, &geodesic_slots);
+            let shape_params = &shape_params;
             scope.spawn(move || {
                 while let Ok(k) = ready_rx.recv() {
-                    let r = execute(plan, engine, outputs, slots, tasks[k]);
+                    let r = execute(plan, engine, outputs, shape_params, slots, tasks[k]);
                     if done_tx.send((k, r)).is_err() {
                         break;
                     }

@@ -45,7 +45,7 @@ pub use factor::negative_inertia;
 
 /// Parameters of the eigenbasis stage (defaults: ALGORITHM.md §1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct EigenParams {
     /// Number of eigenpairs (the reference uses 500).
     pub k: usize,

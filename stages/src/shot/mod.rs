@@ -50,6 +50,7 @@ impl Stage for Shot {
 
 /// Parameters of [`shot`]; `Default` is the reference configuration (352 values).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ShotParams {
     /// Support radius as a fraction of √(area) of the normalised mesh.
     pub radius_factor: f64,
