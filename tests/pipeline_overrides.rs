@@ -110,6 +110,20 @@ fn override_mistakes_are_clear_errors() {
         "{e}"
     );
 
+    // With the descriptor fit, both sides of an edge need descriptors from as many eigenpairs.
+    let e = error_of(
+        "",
+        &[
+            "pairwise.init=descriptor_fit",
+            "descriptor_fit.descriptor_k=50",
+            "shapes.synth_02.eigenbasis.k=45",
+        ],
+    );
+    assert!(
+        e.contains("descriptor_fit.descriptor_k") && e.contains("at most 40"),
+        "{e}"
+    );
+
     // The global sections are checked the same way (unknown keys were once ignored there).
     let e = error_of("", &["eigenbasis.tolernce=1e-9"]);
     assert!(e.contains("tolernce"), "{e}");

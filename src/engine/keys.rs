@@ -4,14 +4,17 @@
 //!
 //! | stage | parameters | inputs |
 //! |---|---|---|
-//! | eigenbasis | `[eigenbasis]` | mesh content digest |
-//! | geodesics | `[geodesics]` | mesh content digest |
-//! | shot | `[shot]` | mesh content digest |
+//! | eigenbasis | `[eigenbasis]` with the shape's overrides | mesh content digest |
+//! | geodesics | `[geodesics]` with the shape's overrides | mesh content digest |
+//! | shot | `[shot]` with the shape's overrides | mesh content digest |
 //! | initial_map (SHOT) | method | both shapes' SHOT outputs |
 //! | initial_map (fit) | method, `[descriptor_fit]` | both shapes' eigenbasis outputs |
 //! | algorithm1 | `[refine]` | initial map, both eigenbases, both geodesic matrices |
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
 //! | consistency | `[consistency]`, `[cycles]`, the edge list | every edge's pairwise map, every eigenbasis |
+//!
+//! A shape's parameters come from `PipelineConfig::shape_params` (the global section with its
+//! `[shapes.<name>.<section>]` overrides), so an override changes that shape's key only.
 //!
 //! Inputs are digests of the upstream *outputs*, never of upstream keys: a recomputation
 //! that reproduces the same bytes leaves everything downstream valid.

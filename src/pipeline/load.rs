@@ -229,6 +229,24 @@ fn check_overrides(
                 ),
             ));
         }
+        // The fit's WKS descriptors use min(descriptor_k, k) eigenpairs of each shape: with
+        // different counts on the two sides of an edge they would not describe the same thing.
+        let used = |k: usize| c.descriptor_fit.descriptor_k.min(k);
+        if c.pairwise.init == InitKind::DescriptorFit && used(k) != used(c.eigenbasis.k) {
+            let override_key = super::overrides::key_path(shape, "eigenbasis", "k");
+            return Err(at(
+                &override_key,
+                c.override_span(shape, "eigenbasis", Some("k")),
+                format!(
+                    "`{override_key}` = {k}: the descriptor fit (init = \"descriptor_fit\") would \
+                     compute {shape:?}'s descriptors from {} eigenpairs and the other shapes' from \
+                     {}; set descriptor_fit.descriptor_k to at most {}",
+                    used(k),
+                    used(c.eigenbasis.k),
+                    k.min(c.eigenbasis.k)
+                ),
+            ));
+        }
     }
     Ok(())
 }
