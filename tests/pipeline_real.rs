@@ -1,7 +1,8 @@
 //! Incremental behaviour on a real 10-shape collection (FAUST_r subject 0), with counted stage
 //! executions: a second run computes nothing and is fast; adding a shape computes its shape
 //! stages and its 2n new edges only; a refinement parameter reruns no per-shape stage; a run
-//! killed with SIGKILL and resumed gives bit-identical maps. The eigenbasis is cut to k = 40
+//! killed with SIGKILL and resumed gives bit-identical maps; an eigenbasis parameter of one
+//! shape reruns only that shape's eigenbasis, its edges and the collection stage. The eigenbasis is cut to k = 40
 //! to keep the test to a few minutes on 2 cores; the stages are the same.
 
 mod common;
@@ -31,6 +32,11 @@ fn run(pipeline: &Path, extra: &[&str]) -> Value {
         .chain(extra.iter().copied())
         .collect();
     run_json(Path::new("."), &args)
+}
+
+/// Stage instances in a store so far: its label index holds one file per instance.
+fn stored_instances(store: &Path) -> usize {
+    std::fs::read_dir(store.join("labels")).map_or(0, |d| d.count())
 }
 
 #[test]
@@ -95,7 +101,11 @@ fn faust_r_subject_incremental() {
     // The same addition in the second store, killed with SIGKILL on the way, then resumed.
     let ten_b = pipeline_file(&two, &data, 10);
     let mut kills = 0;
-    for delay in [3u64, 7] {
+    // Each kill lands as soon as the run has stored a new stage instance, not after a fixed
+    // delay: on a loaded machine a few seconds may not reach the first one.
+    let store_b = two.join("store");
+    for _ in 0..2 {
+        let before = stored_instances(&store_b);
         let mut child = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
             .args(["run", "--quiet"])
             .arg(&ten_b)
@@ -104,7 +114,13 @@ fn faust_r_subject_incremental() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(std::time::Duration::from_secs(delay));
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(600);
+        while child.try_wait().unwrap().is_none()
+            && stored_instances(&store_b) == before
+            && std::time::Instant::now() < deadline
+        {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
         if child.try_wait().unwrap().is_none() {
             child.kill().unwrap();
             kills += 1;
@@ -141,4 +157,28 @@ fn faust_r_subject_incremental() {
     );
     assert_eq!(total_computed(&mu), 1, "{}", mu["stages"]);
     assert_eq!(computed(&mu, "consistency"), 1);
+
+    // An eigenbasis parameter of one shape (a per-shape override): that shape's eigenbasis,
+    // its 2(n − 1) = 18 refined edges and the collection stage; nothing else (the SHOT
+    // initial maps do not use the eigenbases).
+    let started = std::time::Instant::now();
+    let one = run(
+        &ten,
+        &[
+            "--set",
+            "refine.alpha=0.4",
+            "--set",
+            "consistency.mu=2.0",
+            "--set",
+            "shapes.tr_reg_003.eigenbasis.k=41",
+        ],
+    );
+    eprintln!(
+        "one shape's eigenbasis override: {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
+    assert_eq!(computed(&one, "eigenbasis"), 1, "{}", one["stages"]);
+    assert_eq!(computed(&one, "algorithm1"), 18);
+    assert_eq!(computed(&one, "consistency"), 1);
+    assert_eq!(total_computed(&one), 20, "{}", one["stages"]);
 }
