@@ -63,6 +63,20 @@ fn eval_reports_every_method_and_writes_csv_and_json() {
         }
         assert_eq!(m["edges"].as_array().unwrap().len(), 12);
         assert_eq!(m["cycle_errors"].as_array().unwrap().len(), 24);
+        // The basis spans at least K4's undirected cycle space (6 − 4 + 1 = 3 cycles), and each
+        // of its cycles visits ≥ 3 distinct shapes.
+        let basis = m["basis_cycle_errors"].as_array().unwrap();
+        assert!(basis.len() >= 3, "{} basis cycles", basis.len());
+        for c in basis {
+            let shapes: std::collections::BTreeSet<&str> = c["shapes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|s| s.as_str().unwrap())
+                .collect();
+            assert!(shapes.len() >= 3 && shapes.len() == c["shapes"].as_array().unwrap().len());
+        }
+        assert!(m["basis_cycle_error"].as_f64().unwrap() >= 0.0);
         let err = m["mean_error_diameter"].as_f64().unwrap();
         assert!(err.is_finite() && err >= 0.0);
         let cqc = m["cqc"].as_array().unwrap();
