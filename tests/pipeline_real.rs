@@ -181,4 +181,39 @@ fn faust_r_subject_incremental() {
     assert_eq!(computed(&one, "algorithm1"), 18);
     assert_eq!(computed(&one, "consistency"), 1);
     assert_eq!(total_computed(&one), 20, "{}", one["stages"]);
+
+    // The report of this collection, from the cache: opens in Chromium with its tables,
+    // CQC plot and colour-transfer pictures of real shapes.
+    let page = tmp.path().join("faust_r_report.html");
+    let o = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .args(["report", "--quiet", "-o"])
+        .arg(&page)
+        .arg(&ten)
+        .args([
+            "--set",
+            "refine.alpha=0.4",
+            "--set",
+            "consistency.mu=2.0",
+            "--set",
+            "shapes.tr_reg_003.eigenbasis.k=41",
+        ])
+        .env_remove("CYCOMATCH_CACHE")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let html = std::fs::read_to_string(&page).unwrap();
+    for name in (0..10).map(|i| format!("tr_reg_{i:03}")) {
+        assert!(html.contains(&name), "the report does not name {name}");
+    }
+    for row in ["<td>initial</td>", "<td>pairwise</td>", "<td>refined</td>"] {
+        assert!(html.contains(row), "no {row} row");
+    }
+    // Everything came from the cache: every stage shows its recorded compute time.
+    assert!(html.contains("<table id=\"stages\">") && html.contains("<td>algorithm1</td>"));
+    if let Some(exe) = common::browser::chromium("faust_r_subject_incremental (report)") {
+        let dom = common::browser::dump_dom(&exe, tmp.path(), &page);
+        assert!(dom.contains("<table id=\"methods\">"));
+        assert_eq!(dom.matches("<img ").count(), 12);
+        common::browser::screenshot(&exe, tmp.path(), &page, 1280, 3000).assert_has_content();
+    }
 }

@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests that drive `cycomatch run --json`.
 #![allow(dead_code)]
 
+pub mod browser;
+
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
