@@ -72,12 +72,46 @@ pub struct IterationReport {
     pub mean_distortion: f64,
 }
 
+/// Wall-clock seconds spent in each phase of one [`refine`] call, summed over the outer
+/// iterations: the benchmark's profile (`bench/algorithm1.rs`, BENCHMARKS.md). Not part of the
+/// stage's cached output.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PhaseSeconds {
+    /// Local mapping distortion.
+    pub distortion: f64,
+    /// Landmark Procrustes maps (k and k*) and the dimension.
+    pub landmark_maps: f64,
+    /// Nearest neighbours re-matching the non-landmarks.
+    pub rematch: f64,
+    /// Wavelet reconstruction: factorisation of `Φ_i[:, :k*]` and the kernel.
+    pub wavelet_setup: f64,
+    /// Wavelet reconstruction: the least-squares maps `C_f ∘ K`.
+    pub wavelet_fit: f64,
+    /// Wavelet reconstruction: the point maps (nearest neighbours in k* dimensions).
+    pub wavelet_nn: f64,
+    /// The blended map's point map (nearest neighbours in k dimensions).
+    pub blend_nn: f64,
+}
+
+impl PhaseSeconds {
+    pub fn total(&self) -> f64 {
+        self.distortion
+            + self.landmark_maps
+            + self.rematch
+            + self.wavelet_setup
+            + self.wavelet_fit
+            + self.wavelet_nn
+            + self.blend_nn
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct RefineReport {
     /// `k × k`, source → target in the module's convention.
     pub fmap: Mat<f64>,
     pub map: Vec<u32>,
     pub iterations: Vec<IterationReport>,
+    pub seconds: PhaseSeconds,
 }
 
 fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
@@ -129,6 +163,13 @@ pub fn refine(
     let mut map = initial.to_vec();
     let mut fmap = Mat::zeros(k, k);
     let mut iterations = Vec::new();
+    let mut seconds = PhaseSeconds::default();
+    let mut clock = std::time::Instant::now();
+    let mut lap = |slot: &mut f64| {
+        let now = std::time::Instant::now();
+        *slot += (now - clock).as_secs_f64();
+        clock = now;
+    };
     for &epsilon in &params.epsilons {
         let lmd = local_mapping_distortion(
             source_distances,
@@ -137,6 +178,7 @@ pub fn refine(
             &map,
             params.lmd,
         )?;
+        lap(&mut seconds.distortion);
         let chosen = landmarks::select(&lmd, epsilon, params.min_landmarks.unwrap_or(k));
         let images: Vec<u32> = chosen.iter().map(|&v| map[v as usize]).collect();
         let (c_landmark, sigma) = landmarks::procrustes(source, target, &chosen, &images, k)?;
@@ -145,6 +187,7 @@ pub fn refine(
 
         // Re-match the non-landmarks among the targets the landmarks left free.
         let (c_dim, _) = landmarks::procrustes(source, target, &chosen, &images, dim)?;
+        lap(&mut seconds.landmark_maps);
         let mut is_landmark = vec![false; source.n_vertices()];
         chosen.iter().for_each(|&v| is_landmark[v as usize] = true);
         let mut free = vec![true; target.n_vertices()];
@@ -160,8 +203,14 @@ pub fn refine(
                 map[v as usize] = t;
             }
         }
+        lap(&mut seconds.rematch);
 
-        let (c_wavelet, _) = mwp::reconstruct(source, target, map, dim, params.wavelet_iterations)?;
+        let (c_wavelet, _, split) =
+            mwp::reconstruct_timed(source, target, map, dim, params.wavelet_iterations)?;
+        seconds.wavelet_setup += split.setup;
+        seconds.wavelet_fit += split.fit;
+        seconds.wavelet_nn += split.nn;
+        lap(&mut 0.0);
         fmap = Mat::from_fn(k, k, |a, b| {
             let r = if a < dim && b < dim {
                 c_wavelet[(a, b)]
@@ -171,6 +220,7 @@ pub fn refine(
             params.alpha * c_landmark[(a, b)] + (1.0 - params.alpha) * r
         });
         map = fmap_to_pointmap(source, target, fmap.as_ref(), None)?;
+        lap(&mut seconds.blend_nn);
         let finite: Vec<f64> = lmd.iter().copied().filter(|d| d.is_finite()).collect();
         iterations.push(IterationReport {
             epsilon,
@@ -183,5 +233,6 @@ pub fn refine(
         fmap,
         map,
         iterations,
+        seconds,
     })
 }

@@ -79,20 +79,49 @@ pub fn kernel(values_i: &[f64], values_j: &[f64], k: usize) -> Mat<f64> {
 pub fn reconstruct(
     source: &Spectrum,
     target: &Spectrum,
-    mut map: Vec<u32>,
+    map: Vec<u32>,
     k: usize,
     iterations: usize,
 ) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
+    reconstruct_timed(source, target, map, k, iterations).map(|(c, map, _)| (c, map))
+}
+
+/// Wall-clock seconds of [`reconstruct`]'s three parts.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Split {
+    pub setup: f64,
+    pub fit: f64,
+    pub nn: f64,
+}
+
+/// [`reconstruct`], with the time of its parts (for Algorithm 1's profile).
+pub fn reconstruct_timed(
+    source: &Spectrum,
+    target: &Spectrum,
+    mut map: Vec<u32>,
+    k: usize,
+    iterations: usize,
+) -> Result<(Mat<f64>, Vec<u32>, Split), FmapError> {
+    let mut split = Split::default();
+    let mut clock = std::time::Instant::now();
+    let mut lap = |slot: &mut f64| {
+        let now = std::time::Instant::now();
+        *slot += (now - clock).as_secs_f64();
+        clock = now;
+    };
     let qr = source.basis(k)?.qr();
     let _ = target.basis(k)?;
     let kern = kernel(source.values, target.values, k);
+    lap(&mut split.setup);
     let mut c = Mat::zeros(k, k);
     for _ in 0..iterations {
         let cf = lstsq_with(&qr, target, &map, k)?;
         c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
+        lap(&mut split.fit);
         map = fmap_to_pointmap(source, target, c.as_ref(), None)?;
+        lap(&mut split.nn);
     }
-    Ok((c, map))
+    Ok((c, map, split))
 }
 
 #[cfg(test)]
