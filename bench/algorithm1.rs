@@ -71,6 +71,20 @@ fn parse_args() -> Args {
     a
 }
 
+/// CPU seconds (user + system) of this process so far, from `/proc/self/stat` (Linux; 0 where
+/// it cannot be read). On a shared machine CPU time moves less than wall time.
+fn cpu_seconds() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return 0.0;
+    };
+    // Fields after the command name (which ends with the last ')'): utime and stime are the
+    // 12th and 13th of those, in clock ticks (100 per second on Linux).
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn map_bytes(map: &[u32]) -> Vec<u8> {
     map.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
@@ -88,11 +102,12 @@ fn main() {
         ..Default::default()
     };
     println!(
-        "| pair | n | refine s (best of {}) | k* per round | err / diameter | vs --compare |",
+        "| pair | n | refine wall s (best of {}) | CPU s (best) | k* per round | err / diameter | vs --compare |",
         args.reps
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     let mut total = 0.0;
+    let mut total_cpu = 0.0;
     let mut profile = Vec::new();
     for (ds, s, t) in &args.pairs {
         let dir = data.join(ds);
@@ -143,10 +158,12 @@ fn main() {
             .initial_map_shot(&edge, &ha, &hb)
             .expect("initial map");
         let mut best = f64::INFINITY;
+        let mut best_cpu = f64::INFINITY;
         let mut report = None;
         let mut phases = cycomatch::stages::fmap::algorithm1::PhaseSeconds::default();
         for _ in 0..args.reps {
             let started = Instant::now();
+            let cpu = cpu_seconds();
             let r = refine(
                 &ea.spectrum(),
                 &eb.spectrum(),
@@ -157,6 +174,7 @@ fn main() {
             )
             .expect("refine");
             let elapsed = started.elapsed().as_secs_f64();
+            best_cpu = best_cpu.min(cpu_seconds() - cpu);
             if elapsed < best {
                 best = elapsed;
                 phases = r.seconds.clone();
@@ -168,6 +186,7 @@ fn main() {
             report = Some(r);
         }
         total += best;
+        total_cpu += best_cpu;
         let r = report.expect("reps >= 1");
         let error = |map: &[u32]| {
             eval::geodesic_error(
@@ -205,7 +224,7 @@ fn main() {
             .map(|it| format!("{} ({} lm)", it.dimension, it.landmarks))
             .collect();
         println!(
-            "| {ds} {s} → {t} | {na} | {best:.2} | {} | {err:.5} | {versus} |",
+            "| {ds} {s} → {t} | {na} | {best:.2} | {best_cpu:.2} | {} | {err:.5} | {versus} |",
             dims.join(", ")
         );
         profile.push(format!(
@@ -224,5 +243,5 @@ fn main() {
     println!("| pair | distortion | landmark maps | re-match NN | wavelet setup | wavelet fit | wavelet NN | blend NN | total |");
     println!("|---|---|---|---|---|---|---|---|---|");
     profile.iter().for_each(|l| println!("{l}"));
-    println!("total refine time {total:.2} s");
+    println!("total refine time {total:.2} s wall, {total_cpu:.2} s CPU");
 }

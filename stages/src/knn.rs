@@ -34,10 +34,19 @@
 //!   re-ranked by the same f64 direct distance, in the same summation order, as the naive loop.
 //!
 //! The result is therefore identical to the naive loop, bit for bit in the returned distance.
+//!
+//! # Repeated searches
+//!
+//! [`MovingTargets`] (`knn/moving.rs`) answers the same queries against targets that change a
+//! little from call to call (the point maps of an iterative refinement) from lower bounds kept
+//! between calls, with the same exact answers; see there.
 
 use faer::{Accum, Mat, MatRef, Par};
 use rayon::prelude::*;
 use thiserror::Error;
+
+pub mod moving;
+pub use moving::{MovingStats, MovingTargets};
 
 /// Queries per GEMM block: large enough for the GEMM to run at full speed, small enough that
 /// the `n × b` score block of each thread stays ~10 MB at n = 12.5k. Measured single-threaded
@@ -168,8 +177,46 @@ fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
 }
 
+/// [`squared_distance`] from `q` to the rows `cand` of `t`, eight at a time: each sum keeps the
+/// naive loop's order (so the same bits), but eight independent chains run side by side instead
+/// of one 4-cycle add after another.
+pub(crate) fn squared_distances(q: &[f64], t: &RowMajor, cand: &[u32], out: &mut Vec<f64>) {
+    const LANES: usize = 8;
+    out.clear();
+    let d = q.len();
+    let mut chunks = cand.chunks_exact(LANES);
+    for c in &mut chunks {
+        let rows: [&[f64]; LANES] = std::array::from_fn(|l| &t.row(c[l] as usize)[..d]);
+        // The terms are squares (≥ +0), so the start value 0.0 gives what `sum` gives.
+        let mut acc = [0.0f64; LANES];
+        for k in 0..d {
+            let qk = q[k];
+            for l in 0..LANES {
+                let e = qk - rows[l][k];
+                acc[l] += e * e;
+            }
+        }
+        out.extend_from_slice(&acc);
+    }
+    for &c in chunks.remainder() {
+        out.push(squared_distance(q, t.row(c as usize)));
+    }
+}
+
 fn norm(a: &[f64]) -> f64 {
     a.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// The first row of `m` with a NaN or infinite entry, as an error naming `which` matrix.
+fn check_finite<T: KnnScalar>(which: &'static str, m: MatRef<'_, T>) -> Result<(), KnnError> {
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            if !m[(i, j)].to_f64().is_finite() {
+                return Err(KnnError::NonFinite { which, row: i });
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Checks shapes, mask and finiteness; returns the allowed target rows in ascending order.
@@ -191,15 +238,8 @@ fn validate<T: KnnScalar>(
     if n > u32::MAX as usize {
         return Err(KnnError::TooManyTargets(n));
     }
-    for (which, m) in [("query", queries), ("target", targets)] {
-        for j in 0..m.ncols() {
-            for i in 0..m.nrows() {
-                if !m[(i, j)].to_f64().is_finite() {
-                    return Err(KnnError::NonFinite { which, row: i });
-                }
-            }
-        }
-    }
+    check_finite("query", queries)?;
+    check_finite("target", targets)?;
     match allowed {
         None => Ok((0..n as u32).collect()),
         Some(mask) => {
@@ -219,20 +259,26 @@ fn validate<T: KnnScalar>(
 }
 
 /// Selected rows of a matrix, copied row-major in f64 (contiguous rows for the exact re-check).
-struct RowMajor {
+pub(crate) struct RowMajor {
     data: Vec<f64>,
     n: usize,
     d: usize,
 }
 
 impl RowMajor {
-    fn from_rows<T: KnnScalar>(m: MatRef<'_, T>, rows: &[u32]) -> Self {
+    pub(crate) fn from_rows<T: KnnScalar>(m: MatRef<'_, T>, rows: &[u32]) -> Self {
         let d = m.ncols();
         let mut data = vec![0.0; rows.len() * d];
-        for j in 0..d {
-            let col = m.col(j);
-            for (k, &r) in rows.iter().enumerate() {
-                data[k * d + j] = col[r as usize].to_f64();
+        // A transpose, in tiles of 32 rows so that the 32 output rows being written stay in
+        // cache while the columns stream past (a plain column loop strides by d per write).
+        const TILE: usize = 32;
+        for (tile, chunk) in rows.chunks(TILE).enumerate() {
+            let base = tile * TILE;
+            for j in 0..d {
+                let col = m.col(j);
+                for (k, &r) in chunk.iter().enumerate() {
+                    data[(base + k) * d + j] = col[r as usize].to_f64();
+                }
             }
         }
         Self {
@@ -242,7 +288,7 @@ impl RowMajor {
         }
     }
 
-    fn row(&self, i: usize) -> &[f64] {
+    pub(crate) fn row(&self, i: usize) -> &[f64] {
         &self.data[i * self.d..(i + 1) * self.d]
     }
 }
@@ -253,97 +299,204 @@ fn search<T: KnnScalar>(
     allowed: Option<&[bool]>,
 ) -> Result<Vec<Neighbor>, KnnError> {
     let ids = validate(queries, targets, allowed)?;
-    let (m, d, n) = (queries.nrows(), queries.ncols(), ids.len());
-    let t64 = RowMajor::from_rows(targets, &ids);
+    let m = queries.nrows();
+    let prepared = Prepared::new(RowMajor::from_rows(targets, &ids), ids);
     let q64 = RowMajor::from_rows(queries, &(0..m as u32).collect::<Vec<_>>());
+    let rows: Vec<u32> = (0..m as u32).collect();
+    Ok(prepared.search(&q64, &rows, None))
+}
 
-    // The f32 GEMM works on data centred at the targets' mean: distances do not change, and
-    // the f32 error, proportional to (‖q‖ + ‖t‖)², shrinks when the data sit far from 0.
-    let mut mean = vec![0.0f64; d];
-    for i in 0..n {
-        for (mu, &x) in mean.iter_mut().zip(t64.row(i)) {
-            *mu += x;
+/// Lower bounds on query–target distances for [`moving::MovingTargets`]: one row of `n` per
+/// query, and the drift already subtracted from each target (see `moving.rs`).
+pub(crate) struct BoundRows<'a> {
+    pub rows: Vec<&'a mut [f32]>,
+    pub drift: &'a [f64],
+}
+
+/// The allowed targets, ready for the blocked GEMM search: exact f64 rows, a centred f32 copy
+/// and the norms of the error bound.
+pub(crate) struct Prepared {
+    ids: Vec<u32>,
+    t64: RowMajor,
+    mean: Vec<f64>,
+    /// n × d column-major, centred at `mean`.
+    t32: Mat<f32>,
+    /// ‖t‖² of the centred f32 targets, in f32 (the score's own precision).
+    t_sq: Vec<f32>,
+    t_norm_max: f64,
+    t_raw_max: f64,
+}
+
+impl Prepared {
+    fn new(t64: RowMajor, ids: Vec<u32>) -> Self {
+        let (n, d) = (t64.n, t64.d);
+        // The f32 GEMM works on data centred at the targets' mean: distances do not change,
+        // and the f32 error, proportional to (‖q‖ + ‖t‖)², shrinks when the data sit far from 0.
+        let mut mean = vec![0.0f64; d];
+        for i in 0..n {
+            for (mu, &x) in mean.iter_mut().zip(t64.row(i)) {
+                *mu += x;
+            }
+        }
+        mean.iter_mut().for_each(|mu| *mu /= n as f64);
+        let t32 = Mat::<f32>::from_fn(n, d, |i, j| (t64.data[i * d + j] - mean[j]) as f32);
+        let t_sq: Vec<f32> = (0..n)
+            .map(|i| {
+                t64.row(i)
+                    .iter()
+                    .zip(&mean)
+                    .map(|(&x, &mu)| ((x - mu) as f32 as f64).powi(2))
+                    .sum::<f64>() as f32
+            })
+            .collect();
+        let t_norm_max = t_sq.iter().fold(0f64, |a, &b| a.max((b as f64).sqrt()));
+        let t_raw_max = (0..n).map(|i| norm(t64.row(i))).fold(0f64, f64::max);
+        Prepared {
+            ids,
+            t64,
+            mean,
+            t32,
+            t_sq,
+            t_norm_max,
+            t_raw_max,
         }
     }
-    mean.iter_mut().for_each(|mu| *mu /= n as f64);
-    // n × d column-major f32 targets, d × m column-major f32 transposed queries.
-    let t32 = Mat::<f32>::from_fn(n, d, |i, j| (t64.data[i * d + j] - mean[j]) as f32);
-    let qt32 = Mat::<f32>::from_fn(d, m, |j, i| (q64.data[i * d + j] - mean[j]) as f32);
-    // ‖t‖² of the centred f32 targets, in f32 (the score's own precision).
-    let t_sq: Vec<f32> = (0..n)
-        .map(|i| (0..d).map(|j| (t32[(i, j)] as f64).powi(2)).sum::<f64>() as f32)
-        .collect();
-    let t_norm_max = t_sq.iter().fold(0f64, |a, &b| a.max((b as f64).sqrt()));
-    let t_raw_max = (0..n).map(|i| norm(t64.row(i))).fold(0f64, f64::max);
-    // Error constants of the f32 scores and of the f64 arithmetic (centring, brute force).
-    let c = 4.0 * (d as f64 + 4.0) * U32;
-    let c64 = 4.0 * (d as f64 + 4.0) * f64::EPSILON;
 
-    let starts: Vec<usize> = (0..m).step_by(BLOCK).collect();
-    let blocks: Vec<Vec<Neighbor>> = starts
-        .par_iter()
-        .map_init(
-            || (Mat::<f32>::zeros(n, BLOCK), Vec::<usize>::new()),
-            |(scores, cand), &start| {
-                let b = BLOCK.min(m - start);
-                let mut s = scores.as_mut().subcols_mut(0, b);
-                faer::linalg::matmul::matmul(
-                    s.as_mut(),
-                    Accum::Replace,
-                    t32.as_ref(),
-                    qt32.as_ref().subcols(start, b),
-                    1.0f32,
-                    Par::Seq,
-                );
-                (0..b)
-                    .map(|jb| {
-                        let qi = q64.row(start + jb);
-                        let q_norm = (0..d)
-                            .map(|j| (qt32[(j, start + jb)] as f64).powi(2))
-                            .sum::<f64>()
-                            .sqrt();
-                        let col = s.as_ref().col(jb).try_as_col_major().map(|c| c.as_slice());
-                        let col = col.expect("a column of a column-major Mat is contiguous");
-                        // Pass 1: the smallest f32 score ‖t‖² − 2 q·t.
-                        let mut best = f32::INFINITY;
-                        for (&ts, &g) in t_sq.iter().zip(col) {
-                            best = best.min(ts - 2.0 * g);
-                        }
-                        // Pass 2: every target whose score may hide the exact minimum.
-                        let slack = 2.0 * c * (q_norm + t_norm_max).powi(2)
-                            + 2.0 * c64 * (norm(qi) + t_raw_max).powi(2);
-                        // Rounded up to f32 (and a hair more) so the cut never shrinks.
-                        let slack = (slack * (1.0 + 4.0 * U32)) as f32;
-                        let cut = best + slack;
-                        cand.clear();
-                        cand.extend(
-                            t_sq.iter()
-                                .zip(col)
-                                .enumerate()
-                                .filter(|(_, (&ts, &g))| ts - 2.0 * g <= cut)
-                                .map(|(k, _)| k),
-                        );
-                        // Exact re-check in the naive loop's arithmetic, smallest index first.
-                        let mut winner = Neighbor {
-                            index: 0,
-                            squared_distance: f64::INFINITY,
-                        };
-                        for &k in cand.iter() {
-                            let d2 = squared_distance(qi, t64.row(k));
-                            if d2 < winner.squared_distance {
-                                winner = Neighbor {
-                                    index: ids[k],
-                                    squared_distance: d2,
-                                };
+    /// Error constants of the f32 scores and of the f64 arithmetic (centring, brute force).
+    fn constants(&self) -> (f64, f64) {
+        let d = self.t64.d as f64;
+        (4.0 * (d + 4.0) * U32, 4.0 * (d + 4.0) * f64::EPSILON)
+    }
+
+    /// The exact nearest allowed target of each query row `rows` of `q64`, in order. With
+    /// `bounds`, also writes for every listed query (its entry of `bounds.rows`, same order)
+    /// and every target `y` a lower bound on their distance plus `bounds.drift[y]`.
+    fn search(&self, q64: &RowMajor, rows: &[u32], bounds: Option<BoundRows<'_>>) -> Vec<Neighbor> {
+        let (d, n) = (self.t64.d, self.t64.n);
+        let (c, c64) = self.constants();
+        let (mut bound_rows, drift) = match bounds {
+            Some(b) => (b.rows.into_iter().map(Some).collect(), Some(b.drift)),
+            None => (Vec::new(), None),
+        };
+        if bound_rows.is_empty() {
+            bound_rows.resize_with(rows.len(), || None);
+        }
+        let blocks: Vec<Vec<Neighbor>> = rows
+            .par_chunks(BLOCK)
+            .zip(bound_rows.par_chunks_mut(BLOCK))
+            .map_init(
+                || (Mat::<f32>::zeros(n, BLOCK), Vec::<usize>::new()),
+                |(scores, cand), (block, block_bounds)| {
+                    let b = block.len();
+                    // d × b column-major f32 transposed queries, centred like the targets.
+                    let qt32 = Mat::<f32>::from_fn(d, b, |j, i| {
+                        (q64.row(block[i] as usize)[j] - self.mean[j]) as f32
+                    });
+                    let mut s = scores.as_mut().subcols_mut(0, b);
+                    faer::linalg::matmul::matmul(
+                        s.as_mut(),
+                        Accum::Replace,
+                        self.t32.as_ref(),
+                        qt32.as_ref(),
+                        1.0f32,
+                        Par::Seq,
+                    );
+                    (0..b)
+                        .map(|jb| {
+                            let qi = q64.row(block[jb] as usize);
+                            let q_sq = (0..d).map(|j| (qt32[(j, jb)] as f64).powi(2)).sum::<f64>();
+                            let q_norm = q_sq.sqrt();
+                            let col = s.as_ref().col(jb).try_as_col_major().map(|c| c.as_slice());
+                            let col = col.expect("a column of a column-major Mat is contiguous");
+                            // Every f32 score is within `half` of the exact one (module docs).
+                            let half = c * (q_norm + self.t_norm_max).powi(2)
+                                + c64 * (norm(qi) + self.t_raw_max).powi(2);
+                            if let (Some(row), Some(drift)) =
+                                (block_bounds[jb].as_deref_mut(), drift)
+                            {
+                                write_bounds(row, col, &self.t_sq, q_sq, half, drift);
                             }
-                        }
-                        winner
-                    })
-                    .collect()
-            },
-        )
-        .collect();
-    Ok(blocks.into_iter().flatten().collect())
+                            self.winner(qi, col, 2.0 * half, cand)
+                        })
+                        .collect()
+                },
+            )
+            .collect();
+        blocks.into_iter().flatten().collect()
+    }
+
+    /// The exact winner for one query from its f32 scores `col`: the smallest score, every
+    /// target within `slack` of it, and the naive loop's f64 distance on those.
+    fn winner(&self, qi: &[f64], col: &[f32], slack: f64, cand: &mut Vec<usize>) -> Neighbor {
+        // Pass 1: the smallest f32 score ‖t‖² − 2 q·t.
+        let best = min_score(&self.t_sq, col);
+        // Pass 2: every target whose score may hide the exact minimum. The slack is rounded
+        // up to f32 (and a hair more) so the cut never shrinks.
+        let cut = best + (slack * (1.0 + 4.0 * U32)) as f32;
+        cand.clear();
+        cand.extend(
+            self.t_sq
+                .iter()
+                .zip(col)
+                .enumerate()
+                .filter(|(_, (&ts, &g))| ts - 2.0 * g <= cut)
+                .map(|(k, _)| k),
+        );
+        // Exact re-check in the naive loop's arithmetic, smallest index first.
+        let mut winner = Neighbor {
+            index: 0,
+            squared_distance: f64::INFINITY,
+        };
+        for &k in cand.iter() {
+            let d2 = squared_distance(qi, self.t64.row(k));
+            if d2 < winner.squared_distance {
+                winner = Neighbor {
+                    index: self.ids[k],
+                    squared_distance: d2,
+                };
+            }
+        }
+        winner
+    }
+}
+
+/// `min_t (‖t‖² − 2 q·t)` over one score column, in 16 independent lanes so that it
+/// vectorises (a single running `min` is a serial dependency chain).
+fn min_score(t_sq: &[f32], col: &[f32]) -> f32 {
+    const LANES: usize = 16;
+    let mut acc = [f32::INFINITY; LANES];
+    let (ts_chunks, col_chunks) = (t_sq.chunks_exact(LANES), col.chunks_exact(LANES));
+    let (ts_rest, col_rest) = (ts_chunks.remainder(), col_chunks.remainder());
+    for (ts, g) in ts_chunks.zip(col_chunks) {
+        for l in 0..LANES {
+            let v = ts[l] - 2.0 * g[l];
+            acc[l] = if v < acc[l] { v } else { acc[l] };
+        }
+    }
+    let mut best = acc.iter().copied().fold(f32::INFINITY, f32::min);
+    for (&ts, &g) in ts_rest.iter().zip(col_rest) {
+        best = best.min(ts - 2.0 * g);
+    }
+    best
+}
+
+/// One query's lower bounds from its f32 scores: the exact squared distance is at least
+/// `‖q‖² + score − half`, so `sqrt` of that (rounded down) bounds the distance; stored plus
+/// the target's drift so far, rounded down to f32.
+fn write_bounds(row: &mut [f32], col: &[f32], t_sq: &[f32], q_sq: f64, half: f64, drift: &[f64]) {
+    // ‖q‖² was summed in f64 from f32 squares: a relative 1e-9 covers its rounding.
+    // `half` already carries a factor 2 of margin (module docs); doubling it costs nothing.
+    let base = q_sq * (1.0 - 1e-9) - 2.0 * half;
+    for (((out, &ts), &g), &s) in row.iter_mut().zip(t_sq).zip(col).zip(drift) {
+        let lower = (base + (ts - 2.0 * g) as f64).max(0.0).sqrt();
+        *out = store_down(lower + s);
+    }
+}
+
+/// `x` rounded down to f32 with room for the f64 rounding before it (the bounds only ever
+/// need to be smaller than the truth).
+pub(crate) fn store_down(x: f64) -> f32 {
+    (x * (1.0 - 1e-6)) as f32
 }
 
 #[cfg(test)]

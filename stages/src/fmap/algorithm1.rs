@@ -8,7 +8,7 @@
 //! the map for the next iteration. Nothing looks at vertex indices except through the map
 //! itself, so the result is invariant to shuffling either mesh (tested).
 
-use super::convert::{fmap_to_pointmap, fmap_to_pointmap_rows, Spectrum};
+use super::convert::{fmap_to_pointmap_rows, PointMapSearch, Spectrum};
 use super::lmd::{local_mapping_distortion, DistanceMatrix, LmdVariant};
 use super::{landmarks, mwp, FmapError};
 use crate::stage::Stage;
@@ -146,6 +146,20 @@ fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
     Ok(())
 }
 
+/// The point-map search for dimension `k`: `slot`'s if it has that dimension, else a new one.
+fn reuse_search<'s>(
+    slot: &'s mut Option<PointMapSearch>,
+    source: &Spectrum,
+    k: usize,
+) -> Result<&'s mut PointMapSearch, FmapError> {
+    if slot.as_ref().is_none_or(|s| s.k() != k) {
+        // Drop the old table before allocating the new one.
+        *slot = None;
+        *slot = Some(PointMapSearch::new(source, k)?);
+    }
+    Ok(slot.as_mut().expect("just filled"))
+}
+
 /// Refines `initial` (source → target).
 pub fn refine(
     source: &Spectrum,
@@ -164,6 +178,9 @@ pub fn refine(
     let mut fmap = Mat::zeros(k, k);
     let mut iterations = Vec::new();
     let mut seconds = PhaseSeconds::default();
+    // One point-map search at a time (its bounds are n_i × n_j): the wavelet rounds at k* and
+    // the blend at k share it when k* = k, as in late outer iterations.
+    let mut search: Option<PointMapSearch> = None;
     let mut clock = std::time::Instant::now();
     let mut lap = |slot: &mut f64| {
         let now = std::time::Instant::now();
@@ -185,9 +202,9 @@ pub fn refine(
         let dim =
             landmarks::extract_dimension(&sigma, params.dimension_threshold, params.min_dimension);
 
-        // Re-match the non-landmarks among the targets the landmarks left free.
-        let (c_dim, _) = landmarks::procrustes(source, target, &chosen, &images, dim)?;
         lap(&mut seconds.landmark_maps);
+
+        // Re-match the non-landmarks among the targets the landmarks left free.
         let mut is_landmark = vec![false; source.n_vertices()];
         chosen.iter().for_each(|&v| is_landmark[v as usize] = true);
         let mut free = vec![true; target.n_vertices()];
@@ -196,6 +213,13 @@ pub fn refine(
             .filter(|&v| !is_landmark[v as usize])
             .collect();
         if !others.is_empty() {
+            // The k*-dimensional landmark map (the k-dimensional one when k* = k: same inputs).
+            let c_dim = if dim == k {
+                c_landmark.clone()
+            } else {
+                landmarks::procrustes(source, target, &chosen, &images, dim)?.0
+            };
+            lap(&mut seconds.landmark_maps);
             let mask = free.iter().any(|&f| f).then_some(free.as_slice());
             let rematched =
                 fmap_to_pointmap_rows(source, target, c_dim.as_ref(), Some(&others), mask)?;
@@ -205,8 +229,14 @@ pub fn refine(
         }
         lap(&mut seconds.rematch);
 
-        let (c_wavelet, _, split) =
-            mwp::reconstruct_timed(source, target, map, dim, params.wavelet_iterations)?;
+        let wavelet_search = reuse_search(&mut search, source, dim)?;
+        let (c_wavelet, _, split) = mwp::reconstruct_with(
+            source,
+            target,
+            map,
+            params.wavelet_iterations,
+            wavelet_search,
+        )?;
         seconds.wavelet_setup += split.setup;
         seconds.wavelet_fit += split.fit;
         seconds.wavelet_nn += split.nn;
@@ -219,7 +249,7 @@ pub fn refine(
             };
             params.alpha * c_landmark[(a, b)] + (1.0 - params.alpha) * r
         });
-        map = fmap_to_pointmap(source, target, fmap.as_ref(), None)?;
+        map = reuse_search(&mut search, source, k)?.point_map(source, target, fmap.as_ref())?;
         lap(&mut seconds.blend_nn);
         let finite: Vec<f64> = lmd.iter().copied().filter(|d| d.is_finite()).collect();
         iterations.push(IterationReport {

@@ -88,21 +88,66 @@ pub fn pointmap_to_fmap_lstsq(
     k: usize,
 ) -> Result<Mat<f64>, FmapError> {
     check_map(map, source.n_vertices(), target.n_vertices())?;
-    let qr = source.basis(k)?.qr();
-    lstsq_with(&qr, target, map, k)
-}
-
-/// Least squares against a prefactored `Φ_i[:, :k]` (Algorithm 1 solves 7 times per QR).
-pub(crate) fn lstsq_with(
-    qr: &faer::linalg::solvers::Qr<f64>,
-    target: &Spectrum,
-    map: &[u32],
-    k: usize,
-) -> Result<Mat<f64>, FmapError> {
     use faer::linalg::solvers::SolveLstsq;
+    let qr = source.basis(k)?.qr();
     let mut rhs = gather_rows(target.basis(k)?, map);
     qr.solve_lstsq_in_place(rhs.as_mut());
     Ok(rhs.subrows(0, k).to_owned())
+}
+
+/// The least-squares operator `Φ⁺ = R⁻¹ Qᵀ` (k × n) of `basis` (n × k, full column rank), from
+/// its Householder QR: `Φ⁺ B` solves `min ‖Φ C − B‖_F`. For many right-hand sides against one
+/// basis (Algorithm 1's 7 wavelet rounds), one GEMM per solve (2nk² flops) instead of applying
+/// the reflections each time (4nk²).
+pub(crate) fn lstsq_operator(basis: MatRef<'_, f64>) -> Mat<f64> {
+    let qr = basis.qr();
+    let mut p = qr.compute_thin_Q().transpose().to_owned();
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+        qr.thin_R(),
+        p.as_mut(),
+        Par::rayon(0),
+    );
+    p
+}
+
+/// `lstsq(Φ_i[:, :k], Φ_j[T, :k])` with the operator of [`lstsq_operator`].
+pub(crate) fn lstsq_apply(
+    operator: MatRef<'_, f64>,
+    target: &Spectrum,
+    map: &[u32],
+) -> Result<Mat<f64>, FmapError> {
+    let k = operator.nrows();
+    let rhs = gather_rows(target.basis(k)?, map);
+    let mut c = Mat::zeros(k, k);
+    faer::linalg::matmul::matmul(&mut c, Accum::Replace, operator, &rhs, 1.0, Par::rayon(0));
+    Ok(c)
+}
+
+/// `fit` = `lstsq_apply(operator, target, old)` turned into `lstsq_apply(operator, target, new)`
+/// by a rank update over the vertices whose image changed: `C_f += Φ⁺[:, X] (Φ_j[new(X)] −
+/// Φ_j[old(X)])`, 2k²|X| flops instead of 2nk². Equal up to rounding (a few ulps of `C_f`);
+/// with more than half the vertices changed the full product is cheaper and is used.
+pub(crate) fn lstsq_update(
+    fit: &mut Mat<f64>,
+    operator: MatRef<'_, f64>,
+    target: &Spectrum,
+    old: &[u32],
+    new: &[u32],
+) -> Result<(), FmapError> {
+    let k = operator.nrows();
+    let changed: Vec<usize> = (0..new.len()).filter(|&x| old[x] != new[x]).collect();
+    if 2 * changed.len() > new.len() {
+        *fit = lstsq_apply(operator, target, new)?;
+        return Ok(());
+    }
+    let phi_j = target.basis(k)?;
+    let p = Mat::from_fn(k, changed.len(), |a, c| operator[(a, changed[c])]);
+    let delta = Mat::from_fn(changed.len(), k, |c, b| {
+        let x = changed[c];
+        phi_j[(new[x] as usize, b)] - phi_j[(old[x] as usize, b)]
+    });
+    faer::linalg::matmul::matmul(fit, Accum::Add, &p, &delta, 1.0, Par::rayon(0));
+    Ok(())
 }
 
 /// `T(x) = argmin_y ‖Φ_j(y)[:k_j] Cᵀ − Φ_i(x)[:k_i]‖` for a `k_i × k_j` map `C`, optionally
@@ -125,7 +170,7 @@ pub fn fmap_to_pointmap_rows(
     rows: Option<&[u32]>,
     allowed: Option<&[bool]>,
 ) -> Result<Vec<u32>, FmapError> {
-    let (ki, kj) = (c.nrows(), c.ncols());
+    let ki = c.nrows();
     let basis = source.basis(ki)?;
     let subset;
     let queries = match rows {
@@ -135,8 +180,20 @@ pub fn fmap_to_pointmap_rows(
             subset.as_ref()
         }
     };
-    let phi_j = target.basis(kj)?;
-    let mut targets = Mat::zeros(phi_j.nrows(), ki);
+    let targets = embedded_targets(target, c)?;
+    Ok(match allowed {
+        None => knn::nearest_neighbors(queries, targets.as_ref())?,
+        Some(mask) => knn::nearest_neighbors_masked(queries, targets.as_ref(), mask)?
+            .into_iter()
+            .map(|n| n.index)
+            .collect(),
+    })
+}
+
+/// The target vertices in the source's spectral coordinates, `Φ_j[:, :k_j] Cᵀ` (n_j × k_i).
+fn embedded_targets(target: &Spectrum, c: MatRef<'_, f64>) -> Result<Mat<f64>, FmapError> {
+    let phi_j = target.basis(c.ncols())?;
+    let mut targets = Mat::zeros(phi_j.nrows(), c.nrows());
     faer::linalg::matmul::matmul(
         &mut targets,
         Accum::Replace,
@@ -145,11 +202,113 @@ pub fn fmap_to_pointmap_rows(
         1.0,
         Par::rayon(0),
     );
-    Ok(match allowed {
-        None => knn::nearest_neighbors(queries, targets.as_ref())?,
-        Some(mask) => knn::nearest_neighbors_masked(queries, targets.as_ref(), mask)?
+    Ok(targets)
+}
+
+/// [`fmap_to_pointmap`] for a sequence of maps `C` with the same source basis
+/// `Φ_i[:, :k]`: the nearest-neighbour search keeps bounds between calls
+/// ([`knn::MovingTargets`]), so that a map that changed little costs little. Every answer
+/// equals [`fmap_to_pointmap`]'s for the same `C`.
+pub struct PointMapSearch {
+    search: knn::MovingTargets,
+}
+
+impl PointMapSearch {
+    /// For maps with `k` rows, from `source`'s first `k` eigenfunctions.
+    pub fn new(source: &Spectrum, k: usize) -> Result<Self, FmapError> {
+        Ok(PointMapSearch {
+            search: knn::MovingTargets::new(source.basis(k)?)?,
+        })
+    }
+
+    /// The `k` of the source basis.
+    pub fn k(&self) -> usize {
+        self.search.dim()
+    }
+
+    /// The point map of `c` (k × k_j).
+    pub fn point_map(
+        &mut self,
+        source: &Spectrum,
+        target: &Spectrum,
+        c: MatRef<'_, f64>,
+    ) -> Result<Vec<u32>, FmapError> {
+        if c.nrows() != self.k() || source.n_vertices() != self.search.n_queries() {
+            return Err(FmapError::Parameter {
+                name: "fmap rows",
+                value: format!(
+                    "{} (source with {} vertices)",
+                    c.nrows(),
+                    source.n_vertices()
+                ),
+                expected: "the k and the source this point-map search was made for",
+            });
+        }
+        let targets = embedded_targets(target, c)?;
+        let t0 = std::time::Instant::now();
+        let r: Vec<u32> = self
+            .search
+            .search(targets.as_ref())?
             .into_iter()
-            .map(|n| n.index)
-            .collect(),
-    })
+            .map(|nb| nb.index)
+            .collect();
+        eprintln!(
+            "DEBUG {:?} {:.3}s",
+            self.search.stats(),
+            t0.elapsed().as_secs_f64()
+        );
+        Ok(r)
+    }
+
+    /// What the last search did.
+    pub fn stats(&self) -> knn::MovingStats {
+        self.search.stats()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::SplitMix64;
+
+    /// The explicit operator solves the same least-squares problems as the QR solve.
+    #[test]
+    fn lstsq_operator_matches_the_qr_solve() {
+        let mut rng = SplitMix64::new(3);
+        let (n, k) = (300, 40);
+        let vectors = Mat::from_fn(n, k, |_, _| rng.uniform() - 0.5);
+        let values: Vec<f64> = (0..k).map(|i| i as f64).collect();
+        let mass = vec![1.0; n];
+        let spectrum = Spectrum {
+            values: &values,
+            vectors: vectors.as_ref(),
+            mass: &mass,
+        };
+        let map: Vec<u32> = (0..n as u32).map(|i| (i * 7 + 3) % n as u32).collect();
+        let by_qr = pointmap_to_fmap_lstsq(&spectrum, &spectrum, &map, k).unwrap();
+        let op = lstsq_operator(spectrum.basis(k).unwrap());
+        let by_op = lstsq_apply(op.as_ref(), &spectrum, &map).unwrap();
+        let diff = (&by_qr - &by_op).norm_max();
+        assert!(diff < 1e-12 * by_qr.norm_max().max(1.0), "{diff}");
+        // And it is the least-squares solution: the residual is orthogonal to the basis.
+        let rhs = gather_rows(spectrum.basis(k).unwrap(), &map);
+        let residual = &rhs - spectrum.basis(k).unwrap() * &by_op;
+        let normal = spectrum.basis(k).unwrap().transpose() * &residual;
+        assert!(normal.norm_max() < 1e-10, "{}", normal.norm_max());
+        // The rank update from another map gives the fresh solve, for few and for many changes.
+        for changes in [5, 200] {
+            let mut other = map.clone();
+            for i in 0..changes {
+                other[(i * 13) % n] = ((i * 29 + 1) % n) as u32;
+            }
+            let mut fit = by_op.clone();
+            lstsq_update(&mut fit, op.as_ref(), &spectrum, &map, &other).unwrap();
+            let fresh = lstsq_apply(op.as_ref(), &spectrum, &other).unwrap();
+            let diff = (&fit - &fresh).norm_max();
+            assert!(
+                diff < 1e-12 * fresh.norm_max().max(1.0),
+                "{changes}: {diff}"
+            );
+        }
+    }
 }

@@ -10,7 +10,7 @@
 //!
 //! | piece | file |
 //! |---|---|
-//! | spectral views and the two conversions | `convert.rs` |
+//! | spectral views, the two conversions, repeated point maps (`PointMapSearch`) | `convert.rs` |
 //! | local mapping distortion (both variants) | `lmd.rs` |
 //! | landmark Procrustes map, dimension extraction | `landmarks.rs` |
 //! | Meyer filter bank, wavelet (MWP) reconstruction | `mwp.rs` |

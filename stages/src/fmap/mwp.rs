@@ -4,7 +4,7 @@
 //! multiscale least-squares problem into one: `C = C_f ∘ K` with the kernel
 //! `K_ab = Σ_s g_s(λ^i_a) g_s(λ^j_b)` applied entrywise to the least-squares map `C_f`.
 
-use super::convert::{fmap_to_pointmap, lstsq_with, Spectrum};
+use super::convert::{lstsq_apply, lstsq_operator, lstsq_update, PointMapSearch, Spectrum};
 use super::FmapError;
 use faer::Mat;
 use std::f64::consts::FRAC_PI_2;
@@ -83,7 +83,8 @@ pub fn reconstruct(
     k: usize,
     iterations: usize,
 ) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
-    reconstruct_timed(source, target, map, k, iterations).map(|(c, map, _)| (c, map))
+    let mut search = PointMapSearch::new(source, k)?;
+    reconstruct_with(source, target, map, iterations, &mut search).map(|(c, map, _)| (c, map))
 }
 
 /// Wall-clock seconds of [`reconstruct`]'s three parts.
@@ -94,14 +95,17 @@ pub struct Split {
     pub nn: f64,
 }
 
-/// [`reconstruct`], with the time of its parts (for Algorithm 1's profile).
-pub fn reconstruct_timed(
+/// [`reconstruct`] at the dimension `k = search.k()`, recovering the point maps through
+/// `search` (so that bounds from earlier calls carry over: the answers are the same), with the
+/// time of its parts (for Algorithm 1's profile).
+pub fn reconstruct_with(
     source: &Spectrum,
     target: &Spectrum,
     mut map: Vec<u32>,
-    k: usize,
     iterations: usize,
+    search: &mut PointMapSearch,
 ) -> Result<(Mat<f64>, Vec<u32>, Split), FmapError> {
+    let k = search.k();
     let mut split = Split::default();
     let mut clock = std::time::Instant::now();
     let mut lap = |slot: &mut f64| {
@@ -109,16 +113,26 @@ pub fn reconstruct_timed(
         *slot += (now - clock).as_secs_f64();
         clock = now;
     };
-    let qr = source.basis(k)?.qr();
+    let operator = lstsq_operator(source.basis(k)?);
     let _ = target.basis(k)?;
     let kern = kernel(source.values, target.values, k);
     lap(&mut split.setup);
     let mut c = Mat::zeros(k, k);
+    // The least-squares map of the previous round and its point map: late rounds change few
+    // vertices, and the fit follows by a rank update.
+    let mut fit: Option<(Mat<f64>, Vec<u32>)> = None;
     for _ in 0..iterations {
-        let cf = lstsq_with(&qr, target, &map, k)?;
+        let cf = match fit.take() {
+            None => lstsq_apply(operator.as_ref(), target, &map)?,
+            Some((mut cf, old)) => {
+                lstsq_update(&mut cf, operator.as_ref(), target, &old, &map)?;
+                cf
+            }
+        };
         c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
         lap(&mut split.fit);
-        map = fmap_to_pointmap(source, target, c.as_ref(), None)?;
+        let next = search.point_map(source, target, c.as_ref())?;
+        fit = Some((cf, std::mem::replace(&mut map, next)));
         lap(&mut split.nn);
     }
     Ok((c, map, split))

@@ -1,0 +1,414 @@
+//! Exact nearest neighbours of *fixed* queries among targets that *move a little* between calls:
+//! the point-map step of iterative map refinement (Algorithm 1's wavelet rounds recover a point
+//! map 7 times from the same source basis; each time only the target embedding `Φ_j Cᵀ` changes,
+//! and late rounds change few matches).
+//!
+//! # Method (Elkan's bounds for k-means, applied to a nearest-neighbour search)
+//!
+//! For every query `x` and target `y` a lower bound on their distance is kept in one `m × n`
+//! f32 table, together with the drift `S_y`: the sum over calls of how far target `y` moved,
+//! `‖t'_y − t_y‖`. By the triangle inequality `‖q − t'_y‖ ≥ ‖q − t_y‖ − ‖t'_y − t_y‖`, so the
+//! table stores `B(x, y) = bound + S_y` at the time the bound was made, and `B(x, y) − S_y` is a
+//! lower bound now, without touching the table when targets move.
+//!
+//! Each call, for each query:
+//! * `v₀` = the naive loop's f64 squared distance to the previous call's answer, and
+//!   `τ = √(v₀ + ε)` with `ε` the naive loop's own rounding bound (module `knn`);
+//! * every target with `B(x, y) − S_y ≤ τ` is a candidate; any other target `y` has true
+//!   distance above `τ`, hence a naive f64 value above `v₀`, so it cannot be the answer;
+//! * the candidates are evaluated with the naive loop's arithmetic in index order (first strict
+//!   minimum, as the naive loop), and their bounds refreshed with the exact value.
+//!
+//! Queries with too many candidates (early rounds, when targets move a lot) go through the
+//! blocked GEMM search of the module instead, which also rewrites their whole row of bounds.
+//! Either way the answer equals [`super::nearest_neighbors_brute_force`], bit for bit.
+//!
+//! Every bound is rounded *down* and every drift *up* (margins far above the f64 rounding), so
+//! the pruning is certified, never heuristic.
+
+use super::{
+    check_finite, norm, squared_distance, squared_distances, store_down, validate, BoundRows,
+    KnnError, KnnScalar, Neighbor, Prepared, RowMajor,
+};
+use faer::MatRef;
+use rayon::prelude::*;
+
+/// The bound table is skipped (every call is a plain search) above this many entries: 2²⁸
+/// entries are 1 GiB of f32 (a 12.5k-vertex pair needs 0.6 GiB).
+const MAX_TABLE: usize = 1 << 28;
+
+/// A query takes the GEMM path when more than `n / CANDIDATE_FRACTION` targets survive its
+/// bounds: an exact f64 distance costs about as much as a GEMM column over ~30 targets.
+const CANDIDATE_FRACTION: usize = 32;
+
+/// What the last [`MovingTargets::search`] did (for benchmarks and tests).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MovingStats {
+    /// Queries answered by the blocked GEMM search (all of them on a first call).
+    pub gemm_queries: usize,
+    /// Queries answered from their bounds.
+    pub pruned_queries: usize,
+    /// Exact distances computed for the pruned queries.
+    pub candidates: usize,
+}
+
+struct State {
+    targets: RowMajor,
+    /// `m × n`, row per query: lower bound on the distance plus the target's drift then.
+    bounds: Vec<f32>,
+    /// Per target, the sum of its moves so far (rounded up).
+    drift: Vec<f64>,
+    answers: Vec<u32>,
+}
+
+/// Exact nearest neighbours of fixed queries among targets given anew at each call.
+pub struct MovingTargets {
+    queries: RowMajor,
+    state: Option<State>,
+    stats: MovingStats,
+}
+
+impl MovingTargets {
+    /// The queries (m × d), fixed for the life of the search.
+    pub fn new<T: KnnScalar>(queries: MatRef<'_, T>) -> Result<Self, KnnError> {
+        // Finiteness of the queries (the targets are checked at each call).
+        check_finite("query", queries)?;
+        let rows: Vec<u32> = (0..queries.nrows() as u32).collect();
+        Ok(MovingTargets {
+            queries: RowMajor::from_rows(queries, &rows),
+            state: None,
+            stats: MovingStats::default(),
+        })
+    }
+
+    /// The number of queries.
+    pub fn n_queries(&self) -> usize {
+        self.queries.n
+    }
+
+    /// The dimension of the queries.
+    pub fn dim(&self) -> usize {
+        self.queries.d
+    }
+
+    pub fn stats(&self) -> MovingStats {
+        self.stats
+    }
+
+    /// For each query, its nearest row of `targets` (n × d): equal to
+    /// [`super::nearest_neighbors_brute_force`] on the same data.
+    pub fn search<T: KnnScalar>(
+        &mut self,
+        targets: MatRef<'_, T>,
+    ) -> Result<Vec<Neighbor>, KnnError> {
+        let (m, n) = (self.queries.n, targets.nrows());
+        if targets.ncols() != self.queries.d {
+            return Err(KnnError::DimensionMismatch {
+                query_dim: self.queries.d,
+                target_dim: targets.ncols(),
+            });
+        }
+        let ids = validate(targets.subrows(0, 0), targets, None)?;
+        let t64 = RowMajor::from_rows(targets, &ids);
+        let table = m.checked_mul(n).filter(|&e| e <= MAX_TABLE);
+        let reuse = self
+            .state
+            .as_ref()
+            .is_some_and(|s| s.targets.n == n && s.targets.d == t64.d);
+        let Some(entries) = table else {
+            // Too large to keep bounds: a plain search.
+            self.state = None;
+            self.stats = MovingStats {
+                gemm_queries: m,
+                ..Default::default()
+            };
+            let rows: Vec<u32> = (0..m as u32).collect();
+            return Ok(Prepared::new(t64, ids).search(&self.queries, &rows, None));
+        };
+        if !reuse {
+            let mut state = State {
+                targets: t64,
+                bounds: vec![0.0; entries],
+                drift: vec![0.0; n],
+                answers: Vec::new(),
+            };
+            let rows: Vec<u32> = (0..m as u32).collect();
+            let prepared = Prepared::new(
+                RowMajor {
+                    data: state.targets.data.clone(),
+                    n,
+                    d: state.targets.d,
+                },
+                ids,
+            );
+            let found = prepared.search(
+                &self.queries,
+                &rows,
+                Some(BoundRows {
+                    rows: state.bounds.chunks_mut(n.max(1)).collect(),
+                    drift: &state.drift,
+                }),
+            );
+            state.answers = found.iter().map(|nb| nb.index).collect();
+            self.state = Some(state);
+            self.stats = MovingStats {
+                gemm_queries: m,
+                ..Default::default()
+            };
+            return Ok(found);
+        }
+        let state = self.state.as_mut().expect("reuse implies a state");
+        // How far each target moved, rounded up: the computed norm errs by a relative
+        // (d + 2)·2⁻⁵³ at most, far below the 1e-9 added; the sum is rounded up too.
+        for (y, s) in state.drift.iter_mut().enumerate() {
+            let moved = norm_of_difference(t64.row(y), state.targets.row(y));
+            *s = (*s + moved * (1.0 + 1e-9)) * (1.0 + 4.0 * f64::EPSILON);
+        }
+        state.targets = t64;
+        let t_raw_max = (0..n)
+            .map(|y| norm(state.targets.row(y)))
+            .fold(0f64, f64::max);
+        let c64 = 4.0 * (state.targets.d as f64 + 4.0) * f64::EPSILON;
+        let limit = (n / CANDIDATE_FRACTION).max(16);
+        // The drift with the test's own rounding folded in (see `candidates`).
+        let drift_up: Vec<f64> = state.drift.iter().map(|s| s * (1.0 + 2e-12)).collect();
+
+        let targets = &state.targets;
+        let queries = &self.queries;
+        let answers = &state.answers;
+        let drift = &state.drift;
+        let pruned: Vec<(Option<Neighbor>, usize)> = state
+            .bounds
+            .par_chunks_mut(n)
+            .enumerate()
+            .map_init(
+                || (Vec::<u32>::new(), Vec::<f64>::new()),
+                |(cand, dist), (x, row)| {
+                    let q = queries.row(x);
+                    let v0 = squared_distance(q, targets.row(answers[x] as usize));
+                    // The naive loop's value differs from the true squared distance by at most this.
+                    let eps = c64 * (norm(q) + t_raw_max).powi(2);
+                    let tau = (v0 + eps).sqrt() * (1.0 + 2e-12);
+                    if !candidates(row, &drift_up, tau, limit, cand) {
+                        return (None, 0);
+                    }
+                    let mut winner = Neighbor {
+                        index: 0,
+                        squared_distance: f64::INFINITY,
+                    };
+                    squared_distances(q, targets, cand, dist);
+                    for (&y, &d2) in cand.iter().zip(dist.iter()) {
+                        row[y as usize] =
+                            store_down((d2 - eps).max(0.0).sqrt() + drift[y as usize]);
+                        if d2 < winner.squared_distance {
+                            winner = Neighbor {
+                                index: y,
+                                squared_distance: d2,
+                            };
+                        }
+                    }
+                    (Some(winner), cand.len())
+                },
+            )
+            .collect();
+
+        // The rest through the GEMM search, rewriting their rows of bounds.
+        let fallback: Vec<u32> = (0..m as u32)
+            .filter(|&x| pruned[x as usize].0.is_none())
+            .collect();
+        let mut found: Vec<Neighbor> = pruned
+            .iter()
+            .map(|(nb, _)| {
+                nb.unwrap_or(Neighbor {
+                    index: 0,
+                    squared_distance: f64::INFINITY,
+                })
+            })
+            .collect();
+        if !fallback.is_empty() {
+            let prepared = Prepared::new(
+                RowMajor {
+                    data: state.targets.data.clone(),
+                    n,
+                    d: state.targets.d,
+                },
+                (0..n as u32).collect(),
+            );
+            let rows: Vec<&mut [f32]> = state
+                .bounds
+                .chunks_mut(n)
+                .zip(&pruned)
+                .filter(|(_, (nb, _))| nb.is_none())
+                .map(|(row, _)| row)
+                .collect();
+            let answered = prepared.search(
+                &self.queries,
+                &fallback,
+                Some(BoundRows {
+                    rows,
+                    drift: &state.drift,
+                }),
+            );
+            for (&x, nb) in fallback.iter().zip(answered) {
+                found[x as usize] = nb;
+            }
+        }
+        state.answers = found.iter().map(|nb| nb.index).collect();
+        self.stats = MovingStats {
+            gemm_queries: fallback.len(),
+            pruned_queries: m - fallback.len(),
+            candidates: pruned.iter().map(|(_, c)| c).sum(),
+        };
+        Ok(found)
+    }
+}
+
+/// `‖a − b‖` in f64.
+fn norm_of_difference(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// The targets whose bound does not rule them out, `B(x, y) ≤ τ + S_y`, in index order; false
+/// (and `cand` incomplete) as soon as there are more than `limit`. `drift_up` is `S_y` times
+/// `1 + 2e-12` and `tau` carries the same factor, so that the f64 sum, rounded, is still at
+/// least `τ + S_y`: a target left out has `B − S_y > τ` exactly.
+fn candidates(row: &[f32], drift_up: &[f64], tau: f64, limit: usize, cand: &mut Vec<u32>) -> bool {
+    cand.clear();
+    const LANES: usize = 8;
+    let chunks = row.chunks_exact(LANES).zip(drift_up.chunks_exact(LANES));
+    let tail = row.len() - row.len() % LANES;
+    for (c, (b, s)) in chunks.enumerate() {
+        let mut any = false;
+        for l in 0..LANES {
+            any |= (b[l] as f64) <= tau + s[l];
+        }
+        if any {
+            for l in 0..LANES {
+                if (b[l] as f64) <= tau + s[l] {
+                    cand.push((c * LANES + l) as u32);
+                }
+            }
+            if cand.len() > limit {
+                return false;
+            }
+        }
+    }
+    for y in tail..row.len() {
+        if (row[y] as f64) <= tau + drift_up[y] {
+            cand.push(y as u32);
+        }
+    }
+    cand.len() <= limit
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::nearest_neighbors_brute_force;
+    use super::*;
+    use crate::synth::SplitMix64;
+    use faer::Mat;
+
+    fn random(rng: &mut SplitMix64, rows: usize, cols: usize) -> Mat<f64> {
+        Mat::from_fn(rows, cols, |_, _| rng.uniform() * 2.0 - 1.0)
+    }
+
+    /// Targets that drift by `step` per call (a random walk), searched 6 times: every answer
+    /// equals the naive loop's, and small drifts are answered from the bounds.
+    #[test]
+    fn drifting_targets_give_the_naive_answer() {
+        let mut rng = SplitMix64::new(7);
+        for &(m, n, d, step) in &[
+            (300, 400, 20, 0.01),
+            (257, 300, 64, 0.05),
+            (200, 500, 100, 0.3),
+            (50, 40, 3, 0.0),
+        ] {
+            let q = random(&mut rng, m, d);
+            // Targets near the queries, as in a point-map refinement.
+            let mut t =
+                Mat::<f64>::from_fn(n, d, |i, j| q[(i % m, j)] + 0.2 * (rng.uniform() - 0.5));
+            let mut search = MovingTargets::new(q.as_ref()).unwrap();
+            let mut pruned = 0;
+            for call in 0..6 {
+                let fast = search.search(t.as_ref()).unwrap();
+                let slow = nearest_neighbors_brute_force(q.as_ref(), t.as_ref(), None).unwrap();
+                assert_eq!(fast, slow, "m {m} n {n} d {d} step {step} call {call}");
+                let stats = search.stats();
+                assert_eq!(stats.gemm_queries + stats.pruned_queries, m);
+                if call == 0 {
+                    assert_eq!(stats.gemm_queries, m, "a first call has no bounds");
+                }
+                pruned += stats.pruned_queries;
+                t = Mat::from_fn(n, d, |i, j| t[(i, j)] + step * (rng.uniform() - 0.5));
+            }
+            if step <= 0.05 {
+                assert!(pruned > 0, "small drifts must be answered from the bounds");
+            }
+        }
+    }
+
+    /// Exact ties and duplicates survive the bounds: the smallest index still wins, and a
+    /// target moving onto another one's place is found.
+    #[test]
+    fn ties_and_duplicates_stay_exact() {
+        let mut rng = SplitMix64::new(11);
+        let (d, base_n) = (16, 30);
+        let base = random(&mut rng, base_n, d);
+        let q = Mat::<f64>::from_fn(base_n, d, |i, j| base[(i, j)]);
+        let mut search = MovingTargets::new(q.as_ref()).unwrap();
+        for call in 0..5 {
+            // Three copies of every point; on odd calls the copies are shifted by a hair, so
+            // the first copy is no longer always the nearest.
+            let shift = if call % 2 == 1 { 1e-12 } else { 0.0 };
+            let t = Mat::<f64>::from_fn(3 * base_n, d, |i, j| {
+                base[(i % base_n, j)] + shift * (i / base_n) as f64
+            });
+            let fast = search.search(t.as_ref()).unwrap();
+            let slow = nearest_neighbors_brute_force(q.as_ref(), t.as_ref(), None).unwrap();
+            assert_eq!(fast, slow, "call {call}");
+        }
+    }
+
+    #[test]
+    fn shape_changes_restart_and_errors_name_the_problem() {
+        let mut rng = SplitMix64::new(5);
+        let q = random(&mut rng, 20, 4);
+        let mut search = MovingTargets::new(q.as_ref()).unwrap();
+        for n in [30, 30, 25, 25] {
+            let t = random(&mut rng, n, 4);
+            let fast = search.search(t.as_ref()).unwrap();
+            let slow = nearest_neighbors_brute_force(q.as_ref(), t.as_ref(), None).unwrap();
+            assert_eq!(fast, slow);
+        }
+        let e = search.search(Mat::<f64>::zeros(5, 3).as_ref()).unwrap_err();
+        assert_eq!(
+            e,
+            KnnError::DimensionMismatch {
+                query_dim: 4,
+                target_dim: 3
+            }
+        );
+        let e = search.search(Mat::<f64>::zeros(0, 4).as_ref()).unwrap_err();
+        assert_eq!(e, KnnError::NoTargets);
+        let mut bad = random(&mut rng, 6, 4);
+        bad[(3, 2)] = f64::INFINITY;
+        assert!(matches!(
+            MovingTargets::new(bad.as_ref()),
+            Err(KnnError::NonFinite {
+                which: "query",
+                row: 3
+            })
+        ));
+        assert!(matches!(
+            search.search(bad.as_ref()),
+            Err(KnnError::NonFinite {
+                which: "target",
+                row: 3
+            })
+        ));
+    }
+}
