@@ -18,6 +18,7 @@ use cycomatch::engine::{Engine, ShapeInput};
 use cycomatch::io::{read_mesh, read_vts};
 use cycomatch::stages::eval;
 use cycomatch::stages::fmap::{refine, Algorithm1Params};
+use cycomatch::stages::knn;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -107,6 +108,7 @@ fn main() {
     );
     println!("|---|---|---|---|---|---|---|");
     let mut total = 0.0;
+    let mut nn_throughput = String::new();
     let mut total_cpu = 0.0;
     let mut profile = Vec::new();
     for (ds, s, t) in &args.pairs {
@@ -157,6 +159,28 @@ fn main() {
         let init = engine
             .initial_map_shot(&edge, &ha, &hb)
             .expect("initial map");
+        if nn_throughput.is_empty() {
+            // The exact NN alone, once: Φ_i[:, :k] against Φ_j[:, :k] (a point map of the
+            // identity functional map), best of the reps.
+            let (q, p) = (
+                ea.spectrum().basis(params.k).expect("k eigenfunctions"),
+                eb.spectrum().basis(params.k).expect("k eigenfunctions"),
+            );
+            let mut secs = f64::INFINITY;
+            for _ in 0..args.reps {
+                let started = Instant::now();
+                knn::nearest_neighbors(q, p).expect("nn");
+                secs = secs.min(started.elapsed().as_secs_f64());
+            }
+            let work = (q.nrows() * p.nrows() * params.k) as f64;
+            nn_throughput = format!(
+                "exact NN {} × {} × {} (queries × points × dims, {s} → {t}): {secs:.3} s, {:.2e} per second",
+                q.nrows(),
+                p.nrows(),
+                params.k,
+                work / secs
+            );
+        }
         let mut best = f64::INFINITY;
         let mut best_cpu = f64::INFINITY;
         let mut report = None;
@@ -244,4 +268,5 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|");
     profile.iter().for_each(|l| println!("{l}"));
     println!("total refine time {total:.2} s wall, {total_cpu:.2} s CPU");
+    println!("{nn_throughput}");
 }

@@ -245,19 +245,12 @@ impl PointMapSearch {
             });
         }
         let targets = embedded_targets(target, c)?;
-        let t0 = std::time::Instant::now();
-        let r: Vec<u32> = self
+        Ok(self
             .search
             .search(targets.as_ref())?
             .into_iter()
             .map(|nb| nb.index)
-            .collect();
-        eprintln!(
-            "DEBUG {:?} {:.3}s",
-            self.search.stats(),
-            t0.elapsed().as_secs_f64()
-        );
-        Ok(r)
+            .collect())
     }
 
     /// What the last search did.

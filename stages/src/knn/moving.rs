@@ -38,7 +38,9 @@ use rayon::prelude::*;
 const MAX_TABLE: usize = 1 << 28;
 
 /// A query takes the GEMM path when more than `n / CANDIDATE_FRACTION` targets survive its
-/// bounds: an exact f64 distance costs about as much as a GEMM column over ~30 targets.
+/// bounds: its GEMM column costs `n·d` flops at GEMM speed, an exact f64 distance `d` flops
+/// at a rate some 10–30× lower, so beyond ~n/32 candidates the GEMM is no dearer (and it
+/// refreshes the whole row of bounds).
 const CANDIDATE_FRACTION: usize = 32;
 
 /// What the last [`MovingTargets::search`] did (for benchmarks and tests).
