@@ -57,9 +57,11 @@ impl Default for Algorithm1Params {
 /// The stage: an initial point map in, the refined functional and point maps out.
 pub struct Algorithm1;
 
+/// Version 3: the wavelet least squares through a prebuilt pseudo-inverse, which changes the
+/// stored functional map in its last bits (the point maps are identical).
 impl Stage for Algorithm1 {
     const NAME: &'static str = "algorithm1";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     type Params = Algorithm1Params;
 }
 
