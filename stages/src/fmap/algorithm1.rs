@@ -57,11 +57,13 @@ impl Default for Algorithm1Params {
 /// The stage: an initial point map in, the refined functional and point maps out.
 pub struct Algorithm1;
 
-/// Version 3: the wavelet least squares through a prebuilt pseudo-inverse, which changes the
-/// stored functional map in its last bits (the point maps are identical).
+/// The version stays 2 across the speed-up that solves the wavelet least squares through a
+/// prebuilt pseudo-inverse: the point maps are bit-identical and the functional map differs only
+/// in rounding (last bits), so an existing cache entry is still a correct result of this stage
+/// and keeping it spares users hours of recomputation for no change in any answer.
 impl Stage for Algorithm1 {
     const NAME: &'static str = "algorithm1";
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 2;
     type Params = Algorithm1Params;
 }
 
