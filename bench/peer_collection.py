@@ -60,6 +60,10 @@ def parse_args():
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra cycomatch parameter (e.g. eigenbasis.k=300)")
     p.add_argument("--write", type=Path, default=None, help="markdown file to put the table in")
+    p.add_argument("--reuse-pyfm", action="store_true",
+                   help="take pyFM's maps and timings from an earlier run in the same --work folder "
+                        "(pyfm.json and the map folders) instead of recomputing them: for re-scoring "
+                        "after a cycomatch change")
     return p.parse_args()
 
 
@@ -174,19 +178,26 @@ def main():
         init[(index[a], index[b])] = read_map(f)
     print(f"{len(names)} shapes, {len(init)} edges; pyFM eigenbases (k = {args.k_end}) ...", flush=True)
 
-    folder = args.data / folder_name
-    pyfm = PyFM(folder, names, args.k_end)
-    t0 = time.perf_counter()
-    zo = {e: pyfm.zoomout(e[0], e[1], m, args.k_start, args.k_end, args.step) for e, m in init.items()}
-    zo_seconds = time.perf_counter() - t0
-    zo_peak = peak_rss_mib("self")
-    write_maps(work / "pyfm_zoomout", names, zo)
-    print(f"pyFM ZoomOut {zo_seconds:.1f} s; pyFM Consistent ZoomOut ...", flush=True)
-    t0 = time.perf_counter()
-    czo = pyfm.consistent_zoomout(init, args.k_start, args.k_end, args.step, args.czo_subsample)
-    czo_seconds = time.perf_counter() - t0
-    czo_peak = peak_rss_mib("self")
-    write_maps(work / "pyfm_consistent_zoomout", names, czo)
+    timing_file = work / "pyfm.json"
+    if args.reuse_pyfm:
+        pyfm_timing = json.loads(timing_file.read_text())
+        print(f"pyFM maps and timings reused from {work}", flush=True)
+    else:
+        pyfm = PyFM(args.data / folder_name, names, args.k_end)
+        t0 = time.perf_counter()
+        zo = {e: pyfm.zoomout(e[0], e[1], m, args.k_start, args.k_end, args.step) for e, m in init.items()}
+        zo_seconds = time.perf_counter() - t0
+        zo_peak = peak_rss_mib("self")
+        write_maps(work / "pyfm_zoomout", names, zo)
+        print(f"pyFM ZoomOut {zo_seconds:.1f} s; pyFM Consistent ZoomOut ...", flush=True)
+        t0 = time.perf_counter()
+        czo = pyfm.consistent_zoomout(init, args.k_start, args.k_end, args.step, args.czo_subsample)
+        czo_seconds = time.perf_counter() - t0
+        write_maps(work / "pyfm_consistent_zoomout", names, czo)
+        pyfm_timing = {"process_seconds": pyfm.process_seconds, "zoomout_seconds": zo_seconds,
+                       "zoomout_peak_mib": zo_peak, "czo_seconds": czo_seconds,
+                       "czo_peak_mib": peak_rss_mib("self"), "k_end": args.k_end}
+        timing_file.write_text(json.dumps(pyfm_timing, indent=1))
 
     out, _ = cy.call("eval", "--json", "--quiet", "--out", str(work / "eval"),
                      "--external", f"pyfm_zoomout={work / 'pyfm_zoomout'}",
@@ -199,8 +210,9 @@ def main():
         ("pairwise", "cycomatch Algorithm 1", seconds(stages, "algorithm1"), cy_peak),
         ("refined", "cycomatch consistency refinement (Eq. 12)", seconds(stages, "consistency"), cy_peak),
         ("consistent_zoomout", "cycomatch Consistent ZoomOut", seconds(stages, "consistent_zoomout"), cy_peak),
-        ("pyfm_zoomout", "pyFM ZoomOut", zo_seconds, zo_peak),
-        ("pyfm_consistent_zoomout", "pyFM Consistent ZoomOut", czo_seconds, czo_peak),
+        ("pyfm_zoomout", "pyFM ZoomOut", pyfm_timing["zoomout_seconds"], pyfm_timing["zoomout_peak_mib"]),
+        ("pyfm_consistent_zoomout", "pyFM Consistent ZoomOut", pyfm_timing["czo_seconds"],
+         pyfm_timing["czo_peak_mib"]),
     ]
     computed_any = any(s["computed"] > 0 for s in stages.values())
     run_note = (f"cycomatch cold run {run_wall:.0f} s wall (per-shape stages {fmt(shape_s, 0)} s summed)"
@@ -209,7 +221,7 @@ def main():
     lines = [
         f"Collection: {folder_name} `{glob}` ({len(names)} shapes, {len(init)} directed edges). "
         f"{run_note}; "
-        f"pyFM eigenbases (k = {args.k_end}) {pyfm.process_seconds:.0f} s. Seconds are the stage that "
+        f"pyFM eigenbases (k = {pyfm_timing['k_end']}) {pyfm_timing['process_seconds']:.0f} s. Seconds are the stage that "
         "method adds (summed over its instances); peak RSS is that of the process that computed it "
         "(cycomatch: the whole run; pyFM: the Python process up to that point).",
         "",
