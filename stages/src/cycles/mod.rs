@@ -16,23 +16,37 @@
 //! | importance sampling (Eqs. 10–11) | `sampling.rs` |
 //! | consistency refinement (Eq. 12), L-BFGS with Armijo backtracking | `refine.rs` |
 //! | functional cycle residual for logging | `residual.rs` |
+//! | consistent latent bases, consistent point maps (Huang et al. 2020) | `latent.rs` |
+//! | Consistent ZoomOut (Huang et al. 2020) | `consistent_zoomout.rs` |
 //!
 //! Each step is a pure function with typed parameters; the marker types at the bottom of this
 //! file give the pipeline their cache identities.
 
 pub mod basis;
+pub mod consistent_zoomout;
 pub mod graph;
+pub mod latent;
 pub mod refine;
 pub mod residual;
 pub mod sampling;
 pub mod weights;
 
 #[cfg(test)]
+mod latent_tests;
+#[cfg(test)]
 mod tests;
 
 pub use basis::{cycle_basis, orient, Cycle, CycleBasis, WeightedCycle};
+pub use consistent_zoomout::{
+    consistent_zoomout, farthest_point_sample, ConsistentZoomOutParams, ConsistentZoomOutReport,
+    ConsistentZoomOutStage,
+};
 pub use graph::{shape_dna_distance, GraphKind, GraphParams, ShapeGraph};
-pub use refine::{refine_consistency, ConsistencyParams, ConsistencyReport};
+pub use latent::{
+    consistent_pointmaps, latent_bases, latent_embeddings, latent_maps, latent_pointmaps,
+    LatentBases,
+};
+pub use refine::{refine_consistency, ConsistencyParams, ConsistencyReport, PointMapExtraction};
 pub use residual::cycle_residuals;
 pub use sampling::{sample, SampledCycles, SamplingParams};
 pub use weights::{cycle_weights, WeightParams, Weights};
@@ -98,6 +112,10 @@ pub enum CyclesError {
     Rank { rank: usize, expected: usize },
     #[error("symmetric eigendecomposition failed to converge")]
     Eigen,
+    #[error(transparent)]
+    Fmap(#[from] crate::fmap::FmapError),
+    #[error("nearest-neighbour search: {0}")]
+    Knn(#[from] crate::knn::KnnError),
 }
 
 /// Everything between the graph and the refinement: basis, weights and sampling.
@@ -160,6 +178,7 @@ impl crate::Stage for CycleBasisStage {
 pub struct ConsistencyStage;
 impl crate::Stage for ConsistencyStage {
     const NAME: &'static str = "consistency";
-    const VERSION: u32 = 1;
+    // 2: point maps through the latent bases of the refined maps (`point_maps`, `latent_*`).
+    const VERSION: u32 = 2;
     type Params = ConsistencyParams;
 }

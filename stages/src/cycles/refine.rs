@@ -52,6 +52,24 @@ pub struct ConsistencyParams {
     pub gradient_tolerance: f64,
     /// L-BFGS memory (pairs kept).
     pub memory: usize,
+    /// How the point maps of the refined maps are extracted (by the pipeline, after the
+    /// refinement; `refine_consistency` itself returns functional maps only).
+    pub point_maps: PointMapExtraction,
+    /// For [`PointMapExtraction::Latent`]: the leading block of the refined maps the latent
+    /// bases are built from (0: the whole map).
+    pub latent_k: usize,
+    /// For [`PointMapExtraction::Latent`]: latent functions as a fraction of `latent_k`.
+    pub latent_ratio: f64,
+}
+
+/// Point maps from the refined functional maps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PointMapExtraction {
+    /// Each edge on its own: nearest neighbours of `Φ_i` among `Φ_j C_ijᵀ` (`fmap`).
+    Pairwise,
+    /// All edges through one set of consistent latent bases (`latent.rs`).
+    Latent,
 }
 
 impl Default for ConsistencyParams {
@@ -64,6 +82,9 @@ impl Default for ConsistencyParams {
             tolerance: 1e-6,
             gradient_tolerance: 1e-10,
             memory: 8,
+            point_maps: PointMapExtraction::Latent,
+            latent_k: 0,
+            latent_ratio: 1.0,
         }
     }
 }
@@ -279,6 +300,13 @@ fn check_params(p: &ConsistencyParams) -> Result<(), CyclesError> {
     }
     if p.memory == 0 {
         return bad("consistency.memory", p.memory.to_string(), "at least 1");
+    }
+    if !(p.latent_ratio > 0.0 && p.latent_ratio <= 1.0) {
+        return bad(
+            "consistency.latent_ratio",
+            p.latent_ratio.to_string(),
+            "in (0, 1]",
+        );
     }
     Ok(())
 }
