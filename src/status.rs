@@ -208,7 +208,8 @@ pub fn status(
             }
         }
     }
-    if c.consistency.enabled && edges.len() >= 3 && collection.shapes.len() >= 3 {
+    let collection_stage = edges.len() >= 3 && collection.shapes.len() >= 3;
+    if collection_stage && (c.consistency.enabled || c.consistent_zoomout.enabled) {
         let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
         let first = c.pairwise.refiners[0].name();
         let mut waiting: Vec<String> = pairwise
@@ -223,21 +224,40 @@ pub fn status(
                 .filter(|(_, d)| d.is_none())
                 .map(|(n, _)| format!("waits on eigenbasis/{n}")),
         );
-        let desc = if waiting.is_empty() {
+        let digests = waiting.is_empty().then(|| {
             let pw: Vec<Digest> = pairwise.iter().map(|(_, d)| d.expect("fresh")).collect();
             let eg: Vec<Digest> = eigen.iter().map(|d| d.expect("fresh")).collect();
-            Some(keys::consistency_from_digests(
-                edges,
-                &names,
-                &pw,
-                &eg,
-                &c.cycles,
-                &c.consistency.params(),
-            )?)
-        } else {
-            None
-        };
-        p.check("consistency", "collection", desc, waiting)?;
+            (pw, eg)
+        });
+        if c.consistency.enabled {
+            let desc = match &digests {
+                Some((pw, eg)) => Some(keys::consistency_from_digests(
+                    edges,
+                    &names,
+                    pw,
+                    eg,
+                    &c.cycles,
+                    &c.consistency.params(),
+                )?),
+                None => None,
+            };
+            p.check("consistency", "collection", desc, waiting.clone())?;
+        }
+        if c.consistent_zoomout.enabled {
+            let meshes: Vec<Digest> = collection.shapes.iter().map(|s| s.digest).collect();
+            let desc = match &digests {
+                Some((pw, eg)) => Some(keys::consistent_zoomout_from_digests(
+                    edges,
+                    &names,
+                    pw,
+                    eg,
+                    &meshes,
+                    &c.consistent_zoomout.params(),
+                )?),
+                None => None,
+            };
+            p.check("consistent_zoomout", "collection", desc, waiting)?;
+        }
     }
     Ok(p.out)
 }

@@ -58,6 +58,27 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    // The collection stages: every edge's first-refiner map and every eigenbasis feed each.
+    let collection_stage = edges.len() >= 3 && collection.shapes.len() >= 3;
+    let first = c.pairwise.refiners[0].name();
+    for (enabled, node) in [
+        (c.consistency.enabled, "consistency/collection"),
+        (
+            c.consistent_zoomout.enabled,
+            "consistent_zoomout/collection",
+        ),
+    ] {
+        if !(enabled && collection_stage) {
+            continue;
+        }
+        for &(i, j) in &edges {
+            let (x, y) = (&collection.shapes[i].name, &collection.shapes[j].name);
+            let _ = writeln!(dot, "  \"{first}/{x}->{y}\" -> \"{node}\";");
+        }
+        for s in &collection.shapes {
+            let _ = writeln!(dot, "  \"eigenbasis/{}\" -> \"{node}\";", s.name);
+        }
+    }
     dot.push_str("}\n");
     print!("{dot}");
     Ok(ExitCode::SUCCESS)

@@ -50,10 +50,45 @@ struct RunSummary {
     evaluation: Option<RunEvaluation>,
 }
 
-/// The directed edges of the pipeline's graph.
+/// The directed edges of the pipeline's graph. `kind = "knn"` reads every shape's eigenvalues
+/// from the cache (a run computes the eigenbases before it asks; `status`, `graph` and `cache`
+/// report the missing ones instead of computing them).
 pub fn graph_edges(p: &Pipeline, c: &Collection) -> anyhow::Result<Vec<(usize, usize)>> {
     let n = c.shapes.len();
     match p.config.graph.kind {
+        GraphKind::Knn => {
+            let store_dir = p.store_dir();
+            let store = cycomatch_cache::Store::open(&store_dir)
+                .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
+            let mut values = Vec::with_capacity(n);
+            for s in &c.shapes {
+                let desc = crate::engine::keys::eigenbasis(s.digest, &p.config.eigenbasis)?;
+                match store.lookup(&desc.key())? {
+                    cycomatch_cache::Lookup::Hit(m) => {
+                        values.push(crate::engine::EigenArtifact::open(&store, &m)?)
+                    }
+                    cycomatch_cache::Lookup::Miss(_) => anyhow::bail!(
+                        "graph.kind = \"knn\" needs the eigenbasis of {:?}, which is not in the cache yet: `cycomatch run` computes the eigenbases first",
+                        s.name
+                    ),
+                }
+            }
+            let spectra: Vec<&[f64]> = values.iter().map(|e| e.spectrum().values).collect();
+            let defaults = cycomatch_stages::cycles::GraphParams::default();
+            let params = cycomatch_stages::cycles::GraphParams {
+                kind: cycomatch_stages::cycles::GraphKind::KNearest {
+                    k: p.config.graph.k.unwrap_or(3),
+                },
+                shape_dna_count: p
+                    .config
+                    .graph
+                    .shape_dna_count
+                    .unwrap_or(defaults.shape_dna_count),
+            };
+            let graph = cycomatch_stages::cycles::ShapeGraph::from_params(&params, &spectra)
+                .context("building the k-nearest shape graph ([graph] kind = \"knn\")")?;
+            Ok(graph.edges().to_vec())
+        }
         GraphKind::Complete => Ok((0..n)
             .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
             .collect()),
@@ -98,12 +133,19 @@ pub fn execute(
 ) -> anyhow::Result<Executed> {
     let pipeline = Pipeline::load(pipeline, set)?;
     let collection = load_collection(&pipeline)?;
-    let edges = graph_edges(&pipeline, &collection)?;
     let store_dir = pipeline.store_dir();
     let store = cycomatch_cache::Store::open(&store_dir)
         .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
     let engine = Engine::new(store);
     let config = &pipeline.config;
+    if config.graph.kind == GraphKind::Knn {
+        // The k-nearest graph ranks shapes by their eigenvalues: compute the eigenbases (through
+        // the cache, so the scheduler then finds them) before the edges exist.
+        for s in &collection.shapes {
+            engine.eigenbasis(s, &config.eigenbasis)?;
+        }
+    }
+    let edges = graph_edges(&pipeline, &collection)?;
     let geodesics =
         config.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
     let plan = Plan {
@@ -142,6 +184,12 @@ pub fn execute(
     if let Some(maps) = outputs.consistent.get() {
         methods.push(MethodMaps {
             name: "refined".into(),
+            maps: maps.clone(),
+        });
+    }
+    if let Some(maps) = outputs.consistent_zoomout.get() {
+        methods.push(MethodMaps {
+            name: "consistent_zoomout".into(),
             maps: maps.clone(),
         });
     }

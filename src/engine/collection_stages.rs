@@ -3,11 +3,18 @@
 //! functional maps. One cache entry for the whole collection: its inputs are every edge's
 //! pairwise output and every shape's eigenbasis, so adding a shape or changing one edge
 //! reruns it, while changing only its own parameters reruns nothing upstream.
+//!
+//! The second collection stage, Consistent ZoomOut (`cycles::consistent_zoomout`), has the same
+//! inputs (the pairwise point maps, the eigenbases) plus the meshes for its farthest-point
+//! subsamples, and its own cache entry.
 
 use super::artifacts::{row_major, EigenArtifact, MapArtifact};
 use super::{keys, Engine, EngineError};
 use cycomatch_cache::BlobRef;
-use cycomatch_stages::cycles::{self, ConsistencyParams, CycleBasisParams, ShapeGraph};
+use cycomatch_stages::cycles::{
+    self, ConsistencyParams, ConsistentZoomOutParams, CycleBasisParams, PointMapExtraction,
+    ShapeGraph,
+};
 use cycomatch_stages::fmap;
 use faer::Mat;
 use rayon::prelude::*;
@@ -26,6 +33,15 @@ pub struct ConsistencySummary {
     pub initial_cycle_residual: f64,
     pub final_cycle_residual: f64,
     pub weight_spread: f64,
+    /// `[k, m]` of the latent bases the point maps came through (None: pairwise extraction).
+    pub latent: Option<[usize; 2]>,
+}
+
+/// What Consistent ZoomOut did, stored beside its maps.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct ConsistentZoomOutSummary {
+    pub sizes: Vec<usize>,
+    pub latent_residual: Vec<f64>,
 }
 
 impl Engine {
@@ -51,12 +67,26 @@ impl Engine {
                 .map(|(e, p)| p.fmap().map(|c| c.to_owned()).ok_or_else(|| fail(&format!("edge {e} has no functional map: use a refiner (algorithm1 or zoomout) before the consistency stage"))))
                 .collect::<Result<_, _>>()?;
             let report = cycles::refine_consistency(&graph, &maps, &set.cycles, params).map_err(|e| fail(&e))?;
-            let point_maps: Vec<Vec<u32>> = edges
-                .par_iter()
-                .zip(report.maps.par_iter())
-                .map(|(&(i, j), c)| fmap::fmap_to_pointmap(&eigen[i].spectrum(), &eigen[j].spectrum(), c.as_ref(), None))
-                .collect::<Result<_, _>>()
-                .map_err(|e| fail(&e))?;
+            let (point_maps, latent) = match params.point_maps {
+                PointMapExtraction::Pairwise => (
+                    edges
+                        .par_iter()
+                        .zip(report.maps.par_iter())
+                        .map(|(&(i, j), c)| fmap::fmap_to_pointmap(&eigen[i].spectrum(), &eigen[j].spectrum(), c.as_ref(), None))
+                        .collect::<Result<Vec<Vec<u32>>, _>>()
+                        .map_err(|e| fail(&e))?,
+                    None,
+                ),
+                PointMapExtraction::Latent => {
+                    let full = report.maps.iter().map(|c| c.nrows().min(c.ncols())).min().unwrap_or(0);
+                    let k = if params.latent_k == 0 { full } else { params.latent_k.min(full) };
+                    let m = ((params.latent_ratio * k as f64).floor() as usize).max(1);
+                    let refs: Vec<_> = report.maps.iter().map(|c| c.as_ref()).collect();
+                    let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
+                    let t = cycles::consistent_pointmaps(&graph, &refs, &spectra, k, m).map_err(|e| fail(&e))?;
+                    (t, Some((k, m)))
+                }
+            };
             let mut out: BTreeMap<String, BlobRef> = BTreeMap::new();
             for (e, (c, t)) in report.maps.iter().zip(&point_maps).enumerate() {
                 out.insert(format!("fmap/{e}"), store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?);
@@ -71,6 +101,63 @@ impl Engine {
                 initial_cycle_residual: report.initial_cycle_residual,
                 final_cycle_residual: report.final_cycle_residual,
                 weight_spread: set.weights.spread,
+                latent: latent.map(|(k, m)| [k, m]),
+            };
+            out.insert("summary".to_string(), store.put_value(&summary)?);
+            Ok(out)
+        })?;
+        (0..edges.len())
+            .map(|e| {
+                Ok(MapArtifact::open_named(
+                    &self.store,
+                    &m,
+                    &format!("map/{e}"),
+                    Some(&format!("fmap/{e}")),
+                )?)
+            })
+            .collect()
+    }
+}
+
+impl Engine {
+    /// Consistent ZoomOut from the pairwise point maps of all `edges`.
+    pub fn consistent_zoomout(
+        &self,
+        shapes: &[super::ShapeInput],
+        edges: &[(usize, usize)],
+        pairwise: &[Arc<MapArtifact>],
+        eigen: &[Arc<EigenArtifact>],
+        params: &ConsistentZoomOutParams,
+    ) -> Result<Vec<MapArtifact>, EngineError> {
+        let stage = "consistent_zoomout";
+        let names: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
+        let meshes: Vec<_> = shapes.iter().map(|s| s.digest).collect();
+        let desc = keys::consistent_zoomout(edges, &names, pairwise, eigen, &meshes, params)?;
+        let m = self.cached(stage, "consistent_zoomout/collection", &desc, |store| {
+            let fail = |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
+            let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;
+            let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
+            let samples: Option<Vec<Vec<u32>>> = (params.subsample > 0).then(|| {
+                shapes
+                    .par_iter()
+                    .map(|s| cycles::farthest_point_sample(s.mesh.vertices(), params.subsample))
+                    .collect()
+            });
+            let initial: Vec<&[u32]> = pairwise.iter().map(|p| p.map()).collect();
+            let report =
+                cycles::consistent_zoomout(&graph, &spectra, &initial, samples.as_deref(), params)
+                    .map_err(|e| fail(&e))?;
+            let mut out: BTreeMap<String, BlobRef> = BTreeMap::new();
+            for (e, (c, t)) in report.maps.iter().zip(&report.pointmaps).enumerate() {
+                out.insert(
+                    format!("fmap/{e}"),
+                    store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?,
+                );
+                out.insert(format!("map/{e}"), store.put_array(t, &[t.len()])?);
+            }
+            let summary = ConsistentZoomOutSummary {
+                sizes: report.sizes.clone(),
+                latent_residual: report.latent_residual.clone(),
             };
             out.insert("summary".to_string(), store.put_value(&summary)?);
             Ok(out)

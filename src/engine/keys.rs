@@ -12,6 +12,7 @@
 //! | algorithm1 | `[refine]` | initial map, both eigenbases, both geodesic matrices |
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
 //! | consistency | `[consistency]`, `[cycles]`, the edge list | every edge's pairwise map, every eigenbasis |
+//! | consistent_zoomout | `[consistent_zoomout]`, the edge list | every edge's pairwise map, every eigenbasis, every mesh |
 //!
 //! Inputs are digests of the upstream *outputs*, never of upstream keys: a recomputation
 //! that reproduces the same bytes leaves everything downstream valid.
@@ -151,6 +152,67 @@ pub fn consistency_from_digests(
     }
     for (i, digest) in eigen.iter().enumerate() {
         d = d.input(&format!("eigenbasis/{}", names[i]), *digest);
+    }
+    Ok(d)
+}
+
+/// Consistent ZoomOut: parameters include the graph, inputs every edge's pairwise output, every
+/// eigenbasis and every mesh (its farthest-point subsamples).
+pub fn consistent_zoomout(
+    edges: &[(usize, usize)],
+    names: &[String],
+    pairwise: &[std::sync::Arc<super::MapArtifact>],
+    eigen: &[std::sync::Arc<super::EigenArtifact>],
+    meshes: &[Digest],
+    p: &cycomatch_stages::cycles::ConsistentZoomOutParams,
+) -> Result<KeyDescription, EngineError> {
+    consistent_zoomout_from_digests(
+        edges,
+        names,
+        &pairwise.iter().map(|m| m.digest).collect::<Vec<_>>(),
+        &eigen.iter().map(|e| e.digest).collect::<Vec<_>>(),
+        meshes,
+        p,
+    )
+}
+
+pub fn consistent_zoomout_from_digests(
+    edges: &[(usize, usize)],
+    names: &[String],
+    pairwise: &[Digest],
+    eigen: &[Digest],
+    meshes: &[Digest],
+    p: &cycomatch_stages::cycles::ConsistentZoomOutParams,
+) -> Result<KeyDescription, EngineError> {
+    use cycomatch_stages::cycles::ConsistentZoomOutStage;
+    #[derive(serde::Serialize)]
+    struct Params<'a> {
+        consistent_zoomout: &'a cycomatch_stages::cycles::ConsistentZoomOutParams,
+        shapes: &'a [String],
+        edges: Vec<[usize; 2]>,
+    }
+    let params = Params {
+        consistent_zoomout: p,
+        shapes: names,
+        edges: edges.iter().map(|&(i, j)| [i, j]).collect(),
+    };
+    let mut d = KeyDescription::from_serialize(
+        <ConsistentZoomOutStage as cycomatch_stages::Stage>::NAME,
+        <ConsistentZoomOutStage as cycomatch_stages::Stage>::VERSION,
+        &params,
+    )
+    .map_err(|e| EngineError::stage("consistent_zoomout", "parameters", e))?;
+    for (e, digest) in pairwise.iter().enumerate() {
+        d = d.input(
+            &format!("pairwise/{}->{}", names[edges[e].0], names[edges[e].1]),
+            *digest,
+        );
+    }
+    for (i, digest) in eigen.iter().enumerate() {
+        d = d.input(&format!("eigenbasis/{}", names[i]), *digest);
+    }
+    for (i, digest) in meshes.iter().enumerate() {
+        d = d.input(&format!("mesh/{}", names[i]), *digest);
     }
     Ok(d)
 }

@@ -43,6 +43,9 @@ pub struct PipelineConfig {
     /// Cycle basis, weights and sampling.
     #[serde(default)]
     pub cycles: crate::stages::cycles::CycleBasisParams,
+    /// The second collection stage: Consistent ZoomOut (Huang et al. 2020) from the pairwise maps.
+    #[serde(default)]
+    pub consistent_zoomout: ConsistentZoomOutConfig,
     #[serde(default)]
     pub export: ExportConfig,
     #[serde(default)]
@@ -97,6 +100,13 @@ pub struct GraphConfig {
     /// For `kind = "edges"`: explicit directed edges `[["a", "b"], ...]`.
     #[serde(default)]
     pub edges: Vec<[String; 2]>,
+    /// For `kind = "knn"`: each shape is linked (both directions) to its `k` nearest shapes by
+    /// shape-DNA distance (default 3).
+    #[serde(default)]
+    pub k: Option<usize>,
+    /// For `kind = "knn"`: eigenvalues compared by the shape-DNA distance (default 30).
+    #[serde(default)]
+    pub shape_dna_count: Option<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -107,6 +117,9 @@ pub enum GraphKind {
     Complete,
     /// The edges listed in `edges`.
     Edges,
+    /// The k-nearest-shapes graph by shape-DNA distance (`k`, `shape_dna_count`); needs the
+    /// eigenbases, which a run computes first.
+    Knn,
 }
 
 /// How each edge is matched.
@@ -235,6 +248,26 @@ pub struct ConsistencyConfig {
     pub max_iterations: usize,
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
+    /// Point maps of the refined maps: "latent" (through consistent latent bases) or
+    /// "pairwise" (each edge on its own).
+    #[serde(default = "default_point_maps")]
+    pub point_maps: crate::stages::cycles::PointMapExtraction,
+    /// Leading block of the refined maps the latent bases use (0: the whole map).
+    #[serde(default = "default_latent_k")]
+    pub latent_k: usize,
+    /// Latent functions as a fraction of `latent_k`.
+    #[serde(default = "default_latent_ratio")]
+    pub latent_ratio: f64,
+}
+
+fn default_point_maps() -> crate::stages::cycles::PointMapExtraction {
+    crate::stages::cycles::ConsistencyParams::default().point_maps
+}
+fn default_latent_k() -> usize {
+    crate::stages::cycles::ConsistencyParams::default().latent_k
+}
+fn default_latent_ratio() -> f64 {
+    crate::stages::cycles::ConsistencyParams::default().latent_ratio
 }
 
 fn default_block() -> usize {
@@ -260,6 +293,9 @@ impl Default for ConsistencyConfig {
             mu: d.mu,
             max_iterations: d.max_iterations,
             tolerance: d.tolerance,
+            point_maps: d.point_maps,
+            latent_k: d.latent_k,
+            latent_ratio: d.latent_ratio,
         }
     }
 }
@@ -273,7 +309,82 @@ impl ConsistencyConfig {
             mu: self.mu,
             max_iterations: self.max_iterations,
             tolerance: self.tolerance,
+            point_maps: self.point_maps,
+            latent_k: self.latent_k,
+            latent_ratio: self.latent_ratio,
             ..Default::default()
+        }
+    }
+}
+
+/// `[consistent_zoomout]`: whether the second collection stage runs, and its parameters
+/// (defaults: `ConsistentZoomOutParams`, after the authors' pyFM port).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConsistentZoomOutConfig {
+    #[serde(default)]
+    pub enabled: bool,
+    #[serde(default = "czo_k_init")]
+    pub k_init: usize,
+    #[serde(default = "czo_k_final")]
+    pub k_final: usize,
+    #[serde(default = "czo_step")]
+    pub step: usize,
+    #[serde(default = "czo_latent_ratio")]
+    pub latent_ratio: f64,
+    /// Farthest-point sample per shape for the intermediate point maps (0: all vertices).
+    #[serde(default = "czo_subsample")]
+    pub subsample: usize,
+    #[serde(default = "czo_isometric")]
+    pub isometric: bool,
+}
+
+fn czo() -> crate::stages::cycles::ConsistentZoomOutParams {
+    crate::stages::cycles::ConsistentZoomOutParams::default()
+}
+fn czo_k_init() -> usize {
+    czo().k_init
+}
+fn czo_k_final() -> usize {
+    czo().k_final
+}
+fn czo_step() -> usize {
+    czo().step
+}
+fn czo_latent_ratio() -> f64 {
+    czo().latent_ratio
+}
+fn czo_subsample() -> usize {
+    czo().subsample
+}
+fn czo_isometric() -> bool {
+    czo().isometric
+}
+
+impl Default for ConsistentZoomOutConfig {
+    fn default() -> Self {
+        let d = czo();
+        ConsistentZoomOutConfig {
+            enabled: false,
+            k_init: d.k_init,
+            k_final: d.k_final,
+            step: d.step,
+            latent_ratio: d.latent_ratio,
+            subsample: d.subsample,
+            isometric: d.isometric,
+        }
+    }
+}
+
+impl ConsistentZoomOutConfig {
+    pub fn params(&self) -> crate::stages::cycles::ConsistentZoomOutParams {
+        crate::stages::cycles::ConsistentZoomOutParams {
+            k_init: self.k_init,
+            k_final: self.k_final,
+            step: self.step,
+            latent_ratio: self.latent_ratio,
+            subsample: self.subsample,
+            isometric: self.isometric,
         }
     }
 }

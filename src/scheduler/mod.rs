@@ -31,6 +31,8 @@ pub enum Task {
     Refine(usize, RefinerKind),
     /// The collection stage, over every edge's pairwise map.
     Consistency,
+    /// Consistent ZoomOut, the second collection stage, over the same inputs.
+    ConsistentZoomOut,
 }
 
 impl Task {
@@ -43,6 +45,7 @@ impl Task {
             Task::Initial(_) => "initial_map",
             Task::Refine(_, r) => r.name(),
             Task::Consistency => "consistency",
+            Task::ConsistentZoomOut => "consistent_zoomout",
         }
     }
 }
@@ -66,12 +69,19 @@ pub struct Outputs {
     pub refined: Vec<(RefinerKind, Vec<OnceLock<Arc<MapArtifact>>>)>,
     /// The consistency-refined maps, per edge (when the collection stage runs).
     pub consistent: OnceLock<Vec<Arc<MapArtifact>>>,
+    /// The Consistent ZoomOut maps, per edge (when that stage runs).
+    pub consistent_zoomout: OnceLock<Vec<Arc<MapArtifact>>>,
 }
 
 impl Plan<'_> {
     /// The collection stage runs when enabled and the graph has a cycle.
     pub fn consistency(&self) -> bool {
         self.config.consistency.enabled && self.edges.len() >= 3 && self.shapes.len() >= 3
+    }
+
+    /// Consistent ZoomOut runs when enabled and the graph has a cycle.
+    pub fn consistent_zoomout(&self) -> bool {
+        self.config.consistent_zoomout.enabled && self.edges.len() >= 3 && self.shapes.len() >= 3
     }
 }
 
@@ -101,6 +111,9 @@ impl Plan<'_> {
         if self.consistency() {
             t.push(Task::Consistency);
         }
+        if self.consistent_zoomout() {
+            t.push(Task::ConsistentZoomOut);
+        }
         t
     }
 
@@ -114,7 +127,7 @@ impl Plan<'_> {
                     InitKind::DescriptorFit => vec![Task::Eigenbasis(i), Task::Eigenbasis(j)],
                 }
             }
-            Task::Consistency => {
+            Task::Consistency | Task::ConsistentZoomOut => {
                 let first = self.config.pairwise.refiners[0];
                 let mut d: Vec<Task> = (0..self.edges.len())
                     .map(|e| Task::Refine(e, first))
@@ -249,6 +262,21 @@ fn execute(
             )?;
             let _ = out.consistent.set(maps.into_iter().map(Arc::new).collect());
         }
+        Task::ConsistentZoomOut => {
+            let pairwise: Vec<Arc<MapArtifact>> =
+                out.refined[0].1.iter().map(|s| get(s).clone()).collect();
+            let eigen: Vec<Arc<EigenArtifact>> = out.eigen.iter().map(|s| get(s).clone()).collect();
+            let maps = engine.consistent_zoomout(
+                plan.shapes,
+                plan.edges,
+                &pairwise,
+                &eigen,
+                &c.consistent_zoomout.params(),
+            )?;
+            let _ = out
+                .consistent_zoomout
+                .set(maps.into_iter().map(Arc::new).collect());
+        }
     }
     Ok(())
 }
@@ -289,6 +317,7 @@ pub fn run(
             .map(|&r| (r, slots(plan.edges.len())))
             .collect(),
         consistent: OnceLock::new(),
+        consistent_zoomout: OnceLock::new(),
     };
     let (ready_tx, ready_rx) = unbounded::<usize>();
     let (done_tx, done_rx) = unbounded::<(usize, Result<(), EngineError>)>();

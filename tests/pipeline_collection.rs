@@ -1,0 +1,127 @@
+//! The collection stages in the pipeline: Consistent ZoomOut is computed once, cached, and
+//! rerun alone when one of its parameters changes; the k-nearest shape graph runs end to end.
+//! On a small synthetic collection so that it runs in seconds.
+
+mod common;
+
+use common::{computed, run_json, total_computed};
+use serde_json::Value;
+use std::path::Path;
+
+const SMALL: &[&str] = &[
+    "--set",
+    "collection.synthetic.subdivisions=3",
+    "--set",
+    "eigenbasis.k=40",
+    "--set",
+    "refine.k=40",
+    "--set",
+    "descriptor_fit.descriptor_k=40",
+    "--set",
+    "consistent_zoomout.enabled=true",
+    "--set",
+    "consistent_zoomout.k_init=10",
+    "--set",
+    "consistent_zoomout.k_final=30",
+    "--set",
+    "consistent_zoomout.subsample=300",
+];
+
+fn run(dir: &Path, extra: &[&str]) -> Value {
+    let args: Vec<&str> = SMALL.iter().chain(extra).copied().collect();
+    run_json(dir, &args)
+}
+
+fn method(v: &Value, name: &str, what: &str) -> f64 {
+    v["evaluation"]["methods"][name][what]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{name}.{what} missing: {}", v["evaluation"]))
+}
+
+#[test]
+fn consistent_zoomout_is_cached_and_reruns_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let four = ["--set", "collection.synthetic.shapes=4"];
+    let cold = run(d, &four);
+    assert_eq!(
+        computed(&cold, "consistent_zoomout"),
+        1,
+        "{}",
+        cold["stages"]
+    );
+    assert_eq!(computed(&cold, "consistency"), 1);
+    for m in ["pairwise", "refined", "consistent_zoomout"] {
+        let (e, c) = (
+            method(&cold, m, "mean_error_diameter"),
+            method(&cold, m, "cycle_error"),
+        );
+        eprintln!("{m}: error {e:.4}, cycle error {c:.4}");
+        assert!(e.is_finite() && c.is_finite());
+    }
+    assert!(
+        method(&cold, "consistent_zoomout", "cycle_error")
+            <= method(&cold, "pairwise", "cycle_error"),
+        "{}",
+        cold["evaluation"]["methods"]
+    );
+
+    let warm = run(d, &four);
+    assert_eq!(total_computed(&warm), 0, "{}", warm["stages"]);
+    assert_eq!(warm["evaluation"], cold["evaluation"]);
+
+    // One of its parameters: only Consistent ZoomOut reruns.
+    let step: Vec<&str> = four
+        .iter()
+        .copied()
+        .chain(["--set", "consistent_zoomout.step=2"])
+        .collect();
+    let changed = run(d, &step);
+    assert_eq!(computed(&changed, "consistent_zoomout"), 1);
+    assert_eq!(total_computed(&changed), 1, "{}", changed["stages"]);
+
+    // A consistency parameter reruns the other collection stage only.
+    let latent: Vec<&str> = four
+        .iter()
+        .copied()
+        .chain(["--set", "consistency.point_maps=\"pairwise\""])
+        .collect();
+    let pairwise = run(d, &latent);
+    assert_eq!(computed(&pairwise, "consistency"), 1);
+    assert_eq!(total_computed(&pairwise), 1, "{}", pairwise["stages"]);
+}
+
+#[test]
+fn k_nearest_graph_runs_end_to_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let v = run(
+        d,
+        &[
+            "--set",
+            "collection.synthetic.shapes=5",
+            "--set",
+            "graph.kind=\"knn\"",
+            "--set",
+            "graph.k=2",
+        ],
+    );
+    let edges = v["edges"].as_u64().unwrap();
+    assert!(edges < 20 && edges >= 10, "{edges} edges");
+    assert_eq!(computed(&v, "algorithm1"), edges);
+    assert_eq!(computed(&v, "consistency"), 1);
+    assert_eq!(computed(&v, "consistent_zoomout"), 1);
+    // The eigenbases computed before the graph are the ones the stages use: a rerun is cached.
+    let again = run(
+        d,
+        &[
+            "--set",
+            "collection.synthetic.shapes=5",
+            "--set",
+            "graph.kind=\"knn\"",
+            "--set",
+            "graph.k=2",
+        ],
+    );
+    assert_eq!(total_computed(&again), 0, "{}", again["stages"]);
+}
