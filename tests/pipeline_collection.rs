@@ -107,7 +107,7 @@ fn k_nearest_graph_runs_end_to_end() {
         ],
     );
     let edges = v["edges"].as_u64().unwrap();
-    assert!(edges < 20 && edges >= 10, "{edges} edges");
+    assert!((10..20).contains(&edges), "{edges} edges");
     assert_eq!(computed(&v, "algorithm1"), edges);
     assert_eq!(computed(&v, "consistency"), 1);
     assert_eq!(computed(&v, "consistent_zoomout"), 1);
