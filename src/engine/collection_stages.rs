@@ -1,8 +1,12 @@
 //! The collection stage: cycle basis, cycle weights, sampling and the consistency refinement
 //! of Eq. 12, over every edge's pairwise functional map; then the point maps of the refined
-//! functional maps. One cache entry for the whole collection: its inputs are every edge's
-//! pairwise output and every shape's eigenbasis, so adding a shape or changing one edge
-//! reruns it, while changing only its own parameters reruns nothing upstream.
+//! functional maps, by default all through one set of consistent latent bases of their leading
+//! `latent_k` block (`cycles::latent`; `point_maps = "pairwise"` extracts each edge alone,
+//! which throws most of the refinement's consistency away at the nearest-neighbour step).
+//!
+//! One cache entry for the whole collection: its inputs are every edge's pairwise output and
+//! every shape's eigenbasis, so adding a shape or changing one edge reruns it, while changing
+//! only its own parameters reruns nothing upstream.
 //!
 //! The second collection stage, Consistent ZoomOut (`cycles::consistent_zoomout`), has the same
 //! inputs (the pairwise point maps, the eigenbases) plus the meshes for its farthest-point

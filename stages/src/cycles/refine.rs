@@ -56,7 +56,9 @@ pub struct ConsistencyParams {
     /// refinement; `refine_consistency` itself returns functional maps only).
     pub point_maps: PointMapExtraction,
     /// For [`PointMapExtraction::Latent`]: the leading block of the refined maps the latent
-    /// bases are built from (0: the whole map).
+    /// bases are built from (0: the whole map; clipped to the map size). Beyond the refined
+    /// block `k` the maps are the pairwise ones, so a latent block much larger than `k` lets
+    /// their inconsistent high frequencies back in, and a much smaller one loses detail.
     pub latent_k: usize,
     /// For [`PointMapExtraction::Latent`]: latent functions as a fraction of `latent_k`.
     pub latent_ratio: f64,
@@ -82,8 +84,12 @@ impl Default for ConsistencyParams {
             tolerance: 1e-6,
             gradient_tolerance: 1e-10,
             memory: 8,
+            // Measured on FAUST_r subject 0 (BENCHMARKS.md, "Collection stages: cycle error"):
+            // latent_k = 50 / 100 / 150 / 200 / 300 / 500 gave cycle error 0.0159 / 0.0098 /
+            // 0.0081 / 0.0079 / 0.0101 / 0.0206 (pairwise extraction: 0.0463), and ratio 0.9 at
+            // 500 was worse than 1.0 (0.0390).
             point_maps: PointMapExtraction::Latent,
-            latent_k: 0,
+            latent_k: 200,
             latent_ratio: 1.0,
         }
     }
