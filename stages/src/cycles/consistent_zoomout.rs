@@ -10,9 +10,13 @@
 //!
 //! Defaults follow the authors' Python port (pyFM's `FMN.zoomout_refine`): step 1, latent
 //! dimension 0.9 k, a 1000-vertex farthest-point subsample for the intermediate point maps
-//! (the last one is on all vertices), and the "isometric" symmetrisation `C_ji = C_ijᵀ`
-//! (keeping the more orthogonal map of each pair) before each latent extraction. The range
-//! 20 → 100 is that of our pairwise ZoomOut (pyFM's refinement defaults). Two simplifications,
+//! (the last one is on all vertices). The range 20 → 100 is that of our pairwise ZoomOut
+//! (pyFM's refinement defaults). One default differs, by measurement: pyFM symmetrises each
+//! pair of opposite maps before every extraction ("isometric": the less orthogonal of
+//! `C_ij`, `C_ji` becomes the other's transpose); that keeps whichever is more orthogonal,
+//! which is not whichever is right, and on FAUST_r subject 0 it cost accuracy (mean error
+//! 0.0160 → 0.0120 and cycle error 0.0179 → 0.0076 without it; on the small synthetic
+//! pipeline collection 0.156 → 0.007), so `isometric` is off by default. Two simplifications,
 //! both stated: edges are weighted uniformly (pyFM's `weight_type = "adjacency"`, not the ICSM
 //! linear program), and the latent space is not rotated into the canonical basis (which leaves
 //! the point maps unchanged, see `latent.rs`).
@@ -40,7 +44,8 @@ pub struct ConsistentZoomOutParams {
     /// Vertices per shape (farthest-point sample) for the intermediate point maps; 0 = all.
     pub subsample: usize,
     /// Replace the less orthogonal map of each pair (i → j, j → i) by the other's transpose
-    /// before each extraction (Consistent ZoomOut-iso; exact for isometries).
+    /// before each extraction (Consistent ZoomOut-iso, pyFM's default; off here, see the
+    /// module docs).
     pub isometric: bool,
 }
 
@@ -52,7 +57,7 @@ impl Default for ConsistentZoomOutParams {
             step: 1,
             latent_ratio: 0.9,
             subsample: 1000,
-            isometric: true,
+            isometric: false,
         }
     }
 }
