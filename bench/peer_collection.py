@@ -214,10 +214,11 @@ def main():
         ("pyfm_consistent_zoomout", "pyFM Consistent ZoomOut", pyfm_timing["czo_seconds"],
          pyfm_timing["czo_peak_mib"]),
     ]
-    computed_any = any(s["computed"] > 0 for s in stages.values())
-    run_note = (f"cycomatch cold run {run_wall:.0f} s wall (per-shape stages {fmt(shape_s, 0)} s summed)"
-                if computed_any else
-                f"cycomatch run {run_wall:.1f} s, everything from the cache (--cache): its stage times are not measured here")
+    cached_any = any(s["cached"] > 0 for s in stages.values())
+    run_note = (f"cycomatch run {run_wall:.0f} s wall, partly from the cache (--cache): `–` marks a stage "
+                f"taken from the cache, whose time is not measured here"
+                if cached_any else
+                f"cycomatch cold run {run_wall:.0f} s wall (per-shape stages {fmt(shape_s, 0)} s summed)")
     lines = [
         f"Collection: {folder_name} `{glob}` ({len(names)} shapes, {len(init)} directed edges). "
         f"{run_note}; "
