@@ -91,11 +91,7 @@ impl Engine {
                     (t, Some((k, m)))
                 }
             };
-            let mut out: BTreeMap<String, BlobRef> = BTreeMap::new();
-            for (e, (c, t)) in report.maps.iter().zip(&point_maps).enumerate() {
-                out.insert(format!("fmap/{e}"), store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?);
-                out.insert(format!("map/{e}"), store.put_array(t, &[t.len()])?);
-            }
+            let mut out = put_edge_maps(store, &report.maps, &point_maps)?;
             let summary = ConsistencySummary {
                 cycles: set.cycles.len(),
                 block: report.block,
@@ -110,16 +106,7 @@ impl Engine {
             out.insert("summary".to_string(), store.put_value(&summary)?);
             Ok(out)
         })?;
-        (0..edges.len())
-            .map(|e| {
-                Ok(MapArtifact::open_named(
-                    &self.store,
-                    &m,
-                    &format!("map/{e}"),
-                    Some(&format!("fmap/{e}")),
-                )?)
-            })
-            .collect()
+        self.open_edge_maps(&m, edges.len())
     }
 }
 
@@ -151,14 +138,7 @@ impl Engine {
             let report =
                 cycles::consistent_zoomout(&graph, &spectra, &initial, samples.as_deref(), params)
                     .map_err(|e| fail(&e))?;
-            let mut out: BTreeMap<String, BlobRef> = BTreeMap::new();
-            for (e, (c, t)) in report.maps.iter().zip(&report.pointmaps).enumerate() {
-                out.insert(
-                    format!("fmap/{e}"),
-                    store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?,
-                );
-                out.insert(format!("map/{e}"), store.put_array(t, &[t.len()])?);
-            }
+            let mut out = put_edge_maps(store, &report.maps, &report.pointmaps)?;
             let summary = ConsistentZoomOutSummary {
                 sizes: report.sizes.clone(),
                 latent_residual: report.latent_residual.clone(),
@@ -166,11 +146,39 @@ impl Engine {
             out.insert("summary".to_string(), store.put_value(&summary)?);
             Ok(out)
         })?;
-        (0..edges.len())
+        self.open_edge_maps(&m, edges.len())
+    }
+}
+
+/// A collection stage's per-edge outputs: `fmap/{e}` and `map/{e}` for every edge `e`.
+fn put_edge_maps(
+    store: &cycomatch_cache::Store,
+    fmaps: &[Mat<f64>],
+    point_maps: &[Vec<u32>],
+) -> Result<BTreeMap<String, BlobRef>, EngineError> {
+    let mut out = BTreeMap::new();
+    for (e, (c, t)) in fmaps.iter().zip(point_maps).enumerate() {
+        out.insert(
+            format!("fmap/{e}"),
+            store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?,
+        );
+        out.insert(format!("map/{e}"), store.put_array(t, &[t.len()])?);
+    }
+    Ok(out)
+}
+
+impl Engine {
+    /// The per-edge maps of a collection stage's entry, as [`put_edge_maps`] stored them.
+    fn open_edge_maps(
+        &self,
+        m: &cycomatch_cache::Manifest,
+        edges: usize,
+    ) -> Result<Vec<MapArtifact>, EngineError> {
+        (0..edges)
             .map(|e| {
                 Ok(MapArtifact::open_named(
                     &self.store,
-                    &m,
+                    m,
                     &format!("map/{e}"),
                     Some(&format!("fmap/{e}")),
                 )?)
