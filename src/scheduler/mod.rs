@@ -6,8 +6,9 @@
 //! edge starts as soon as its two shapes are done, not when all shapes are. Workers run stages
 //! through the cache (`Engine`), which makes every finished task durable the moment it
 //! returns: a run killed at any point loses nothing, and the next run resumes from the cache.
-//! Stages parallelise inside with rayon; the number of workers bounds how many run at once,
-//! and with it how many large per-shape buffers are being built at the same time.
+//! Per-shape and collection stages parallelise inside with rayon; per-edge stages run one per
+//! worker on a single thread each (see `per_edge_pool`). The number of workers bounds how many
+//! run at once, and with it how many large per-shape buffers are being built at the same time.
 
 mod progress;
 
@@ -301,6 +302,25 @@ fn execute(
     Ok(())
 }
 
+/// A one-thread rayon pool for a worker's per-edge tasks when there are several workers.
+///
+/// The edge phase has n(n − 1) independent tasks, so the cores are best used one edge each:
+/// run on the shared pool, two edges' parallel loops and matrix products interleave on the
+/// same threads, and splitting each small product and loop costs synchronisation (Algorithm 1
+/// took 4.5 CPU-seconds per FAUST_r edge on two threads against 3.8 on one). Per-shape and
+/// collection stages, few and large, keep the shared pool. The answers are the same either
+/// way: the edge stages' results do not depend on the thread count (`fmap/dense.rs`).
+fn per_edge_pool(workers: usize) -> Option<rayon::ThreadPool> {
+    if workers < 2 {
+        return None;
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .thread_name(|_| "cycomatch-edge".into())
+        .build()
+        .ok()
+}
+
 /// Runs the plan with `workers` threads; stops scheduling at the first failure and returns it
 /// once the tasks already running have finished (their results are cached all the same).
 pub fn run(
@@ -350,8 +370,13 @@ pub fn run(
             let (tasks, outputs, slots) = (&tasks, &outputs, &geodesic_slots);
             let shape_params = &shape_params;
             scope.spawn(move || {
+                let edge_pool = per_edge_pool(workers);
                 while let Ok(k) = ready_rx.recv() {
-                    let r = execute(plan, engine, outputs, shape_params, slots, tasks[k]);
+                    let run = || execute(plan, engine, outputs, shape_params, slots, tasks[k]);
+                    let r = match (&edge_pool, tasks[k]) {
+                        (Some(pool), Task::Initial(_) | Task::Refine(..)) => pool.install(run),
+                        _ => run(),
+                    };
                     if done_tx.send((k, r)).is_err() {
                         break;
                     }

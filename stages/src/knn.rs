@@ -57,6 +57,9 @@ const BLOCK: usize = 256;
 /// Unit round-off of f32.
 const U32: f64 = 1.0 / (1u64 << 24) as f64;
 
+/// Rows per task in the parallel reductions over targets (the mean).
+const ROW_CHUNK: usize = 512;
+
 /// Why a nearest-neighbour search cannot run.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum KnnError {
@@ -208,15 +211,17 @@ fn norm(a: &[f64]) -> f64 {
 }
 
 /// The first row of `m` with a NaN or infinite entry, as an error naming `which` matrix.
+/// Columns are checked in parallel (the matrices are up to 12.5k × 500); the smallest bad row
+/// of any column is the first bad row.
 fn check_finite<T: KnnScalar>(which: &'static str, m: MatRef<'_, T>) -> Result<(), KnnError> {
-    for j in 0..m.ncols() {
-        for i in 0..m.nrows() {
-            if !m[(i, j)].to_f64().is_finite() {
-                return Err(KnnError::NonFinite { which, row: i });
-            }
-        }
+    let first_bad = (0..m.ncols())
+        .into_par_iter()
+        .filter_map(|j| (0..m.nrows()).find(|&i| !m[(i, j)].to_f64().is_finite()))
+        .min();
+    match first_bad {
+        Some(row) => Err(KnnError::NonFinite { which, row }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Checks shapes, mask and finiteness; returns the allowed target rows in ascending order.
@@ -265,27 +270,44 @@ pub(crate) struct RowMajor {
     d: usize,
 }
 
+/// Rows per task of the transposing copy: 32 output rows stay in cache while the columns
+/// stream past (a plain column loop strides by d per write).
+const TILE: usize = 32;
+
 impl RowMajor {
     pub(crate) fn from_rows<T: KnnScalar>(m: MatRef<'_, T>, rows: &[u32]) -> Self {
+        let mut out = RowMajor {
+            data: Vec::new(),
+            n: 0,
+            d: 0,
+        };
+        out.refill(m, rows);
+        out
+    }
+
+    /// Overwrites `self` with `rows` of `m`, reusing its buffer when it is large enough: the
+    /// repeated searches of a refinement copy 20–40 MB per call, and fresh allocations of that
+    /// size come from the kernel as zeroed pages (page faults were 10 % of Algorithm 1's time).
+    pub(crate) fn refill<T: KnnScalar>(&mut self, m: MatRef<'_, T>, rows: &[u32]) {
         let d = m.ncols();
-        let mut data = vec![0.0; rows.len() * d];
-        // A transpose, in tiles of 32 rows so that the 32 output rows being written stay in
-        // cache while the columns stream past (a plain column loop strides by d per write).
-        const TILE: usize = 32;
-        for (tile, chunk) in rows.chunks(TILE).enumerate() {
-            let base = tile * TILE;
-            for j in 0..d {
-                let col = m.col(j);
-                for (k, &r) in chunk.iter().enumerate() {
-                    data[(base + k) * d + j] = col[r as usize].to_f64();
+        self.n = rows.len();
+        self.d = d;
+        // Every entry is written below; the resize only touches new capacity.
+        self.data.resize(rows.len() * d, 0.0);
+        if d == 0 {
+            return;
+        }
+        self.data
+            .par_chunks_mut(TILE * d)
+            .zip(rows.par_chunks(TILE))
+            .for_each(|(out, chunk)| {
+                for j in 0..d {
+                    let col = m.col(j);
+                    for (k, &r) in chunk.iter().enumerate() {
+                        out[k * d + j] = col[r as usize].to_f64();
+                    }
                 }
-            }
-        }
-        Self {
-            data,
-            n: rows.len(),
-            d,
-        }
+            });
     }
 
     pub(crate) fn row(&self, i: usize) -> &[f64] {
@@ -300,7 +322,8 @@ fn search<T: KnnScalar>(
 ) -> Result<Vec<Neighbor>, KnnError> {
     let ids = validate(queries, targets, allowed)?;
     let m = queries.nrows();
-    let prepared = Prepared::new(RowMajor::from_rows(targets, &ids), ids);
+    let t64 = RowMajor::from_rows(targets, &ids);
+    let prepared = Prepared::new(&t64, ids);
     let q64 = RowMajor::from_rows(queries, &(0..m as u32).collect::<Vec<_>>());
     let rows: Vec<u32> = (0..m as u32).collect();
     Ok(prepared.search(&q64, &rows, None))
@@ -313,11 +336,11 @@ pub(crate) struct BoundRows<'a> {
     pub drift: &'a [f64],
 }
 
-/// The allowed targets, ready for the blocked GEMM search: exact f64 rows, a centred f32 copy
-/// and the norms of the error bound.
-pub(crate) struct Prepared {
+/// The allowed targets, ready for the blocked GEMM search: exact f64 rows (borrowed), a centred
+/// f32 copy and the norms of the error bound.
+pub(crate) struct Prepared<'t> {
     ids: Vec<u32>,
-    t64: RowMajor,
+    t64: &'t RowMajor,
     mean: Vec<f64>,
     /// n × d column-major, centred at `mean`.
     t32: Mat<f32>,
@@ -327,30 +350,62 @@ pub(crate) struct Prepared {
     t_raw_max: f64,
 }
 
-impl Prepared {
-    fn new(t64: RowMajor, ids: Vec<u32>) -> Self {
+/// Columns per task when the f32 copy is built: 16 contiguous f64 of each row (two cache lines).
+const COLUMN_BLOCK: usize = 16;
+
+impl<'t> Prepared<'t> {
+    /// Everything here is parallel over rows or columns. None of it can change an answer: the
+    /// mean is only a translation of the f32 data (any value keeps the certificate, whose
+    /// bound covers the centring's rounding) and the f32 copy only selects candidates that
+    /// the f64 re-check ranks.
+    fn new(t64: &'t RowMajor, ids: Vec<u32>) -> Self {
         let (n, d) = (t64.n, t64.d);
         // The f32 GEMM works on data centred at the targets' mean: distances do not change,
         // and the f32 error, proportional to (‖q‖ + ‖t‖)², shrinks when the data sit far from 0.
-        let mut mean = vec![0.0f64; d];
-        for i in 0..n {
-            for (mu, &x) in mean.iter_mut().zip(t64.row(i)) {
-                *mu += x;
-            }
-        }
-        mean.iter_mut().for_each(|mu| *mu /= n as f64);
-        let t32 = Mat::<f32>::from_fn(n, d, |i, j| (t64.data[i * d + j] - mean[j]) as f32);
-        let t_sq: Vec<f32> = (0..n)
+        let mut mean = t64
+            .data
+            .par_chunks((ROW_CHUNK * d).max(1))
+            .map(|rows| {
+                let mut sum = vec![0.0f64; d];
+                for row in rows.chunks_exact(d.max(1)) {
+                    sum.iter_mut().zip(row).for_each(|(s, &x)| *s += x);
+                }
+                sum
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            // Partial sums added in chunk order: the same mean on any thread count.
+            .fold(vec![0.0f64; d], |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                a
+            });
+        mean.iter_mut().for_each(|mu| *mu /= n.max(1) as f64);
+        let mut t32 = Mat::<f32>::zeros(n, d);
+        t32.par_col_chunks_mut(COLUMN_BLOCK)
+            .enumerate()
+            .for_each(|(block, mut cols)| {
+                let j0 = block * COLUMN_BLOCK;
+                for i in 0..n {
+                    let row = &t64.row(i)[j0..j0 + cols.ncols()];
+                    for (jj, &x) in row.iter().enumerate() {
+                        cols[(i, jj)] = (x - mean[j0 + jj]) as f32;
+                    }
+                }
+            });
+        let (t_sq, raw): (Vec<f32>, Vec<f64>) = (0..n)
+            .into_par_iter()
             .map(|i| {
-                t64.row(i)
+                let row = t64.row(i);
+                let sq = row
                     .iter()
                     .zip(&mean)
                     .map(|(&x, &mu)| ((x - mu) as f32 as f64).powi(2))
-                    .sum::<f64>() as f32
+                    .sum::<f64>() as f32;
+                (sq, norm(row))
             })
-            .collect();
+            .unzip();
         let t_norm_max = t_sq.iter().fold(0f64, |a, &b| a.max((b as f64).sqrt()));
-        let t_raw_max = (0..n).map(|i| norm(t64.row(i))).fold(0f64, f64::max);
+        let t_raw_max = raw.iter().copied().fold(0f64, f64::max);
         Prepared {
             ids,
             t64,

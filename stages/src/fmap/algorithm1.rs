@@ -57,13 +57,13 @@ impl Default for Algorithm1Params {
 /// The stage: an initial point map in, the refined functional and point maps out.
 pub struct Algorithm1;
 
-/// The version stays 2 across the speed-up that solves the wavelet least squares through a
-/// prebuilt pseudo-inverse: the point maps are bit-identical and the functional map differs only
-/// in rounding (last bits), so an existing cache entry is still a correct result of this stage
-/// and keeping it spares users hours of recomputation for no change in any answer.
+/// Version 3: the wavelet least squares by the normal equations and the SVD on one thread
+/// (`dense.rs`), so that the maps no longer depend on the number of threads; this moves the
+/// map on a few vertices of some edges (rounding), hence the new version. (Version 2 set the
+/// landmark floor to k.)
 impl Stage for Algorithm1 {
     const NAME: &'static str = "algorithm1";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     type Params = Algorithm1Params;
 }
 
@@ -270,3 +270,7 @@ pub fn refine(
         seconds,
     })
 }
+
+#[cfg(test)]
+#[path = "algorithm1_tests.rs"]
+mod tests;

@@ -95,11 +95,47 @@ pub fn pointmap_to_fmap_lstsq(
     Ok(rhs.subrows(0, k).to_owned())
 }
 
-/// The least-squares operator `Φ⁺ = R⁻¹ Qᵀ` (k × n) of `basis` (n × k, full column rank), from
-/// its Householder QR: `Φ⁺ B` solves `min ‖Φ C − B‖_F`. For many right-hand sides against one
-/// basis (Algorithm 1's 7 wavelet rounds), one GEMM per solve (2nk² flops) instead of applying
-/// the reflections each time (4nk²).
+/// The least-squares operator `Φ⁺ = (ΦᵀΦ)⁻¹ Φᵀ` (k × n) of `basis` (n × k, full column rank):
+/// `Φ⁺ B` solves `min ‖Φ C − B‖_F`. For many right-hand sides against one basis (Algorithm 1's
+/// 7 wavelet rounds), one GEMM per solve (2nk² flops) instead of a QR solve each time.
+///
+/// By the normal equations: the Gram matrix by one GEMM, its Cholesky factor `L` on one thread
+/// (so the bits do not depend on the thread count, `dense.rs`), then `L⁻ᵀ L⁻¹ Φᵀ`: 3.5× faster
+/// than the Householder QR and thin Q it replaces (0.12 s against 0.42 s at 5000 × 500). The
+/// normal equations square the condition number, which is harmless here: an eigenbasis is
+/// A-orthonormal, so `cond(Φ)² ≤ max(mass) / min(mass)`, and the test below checks the
+/// residual's orthogonality. Falls back to the QR route if the Gram matrix is not numerically
+/// positive definite (a rank-deficient basis).
 pub(crate) fn lstsq_operator(basis: MatRef<'_, f64>) -> Mat<f64> {
+    let k = basis.ncols();
+    let mut gram = Mat::zeros(k, k);
+    faer::linalg::matmul::matmul(
+        &mut gram,
+        Accum::Replace,
+        basis.transpose(),
+        basis,
+        1.0,
+        Par::rayon(0),
+    );
+    let Some(l) = super::dense::cholesky_sequential(gram.as_ref()) else {
+        return lstsq_operator_by_qr(basis);
+    };
+    let mut p = basis.transpose().to_owned();
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+        l.as_ref(),
+        p.as_mut(),
+        Par::rayon(0),
+    );
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+        l.transpose(),
+        p.as_mut(),
+        Par::rayon(0),
+    );
+    p
+}
+
+/// `Φ⁺ = R⁻¹ Qᵀ` from a Householder QR: the rank-deficient fallback of [`lstsq_operator`].
+fn lstsq_operator_by_qr(basis: MatRef<'_, f64>) -> Mat<f64> {
     let qr = basis.qr();
     let mut p = qr.compute_thin_Q().transpose().to_owned();
     faer::linalg::triangular_solve::solve_upper_triangular_in_place(
@@ -192,17 +228,31 @@ pub fn fmap_to_pointmap_rows(
 
 /// The target vertices in the source's spectral coordinates, `Φ_j[:, :k_j] Cᵀ` (n_j × k_i).
 fn embedded_targets(target: &Spectrum, c: MatRef<'_, f64>) -> Result<Mat<f64>, FmapError> {
+    let mut targets = Mat::zeros(0, 0);
+    embed_targets_into(&mut targets, target, c)?;
+    Ok(targets)
+}
+
+/// [`embedded_targets`] into `out`, whose storage is reused when its shape fits (a refinement
+/// embeds the targets 16 times; fresh 20–40 MB buffers are zeroed pages from the kernel).
+fn embed_targets_into(
+    out: &mut Mat<f64>,
+    target: &Spectrum,
+    c: MatRef<'_, f64>,
+) -> Result<(), FmapError> {
     let phi_j = target.basis(c.ncols())?;
-    let mut targets = Mat::zeros(phi_j.nrows(), c.nrows());
+    if out.nrows() != phi_j.nrows() || out.ncols() != c.nrows() {
+        *out = Mat::zeros(phi_j.nrows(), c.nrows());
+    }
     faer::linalg::matmul::matmul(
-        &mut targets,
+        out.as_mut(),
         Accum::Replace,
         phi_j,
         c.transpose(),
         1.0,
         Par::rayon(0),
     );
-    Ok(targets)
+    Ok(())
 }
 
 /// [`fmap_to_pointmap`] for a sequence of maps `C` with the same source basis
@@ -211,6 +261,8 @@ fn embedded_targets(target: &Spectrum, c: MatRef<'_, f64>) -> Result<Mat<f64>, F
 /// equals [`fmap_to_pointmap`]'s for the same `C`.
 pub struct PointMapSearch {
     search: knn::MovingTargets,
+    /// `Φ_j Cᵀ` of the last call, kept for its storage.
+    embedded: Mat<f64>,
 }
 
 impl PointMapSearch {
@@ -218,6 +270,7 @@ impl PointMapSearch {
     pub fn new(source: &Spectrum, k: usize) -> Result<Self, FmapError> {
         Ok(PointMapSearch {
             search: knn::MovingTargets::new(source.basis(k)?)?,
+            embedded: Mat::zeros(0, 0),
         })
     }
 
@@ -244,10 +297,10 @@ impl PointMapSearch {
                 expected: "the k and the source this point-map search was made for",
             });
         }
-        let targets = embedded_targets(target, c)?;
+        embed_targets_into(&mut self.embedded, target, c)?;
         Ok(self
             .search
-            .search(targets.as_ref())?
+            .search(self.embedded.as_ref())?
             .into_iter()
             .map(|nb| nb.index)
             .collect())

@@ -44,18 +44,17 @@ pub fn procrustes(
         1.0,
         Par::rayon(0),
     );
-    let svd = h.svd().map_err(|_| FmapError::Svd)?;
+    let svd = super::dense::svd_sequential(h.as_ref()).ok_or(FmapError::Svd)?;
     let mut c = Mat::zeros(k, k);
     faer::linalg::matmul::matmul(
         &mut c,
         Accum::Replace,
-        svd.U(),
-        svd.V().transpose(),
+        &svd.u,
+        svd.v.transpose(),
         1.0,
-        Par::Seq,
+        Par::rayon(0),
     );
-    let sigma = svd.S().column_vector().iter().copied().collect();
-    Ok((c, sigma))
+    Ok((c, svd.s))
 }
 
 /// ALGORITHM.md §8: `d_t = σ_t / mean(σ_1..σ_100)`; the dimension is the first t whose window

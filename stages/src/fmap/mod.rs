@@ -15,11 +15,13 @@
 //! | landmark Procrustes map, dimension extraction | `landmarks.rs` |
 //! | Meyer filter bank, wavelet (MWP) reconstruction | `mwp.rs` |
 //! | Algorithm 1 | `algorithm1.rs` |
+//! | SVD and Cholesky with a thread-count-independent result | `dense.rs` |
 //! | ZoomOut (Melzi et al. 2019) | `zoomout.rs` |
 //! | WKS / HKS descriptors, the descriptor-preserving fit | `descriptors.rs`, `fit.rs` |
 
 pub mod algorithm1;
 pub mod convert;
+pub mod dense;
 pub mod descriptors;
 pub mod fit;
 pub mod landmarks;

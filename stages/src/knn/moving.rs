@@ -67,6 +67,8 @@ struct State {
 pub struct MovingTargets {
     queries: RowMajor,
     state: Option<State>,
+    /// The buffer the next call's targets are copied into (the call before's targets).
+    spare: Option<RowMajor>,
     stats: MovingStats,
 }
 
@@ -79,6 +81,7 @@ impl MovingTargets {
         Ok(MovingTargets {
             queries: RowMajor::from_rows(queries, &rows),
             state: None,
+            spare: None,
             stats: MovingStats::default(),
         })
     }
@@ -111,7 +114,14 @@ impl MovingTargets {
             });
         }
         let ids = validate(targets.subrows(0, 0), targets, None)?;
-        let t64 = RowMajor::from_rows(targets, &ids);
+        // The new targets go into the spare buffer (the previous call's), so that no call
+        // allocates (and page-faults) tens of MB afresh.
+        let mut t64 = self.spare.take().unwrap_or(RowMajor {
+            data: Vec::new(),
+            n: 0,
+            d: 0,
+        });
+        t64.refill(targets, &ids);
         let table = m.checked_mul(n).filter(|&e| e <= MAX_TABLE);
         let reuse = self
             .state
@@ -125,9 +135,13 @@ impl MovingTargets {
                 ..Default::default()
             };
             let rows: Vec<u32> = (0..m as u32).collect();
-            return Ok(Prepared::new(t64, ids).search(&self.queries, &rows, None));
+            let found = Prepared::new(&t64, ids).search(&self.queries, &rows, None);
+            self.spare = Some(t64);
+            return Ok(found);
         };
         if !reuse {
+            // Drop an old table before allocating the new one.
+            self.state = None;
             let mut state = State {
                 targets: t64,
                 bounds: vec![0.0; entries],
@@ -135,15 +149,7 @@ impl MovingTargets {
                 answers: Vec::new(),
             };
             let rows: Vec<u32> = (0..m as u32).collect();
-            let prepared = Prepared::new(
-                RowMajor {
-                    data: state.targets.data.clone(),
-                    n,
-                    d: state.targets.d,
-                },
-                ids,
-            );
-            let found = prepared.search(
+            let found = Prepared::new(&state.targets, ids).search(
                 &self.queries,
                 &rows,
                 Some(BoundRows {
@@ -161,15 +167,19 @@ impl MovingTargets {
         }
         let state = self.state.as_mut().expect("reuse implies a state");
         // How far each target moved, rounded up: the computed norm errs by a relative
-        // (d + 2)·2⁻⁵³ at most, far below the 1e-9 added; the sum is rounded up too.
-        for (y, s) in state.drift.iter_mut().enumerate() {
-            let moved = norm_of_difference(t64.row(y), state.targets.row(y));
-            *s = (*s + moved * (1.0 + 1e-9)) * (1.0 + 4.0 * f64::EPSILON);
-        }
-        state.targets = t64;
-        let t_raw_max = (0..n)
-            .map(|y| norm(state.targets.row(y)))
-            .fold(0f64, f64::max);
+        // (d + 2)·2⁻⁵³ at most, far below the 1e-9 added; the sum is rounded up too. Also the
+        // largest norm of the new targets (for the rounding bound).
+        let t_raw_max = state
+            .drift
+            .par_iter_mut()
+            .enumerate()
+            .map(|(y, s)| {
+                let moved = norm_of_difference(t64.row(y), state.targets.row(y));
+                *s = (*s + moved * (1.0 + 1e-9)) * (1.0 + 4.0 * f64::EPSILON);
+                norm(t64.row(y))
+            })
+            .reduce(|| 0.0, f64::max);
+        self.spare = Some(std::mem::replace(&mut state.targets, t64));
         let c64 = 4.0 * (state.targets.d as f64 + 4.0) * f64::EPSILON;
         let limit = (n / CANDIDATE_FRACTION).max(16);
         // The drift with the test's own rounding folded in (see `candidates`).
@@ -228,14 +238,7 @@ impl MovingTargets {
             })
             .collect();
         if !fallback.is_empty() {
-            let prepared = Prepared::new(
-                RowMajor {
-                    data: state.targets.data.clone(),
-                    n,
-                    d: state.targets.d,
-                },
-                (0..n as u32).collect(),
-            );
+            let prepared = Prepared::new(&state.targets, (0..n as u32).collect());
             let rows: Vec<&mut [f32]> = state
                 .bounds
                 .chunks_mut(n)
