@@ -1,5 +1,6 @@
-//! Block Lanczos with full reorthogonalisation, for the largest eigenvalues of a symmetric
-//! positive operator S (here the shift-inverted, mass-symmetrised Laplacian).
+//! Block Lanczos with full reorthogonalisation, for the eigenvalues of largest magnitude of a
+//! symmetric operator S (here the shift-inverted, mass-symmetrised Laplacian; positive definite
+//! for the first spectrum slice, indefinite for the interior ones).
 //!
 //! Why not faer's `partial_self_adjoint_eigen`: it reorthogonalises vector by vector (over
 //! 80 % of its time, NUMERICS.md) and, being a single-vector method, can miss copies of a
@@ -30,7 +31,7 @@ impl SplitMix {
     }
 }
 
-/// Ritz approximations from the current basis, largest first.
+/// Ritz approximations from the current basis, largest |θ| first.
 pub struct Ritz {
     pub values: Vec<f64>,
     /// Estimated ‖S y − θ y‖ for each Ritz pair (y of unit norm).
@@ -205,6 +206,25 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
     /// fresh random direction orthogonal to everything, with a zero diagonal in R: the Krylov
     /// space was invariant there, and the fresh direction lets the search continue.
     fn orthonormalise_block(&mut self, x: &mut Mat<f64>, c: usize) -> Mat<f64> {
+        // Fast path: Cholesky QR twice, at GEMM speed. It is exact enough when the block is
+        // well conditioned, which `cholesky_qr` checks; otherwise (and for the columns that
+        // must be replaced) the column-by-column path below runs on what is left.
+        let b = x.ncols();
+        let mut r_acc = Mat::<f64>::identity(b, b);
+        for _ in 0..2 {
+            match cholesky_qr(x) {
+                Some(r) => r_acc = small_product(&r, &r_acc),
+                None => {
+                    let r = self.orthonormalise_columns(x, c);
+                    return small_product(&r, &r_acc);
+                }
+            }
+        }
+        r_acc
+    }
+
+    /// Column-by-column classical Gram–Schmidt (twice) of [`Self::orthonormalise_block`].
+    fn orthonormalise_columns(&mut self, x: &mut Mat<f64>, c: usize) -> Mat<f64> {
         let (n, b) = (x.nrows(), x.ncols());
         let mut r = Mat::<f64>::zeros(b, b);
         for j in 0..b {
@@ -272,7 +292,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         }
     }
 
-    /// Rayleigh–Ritz on the current Krylov basis: the `p` largest Ritz pairs.
+    /// Rayleigh–Ritz on the current Krylov basis: the `p` Ritz pairs of largest |θ|.
     pub fn ritz(&self, p: usize) -> Result<Ritz, String> {
         let (m, b) = (self.m, self.b);
         let p = p.min(m);
@@ -287,8 +307,12 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         let mut values = Vec::with_capacity(p);
         let mut residuals = Vec::with_capacity(p);
         let mut coords = Mat::<f64>::zeros(m, p);
-        for c in 0..p {
-            let idx = m - 1 - c;
+        // Largest |θ| first: for an interior shift S is indefinite, and the eigenvalues nearest
+        // the shift are the largest in magnitude at either end. (For a positive definite S
+        // this is the descending order.) Ties keep the descending order (stable sort).
+        let mut order: Vec<usize> = (0..m).rev().collect();
+        order.sort_by(|&a, &b| s[b].abs().total_cmp(&s[a].abs()));
+        for (c, &idx) in order.iter().enumerate().take(p) {
             values.push(s[idx]);
             let tail = u.get(m - b..m, idx);
             residuals.push((r_last * tail).norm_l2());
@@ -300,6 +324,77 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             coords,
         })
     }
+}
+
+/// a · b for small square matrices, sequential (bit-reproducible whatever the thread count).
+fn small_product(a: &Mat<f64>, b: &Mat<f64>) -> Mat<f64> {
+    let mut out = Mat::<f64>::zeros(a.nrows(), b.ncols());
+    matmul(
+        out.as_mut(),
+        Accum::Replace,
+        a.as_ref(),
+        b.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+    out
+}
+
+/// Cholesky QR: x ← x R⁻¹ where RᵀR = xᵀx (R upper triangular), returning R. Declines (None,
+/// `x` untouched) when some column keeps less than 1e-4 of its norm after the previous ones
+/// are projected out (pivot² < 1e-8 · its squared norm): then xᵀx is too ill-conditioned for
+/// the Gram route (its error grows like cond²) and the caller uses Gram–Schmidt instead.
+fn cholesky_qr(x: &mut Mat<f64>) -> Option<Mat<f64>> {
+    use rayon::prelude::*;
+    let b = x.ncols();
+    let g = gram(x.as_ref(), x.as_ref());
+    let mut r = Mat::<f64>::zeros(b, b);
+    for j in 0..b {
+        let d = g[(j, j)] - (0..j).map(|i| r[(i, j)] * r[(i, j)]).sum::<f64>();
+        if !(d > 1e-8 * g[(j, j)]) || !d.is_finite() {
+            return None;
+        }
+        r[(j, j)] = d.sqrt();
+        for l in j + 1..b {
+            let v = g[(j, l)] - (0..j).map(|i| r[(i, j)] * r[(i, l)]).sum::<f64>();
+            r[(j, l)] = v / r[(j, j)];
+        }
+    }
+    // R⁻¹ (upper triangular), by back substitution on the columns of the identity.
+    let mut rinv = Mat::<f64>::zeros(b, b);
+    for col in 0..b {
+        for i in (0..=col).rev() {
+            let mut v = if i == col { 1.0 } else { 0.0 };
+            for l in i + 1..=col {
+                v -= r[(i, l)] * rinv[(l, col)];
+            }
+            rinv[(i, col)] = v / r[(i, i)];
+        }
+    }
+    let n = x.nrows();
+    let mut parts = Vec::new();
+    let mut rest = x.as_mut();
+    let mut r0 = 0;
+    while r0 < n {
+        let take = ROW_CHUNK.min(n - r0);
+        let (head, tail) = rest.split_at_row_mut(take);
+        parts.push(head);
+        rest = tail;
+        r0 += take;
+    }
+    parts.into_par_iter().for_each(|mut part| {
+        let mut t = Mat::<f64>::zeros(part.nrows(), b);
+        matmul(
+            t.as_mut(),
+            Accum::Replace,
+            part.rb(),
+            rinv.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        part.copy_from(&t);
+    });
+    Some(r)
 }
 
 /// x_j ← x_j − Σ_{i<j} (x_i·x_j) x_i (one classical Gram–Schmidt pass within the block);

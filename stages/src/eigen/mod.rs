@@ -28,15 +28,14 @@ mod dense;
 mod factor;
 mod lanczos;
 mod problem;
+mod slices;
 
 use crate::laplacian::cotangent_laplacian;
 use crate::mesh::Mesh;
 use crate::stage::Stage;
-use faer::linalg::matmul::matmul;
 use faer::prelude::*;
 use faer::sparse::linalg::matmul::sparse_dense_matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
-use lanczos::BlockLanczos;
 use problem::ActiveProblem;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -163,7 +162,7 @@ pub fn eigenbasis_with_stats(
         dense::smallest(&problem, params.k).map_err(EigenError::NotConverged)?
     } else {
         stats.method = "lanczos";
-        krylov(&problem, params, sigma, &mut stats)?
+        slices::solve(&problem, params, sigma, &mut stats)?
     };
     let (values, mut vectors, residuals) = polish(&problem, vectors, values, params.k, sigma);
     stats.max_residual = residuals.iter().copied().fold(0.0, f64::max);
@@ -187,173 +186,6 @@ pub fn eigenbasis_with_stats(
 /// Up to this many active vertices the dense decomposition is used.
 fn dense_limit(wanted: usize, b: usize) -> usize {
     (3 * wanted + 4 * b).max(1200)
-}
-
-/// Shift-invert block Lanczos with an inertia check and deflated reruns for missed pairs.
-fn krylov(
-    problem: &ActiveProblem,
-    params: &EigenParams,
-    sigma: f64,
-    stats: &mut SolveStats,
-) -> Result<(Vec<f64>, Mat<f64>), EigenError> {
-    let n = problem.n();
-    let k = params.k;
-    let b = params.block_size;
-    let chol = factor::Cholesky::new(&problem.shifted(sigma)).map_err(EigenError::Factorisation)?;
-    let (d, dinv) = (&problem.sqrt_mass, &problem.inv_sqrt_mass);
-    let op = |x: MatRef<'_, f64>, mut y: MatMut<'_, f64>| {
-        for j in 0..x.ncols() {
-            for i in 0..n {
-                y[(i, j)] = d[i] * x[(i, j)];
-            }
-        }
-        chol.solve_in_place(y.rb_mut());
-        for j in 0..y.ncols() {
-            for i in 0..n {
-                y[(i, j)] *= d[i];
-            }
-        }
-    };
-    // Found pairs: ψ (orthonormal columns) and λ.
-    let mut psi = Mat::<f64>::zeros(n, 0);
-    let mut lambda: Vec<f64> = Vec::new();
-    let mut wanted = k + (k / 10).max(b);
-    for round in 0..4 {
-        let (new_lambda, new_psi, dim) =
-            lanczos_run(&op, problem, psi.as_ref(), wanted, params, sigma, round)?;
-        stats.krylov_dims.push(dim);
-        // Merge and sort ascending.
-        let mut all = psi.clone();
-        let c0 = all.ncols();
-        all.resize_with(n, c0 + new_psi.ncols(), |_, _| 0.0);
-        all.as_mut().get_mut(.., c0..).copy_from(&new_psi);
-        lambda.extend(new_lambda);
-        let mut order: Vec<usize> = (0..lambda.len()).collect();
-        order.sort_by(|&a, &b| lambda[a].total_cmp(&lambda[b]));
-        lambda = order.iter().map(|&i| lambda[i]).collect();
-        psi = Mat::from_fn(n, order.len(), |i, j| all[(i, order[j])]);
-        // Inertia check at the widest relative gap among the pairs beyond k.
-        let found = lambda.len();
-        let mut cut_at = k;
-        let mut best = -1.0;
-        for j in k..found {
-            let gap = (lambda[j] - lambda[j - 1]) / (lambda[j] - sigma);
-            if gap > best {
-                best = gap;
-                cut_at = j;
-            }
-        }
-        let tau = if cut_at < found {
-            0.5 * (lambda[cut_at - 1] + lambda[cut_at])
-        } else {
-            lambda[found - 1]
-        };
-        let count = negative_inertia(&problem.shifted(tau)).map_err(EigenError::Factorisation)?;
-        stats.inertia_count = count;
-        stats.inertia_cut = tau;
-        if count == cut_at {
-            let vectors = Mat::from_fn(n, k, |i, j| psi[(i, j)] * dinv[i]);
-            return Ok((lambda[..k].to_vec(), vectors));
-        }
-        if count < cut_at {
-            return Err(EigenError::NotConverged(format!(
-                "inertia counts {count} eigenvalues below {tau:.6e} but {cut_at} were found"
-            )));
-        }
-        // Keep only pairs below the cut (the rest may have missing neighbours) and search again.
-        lambda.truncate(cut_at);
-        psi = psi.as_ref().get(.., 0..cut_at).to_owned();
-        wanted = (count - cut_at) + (k - k.min(cut_at)) + b.max(8);
-    }
-    Err(EigenError::NotConverged(
-        "eigenvalues still missing after 4 deflated runs".into(),
-    ))
-}
-
-/// One block Lanczos run, deflated against `locked`, returning `wanted` converged pairs
-/// (λ ascending, ψ orthonormal) and the final Krylov dimension.
-fn lanczos_run<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)>(
-    op: &F,
-    problem: &ActiveProblem,
-    locked: MatRef<'_, f64>,
-    wanted: usize,
-    params: &EigenParams,
-    sigma: f64,
-    round: usize,
-) -> Result<(Vec<f64>, Mat<f64>, usize), EigenError> {
-    let n = problem.n();
-    let b = params.block_size;
-    let cap = n.saturating_sub(locked.ncols() + 2 * b);
-    let wanted = wanted.min(cap);
-    let mut lanczos = BlockLanczos::new(
-        |x: MatRef<'_, f64>, y: MatMut<'_, f64>| op(x, y),
-        locked,
-        b,
-        0x5eed + round as u64,
-    );
-    let round_up = |m: usize| m.div_ceil(b) * b;
-    // Measured on spheres and real scans: convergence of `wanted` pairs needs a basis of 3–5×
-    // `wanted`, so the first Rayleigh–Ritz (a dense m × m eigenproblem) waits until 2×.
-    let mut target = round_up(2 * wanted + 2 * b).min(round_up(cap) - b);
-    let mut previous: Option<(usize, usize)> = None;
-    // The Krylov residual is on the shift-inverted operator; the true residual of (W, A) is
-    // checked after extraction, and the basis grows again if needed.
-    let mut est_tol = params.tolerance * 1e-2;
-    let mut tightenings = 0;
-    loop {
-        lanczos.extend_to(target);
-        let ritz = lanczos.ritz(wanted).map_err(EigenError::NotConverged)?;
-        let converged = ritz
-            .residuals
-            .iter()
-            .zip(&ritz.values)
-            .take_while(|(r, v)| **r <= est_tol * **v)
-            .count();
-        let dim = lanczos.krylov_dim();
-        if converged >= wanted {
-            let mut psi = Mat::<f64>::zeros(n, wanted);
-            matmul(
-                psi.as_mut(),
-                Accum::Replace,
-                lanczos.krylov_basis(),
-                ritz.coords.as_ref(),
-                1.0,
-                Par::rayon(0),
-            );
-            let lambda: Vec<f64> = ritz.values.iter().map(|mu| sigma + 1.0 / mu).collect();
-            let phi = Mat::from_fn(n, wanted, |i, j| psi[(i, j)] * problem.inv_sqrt_mass[i]);
-            let res = residuals(problem, phi.as_ref(), &lambda, sigma);
-            if res.iter().all(|&r| r <= params.tolerance) {
-                return Ok((lambda, psi, dim));
-            }
-            tightenings += 1;
-            if tightenings > 3 {
-                let worst = res.iter().copied().fold(0.0, f64::max);
-                return Err(EigenError::NotConverged(format!(
-                    "relative residual {worst:.2e} above the tolerance {:.2e} with a Krylov basis of {dim}",
-                    params.tolerance
-                )));
-            }
-            est_tol *= 0.1;
-        }
-        if dim + b > cap || target >= cap {
-            return Err(EigenError::NotConverged(format!(
-                "{converged} of {wanted} pairs converged with a Krylov basis of {dim} (limit {cap})"
-            )));
-        }
-        // Extrapolate the (roughly linear) growth of the converged count to the wanted count,
-        // so that few expensive Rayleigh–Ritz checkpoints are spent.
-        let mut next = dim + (wanted / 4).max(2 * b);
-        if let Some((pd, pc)) = previous {
-            if converged > pc && dim > pd {
-                let rate = (converged - pc) as f64 / (dim - pd) as f64;
-                let need = dim as f64 + wanted.saturating_sub(converged) as f64 / rate;
-                next = ((need * 1.05) as usize).clamp(dim + 2 * b, dim + (wanted / 2).max(2 * b));
-            }
-        }
-        previous = Some((dim, converged));
-        target = round_up(next).min(round_up(cap) - b).max(dim + b);
-    }
 }
 
 /// Relative residuals ‖Wφ − λAφ‖/‖λAφ‖. For a zero mode (|λ| ≤ 1e-6 |σ|, i.e. a constant
