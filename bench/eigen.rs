@@ -33,6 +33,7 @@ fn main() {
     let mut threads = 0usize;
     let mut ks = vec![200usize, 500];
     let mut export: Option<PathBuf> = None;
+    let mut block_size: Option<usize> = None;
     let mut shapes: Vec<String> = Vec::new();
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -50,6 +51,13 @@ fn main() {
                     .split(',')
                     .map(|s| s.parse().expect("--k takes integers"))
                     .collect()
+            }
+            "--block-size" => {
+                block_size = Some(
+                    args.next()
+                        .and_then(|t| t.parse().ok())
+                        .expect("--block-size B"),
+                )
             }
             "--export" => export = Some(PathBuf::from(args.next().expect("--export DIR"))),
             "--bench" => {}
@@ -79,10 +87,13 @@ fn main() {
         let tag = shape.replace(['/', '.'], "_");
         let mut meta = serde_json::json!({ "shape": shape, "n": mesh.n_vertices() });
         for &k in &ks {
-            let params = EigenParams {
+            let mut params = EigenParams {
                 k,
                 ..Default::default()
             };
+            if let Some(b) = block_size {
+                params.block_size = b;
+            }
             let t = Instant::now();
             let (basis, stats) = pool
                 .install(|| eigenbasis_with_stats(&mesh, &params))

@@ -1,14 +1,16 @@
 //! The Laplace–Beltrami eigenbasis (ALGORITHM.md §1): the k smallest pairs of W φ = λ A φ.
 //!
 //! Route: cotangent stiffness W and Meyer mass A (`laplacian`), restricted to vertices with
-//! positive mass (`problem`); shift-invert around σ < 0 with a sparse Cholesky of W − σA
-//! (`factor`); block Lanczos on S = A^{1/2}(W − σA)^{-1}A^{1/2} (`lanczos`), λ = σ + 1/μ,
-//! φ = A^{-1/2}ψ; final eigenvalues are the Rayleigh quotients φᵀWφ. Small problems use a dense
-//! decomposition (`dense`).
+//! positive mass (`problem`); the spectrum is cut into slices of ≈ 100 pairs (`slices`); the
+//! first is found by shift-invert around σ < 0 with a sparse Cholesky of W − σA (`factor`),
+//! the others around shifts s inside the spectrum with an LDLᵀ of W − sA; each by block
+//! Lanczos on S = A^{1/2}(W − sA)^{-1}A^{1/2} (`lanczos`), λ = s + 1/μ, φ = A^{-1/2}ψ; final
+//! eigenvalues are the Rayleigh quotients φᵀWφ. Small problems use a dense decomposition
+//! (`dense`).
 //!
-//! Completeness is proved, not assumed: after convergence the number of eigenvalues below a
-//! cut τ placed in a spectral gap is counted from the inertia of an LDLᵀ of W − τA. If the
-//! count exceeds what was found, a second Lanczos run, deflated against everything found,
+//! Completeness is proved, not assumed: every slice ends at a cut τ placed in a spectral gap,
+//! and the number of eigenvalues below τ is counted from the inertia of an LDLᵀ of W − τA. If
+//! the count exceeds what was found, a second Lanczos run, deflated against the slice's pairs,
 //! looks for the rest.
 //!
 //! **Shift.** Eigenvalues scale like 1/area, so the shift parameter is unit-free:
@@ -52,7 +54,9 @@ pub struct EigenParams {
     pub shift: f64,
     /// Largest accepted relative residual ‖Wφ − λAφ‖ / ‖λAφ‖ of any returned pair.
     pub tolerance: f64,
-    /// Lanczos block size: eigenvalues of multiplicity up to this are found directly.
+    /// Lanczos block size: eigenvalues of multiplicity up to this are found directly (higher
+    /// multiplicities by the inertia check's deflated reruns). 8 needs a ≈ 25 % smaller basis
+    /// than 16 on the benchmark shapes (BENCHMARKS.md, Eigenbasis).
     pub block_size: usize,
 }
 
@@ -62,7 +66,7 @@ impl Default for EigenParams {
             k: 500,
             shift: -0.01,
             tolerance: 1e-8,
-            block_size: 16,
+            block_size: 8,
         }
     }
 }
@@ -87,7 +91,8 @@ pub struct SolveStats {
     pub n_active: usize,
     /// The shift σ actually used.
     pub sigma: f64,
-    /// Krylov dimension of each Lanczos run (more than one when deflation was needed).
+    /// Krylov dimension of each Lanczos run: one per spectrum slice, plus one per deflated
+    /// rerun where the inertia check found a missed pair.
     pub krylov_dims: Vec<usize>,
     /// Largest relative residual over the returned pairs.
     pub max_residual: f64,
@@ -104,7 +109,7 @@ pub enum EigenError {
     InvalidShift(f64),
     #[error("tolerance = {0} is invalid: it must be in (0, 1) (default 1e-8)")]
     InvalidTolerance(f64),
-    #[error("block_size = {0} is invalid: it must be between 1 and 256 (default 16)")]
+    #[error("block_size = {0} is invalid: it must be between 1 and 256 (default 8)")]
     InvalidBlockSize(usize),
     #[error("the factorisation failed: {0}")]
     Factorisation(String),
@@ -117,7 +122,7 @@ pub struct EigenbasisStage;
 
 impl Stage for EigenbasisStage {
     const NAME: &'static str = "eigenbasis";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     type Params = EigenParams;
 }
 

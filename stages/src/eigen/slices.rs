@@ -31,9 +31,10 @@ use faer::prelude::*;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 /// Pairs per slice aimed at (the number of slices is k / SLICE_PAIRS, rounded, at least 1).
-/// Measured on FAUST_r and SCAPE (BENCHMARKS.md, Eigenbasis): the time per slice is
-/// roughly flat from 100 to 200 pairs; smaller slices pay more factorisations and overlap.
-const SLICE_PAIRS: f64 = 100.0;
+/// Measured on FAUST_r and SCAPE at k = 200 and 500 with block size 8 (BENCHMARKS.md,
+/// Eigenbasis): 70, 100 and 150 are within the noise of each other, and a slice needs a basis
+/// of ≈ 150 + 2.5 p for p pairs, so much smaller slices waste the fixed part.
+const SLICE_PAIRS: usize = 100;
 
 /// Below this pivot ratio min|d|/max|d| an interior shift is moved (see [`Ldlt`]).
 const MIN_PIVOT_RATIO: f64 = 1e-13;
@@ -60,10 +61,21 @@ pub(super) fn solve(
     sigma: f64,
     stats: &mut SolveStats,
 ) -> Result<(Vec<f64>, Mat<f64>), EigenError> {
+    solve_sliced(problem, params, sigma, stats, SLICE_PAIRS)
+}
+
+/// [`solve`] with about `slice_pairs` pairs per slice (tests compare slice sizes).
+pub(super) fn solve_sliced(
+    problem: &ActiveProblem,
+    params: &EigenParams,
+    sigma: f64,
+    stats: &mut SolveStats,
+    slice_pairs: usize,
+) -> Result<(Vec<f64>, Mat<f64>), EigenError> {
     let n = problem.n();
     let k = params.k;
     let b = params.block_size;
-    let slices = ((k as f64 / SLICE_PAIRS).round() as usize).max(1);
+    let slices = ((k as f64 / slice_pairs.max(1) as f64).round() as usize).max(1);
     let per_slice = k.div_ceil(slices);
     // Found so far: every eigenvalue below `lo`, ascending, with orthonormal ψ = A^{1/2} φ.
     let mut lambda: Vec<f64> = Vec::new();

@@ -216,3 +216,75 @@ fn invalid_parameters_are_named() {
     assert!(orthonormality_error(&basis) < 1e-10);
     assert!(max_residual(&icosphere(3), &basis) < 1e-8);
 }
+
+/// Largest |VᵀAV − I| of vectors given on the active vertices.
+fn active_orthonormality_error(problem: &ActiveProblem, v: &Mat<f64>) -> f64 {
+    let av = Mat::from_fn(v.nrows(), v.ncols(), |i, j| problem.mass[i] * v[(i, j)]);
+    let g = v.transpose() * &av;
+    let mut worst = 0.0f64;
+    for i in 0..v.ncols() {
+        for j in 0..v.ncols() {
+            worst = worst.max((g[(i, j)] - if i == j { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    worst
+}
+
+#[test]
+fn spectrum_slices_agree_with_dense_and_with_one_slice() {
+    // A square with free boundary: λ ∝ i² + j², so most eigenvalues are double, and some
+    // doubles fall on or near the slice cuts.
+    let mesh = grid(35, 35, 0.1);
+    let (w, mass) = cotangent_laplacian(&mesh);
+    let problem = ActiveProblem::new(&w, &mass);
+    let p = params(60);
+    let sigma = p.shift * 4.0 * std::f64::consts::PI / problem.total_mass();
+    let (dense_values, _) = dense::smallest(&problem, 60).unwrap();
+    let mut one = SolveStats::default();
+    let (v1, x1) = slices::solve_sliced(&problem, &p, sigma, &mut one, 1000).unwrap();
+    let mut many = SolveStats::default();
+    let (v3, x3) = slices::solve_sliced(&problem, &p, sigma, &mut many, 20).unwrap();
+    assert_eq!(one.krylov_dims.len(), 1, "{one:?}");
+    assert!(many.krylov_dims.len() >= 3, "three slices: {many:?}");
+    for j in 0..60 {
+        let (d, a, b) = (dense_values[j], v1[j], v3[j]);
+        let scale = d.abs().max(1.0);
+        assert!(
+            (a - d).abs() <= 1e-9 * scale,
+            "λ{j}: one slice {a} vs dense {d}"
+        );
+        assert!(
+            (b - d).abs() <= 1e-9 * scale,
+            "λ{j}: three slices {b} vs dense {d}"
+        );
+        assert!((a - b).abs() <= 1e-10 * scale, "λ{j}: {a} vs {b}");
+    }
+    assert!(active_orthonormality_error(&problem, &x1) < 1e-10);
+    assert!(active_orthonormality_error(&problem, &x3) < 1e-10);
+    let (v3b, x3b) = slices::solve_sliced(&problem, &p, sigma, &mut many, 20).unwrap();
+    assert!(v3 == v3b && x3 == x3b, "slicing must be bit-reproducible");
+    // Through the public route (which polishes): residuals and determinism.
+    let a = eigenbasis(&mesh, &p).unwrap();
+    assert!(max_residual(&mesh, &a) < 1e-6);
+}
+
+#[test]
+fn ldlt_of_an_interior_shift_solves_and_counts() {
+    let mesh = bumpy_sphere(2);
+    let (w, mass) = cotangent_laplacian(&mesh);
+    let problem = ActiveProblem::new(&w, &mass);
+    let (values, _) = dense::smallest(&problem, problem.n()).unwrap();
+    let tau = 0.5 * (values[30] + values[31]);
+    let m = problem.shifted(tau);
+    let f = factor::Ldlt::new(&m).unwrap();
+    assert_eq!(f.negative_count(), 31);
+    assert!(f.pivot_ratio() > 0.0 && f.pivot_ratio() <= 1.0);
+    let n = problem.n();
+    let mut rng = lanczos::SplitMix(7);
+    let rhs = Mat::<f64>::from_fn(n, 5, |_, _| rng.next_f64());
+    let mut x = rhs.clone();
+    f.solve_in_place(x.as_mut());
+    let back = m.as_ref() * x.as_ref();
+    let err = (&back - &rhs).norm_l2() / rhs.norm_l2();
+    assert!(err < 1e-10, "‖(W − τA)x − b‖/‖b‖ = {err:e}");
+}
