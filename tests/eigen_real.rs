@@ -2,7 +2,8 @@
 //! a remeshed FAUST shape, an original SCAPE pose (one duplicated face, two non-manifold edges)
 //! and an original TOSCA cat (27894 vertices, an open boundary). On each, every returned pair
 //! must satisfy ΦᵀAΦ = I to 1e-8 and ‖Wφ − λAφ‖/‖λAφ‖ ≤ 1e-6, checked against a freshly
-//! assembled W, and the values must ascend from a single zero mode.
+//! assembled W, and the values must ascend from a single zero mode. Two cases ask for enough
+//! pairs (k = 200, 300) that the solver cuts the spectrum into several slices.
 
 use cycomatch::io::read_mesh;
 use cycomatch_stages::eigen::{eigenbasis_with_stats, EigenParams};
@@ -105,4 +106,17 @@ fn scape_orig_with_duplicate_face() {
 #[test]
 fn tosca_orig_cat_with_boundary() {
     check("TOSCA_orig/off/cat0.off", 30);
+}
+
+/// k = 300 is cut into three spectrum slices (two of them around interior shifts, LDLᵀ):
+/// the same acceptance checks hold across the slice boundaries.
+#[test]
+fn faust_r_three_spectrum_slices() {
+    check("FAUST_r/off/tr_reg_000.off", 300);
+}
+
+/// Two slices on the shape with a duplicated face and non-manifold edges.
+#[test]
+fn scape_orig_two_spectrum_slices() {
+    check("SCAPE_orig/off/mesh000.off", 200);
 }
