@@ -1,6 +1,6 @@
 """Peer timing for the eigenbasis benchmark: SciPy's shift-invert eigsh on the matrices that
 bench/eigen.rs exported (same W, same mass, same shift sigma), and the agreement of the
-eigenvalues with ours.
+eigenvalues with ours. Wall and CPU seconds (time.process_time: all threads of this process).
 
 Usage: cargo bench --bench eigen -- --export target/eigen_mats
        PY=$(bench/venv.sh); "$PY" bench/peer_eigsh.py target/eigen_mats [--k 200,500]
@@ -29,8 +29,8 @@ def main():
         return
     d = args[0]
     print(f"scipy {scipy.__version__}, numpy {np.__version__}")
-    print("| shape | n | k | eigsh time (s) | ours (s, from the export) | ratio eigsh/ours | max rel. |λ − λ_ours| |")
-    print("|---|---|---|---|---|---|---|")
+    print("| shape | n | k | eigsh time (s) | eigsh CPU (s) | ours (s, from the export) | ours CPU (s) | ratio eigsh/ours (wall) | ratio (CPU) | max rel. |λ − λ_ours| |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for meta_path in sorted(glob.glob(os.path.join(d, "*.json"))):
         tag = meta_path[: -len(".json")]
         meta = json.load(open(meta_path))
@@ -44,8 +44,10 @@ def main():
         sigma = meta["sigma"]
         for k in ks or sorted(int(key.split("_")[1]) for key in meta if key.startswith("values_")):
             t = time.perf_counter()
+            c = time.process_time()
             vals, vecs = eigsh(W, k=k, M=A, sigma=sigma, which="LM")
             secs = time.perf_counter() - t
+            cpu = time.process_time() - c
             vals = np.sort(vals)
             ours = np.array(meta.get(f"values_{k}", []))
             diff = float("nan")
@@ -53,7 +55,12 @@ def main():
                 nz = np.abs(vals) > 1e-8 * vals[-1]
                 diff = np.max(np.abs(vals[nz] - ours[nz]) / np.abs(vals[nz]))
             our_s = meta.get(f"seconds_{k}", float("nan"))
-            print(f"| {meta['shape']} | {n} | {k} | {secs:.2f} | {our_s:.2f} | {secs / our_s:.1f} | {diff:.1e} |", flush=True)
+            our_c = meta.get(f"cpu_seconds_{k}", float("nan"))
+            print(
+                f"| {meta['shape']} | {n} | {k} | {secs:.2f} | {cpu:.2f} | {our_s:.2f} | {our_c:.2f} "
+                f"| {secs / our_s:.1f} | {cpu / our_c:.1f} | {diff:.1e} |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
