@@ -68,23 +68,25 @@ pub fn gram(q: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Mat<f64> {
         .into_par_iter()
         .map(|c| {
             let (r0, r1) = (c * ROW_CHUNK, ((c + 1) * ROW_CHUNK).min(n));
-            let mut h = Mat::<f64>::zeros(q.ncols(), x.ncols());
+            // Computed as (Xᵀ Q)ᵀ: with the tall Q as the right-hand side GEMM streams it in
+            // place, while as a transposed left-hand side it would be packed (copied) first.
+            let mut ht = Mat::<f64>::zeros(x.ncols(), q.ncols());
             matmul(
-                h.as_mut(),
+                ht.as_mut(),
                 Accum::Replace,
-                q.get(r0..r1, ..).transpose(),
-                x.get(r0..r1, ..),
+                x.get(r0..r1, ..).transpose(),
+                q.get(r0..r1, ..),
                 1.0,
                 Par::Seq,
             );
-            h
+            ht
         })
         .collect();
-    let mut out = Mat::<f64>::zeros(q.ncols(), x.ncols());
+    let mut out = Mat::<f64>::zeros(x.ncols(), q.ncols());
     for p in &partials {
         out += p;
     }
-    out
+    out.transpose().to_owned()
 }
 
 /// X ← X − Q H, rows split into fixed chunks (each row's result does not depend on the split).
@@ -187,12 +189,12 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         h_total.as_mut().get_mut(lo..c, ..).copy_from(&h);
         let q = self.basis.as_ref().get(.., 0..c);
         for pass in 0..2 {
-            let before: Vec<f64> = (0..b).map(|j| x.rb().col(j).norm_l2()).collect();
+            let before: Vec<f64> = (0..b).map(|j| plain_norm(x.rb(), j)).collect();
             let h = gram(q, x.rb());
             subtract_product(x.rb_mut(), q, h.as_ref());
             h_total += &h;
             let enough = (0..b)
-                .all(|j| x.rb().col(j).norm_l2() >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
+                .all(|j| plain_norm(x.rb(), j) >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
             if enough || pass == 1 {
                 break;
             }
@@ -324,6 +326,13 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             coords,
         })
     }
+}
+
+/// √(Σ x_ij²) of column j. faer's `norm_l2` guards against overflow by scaling, which costs
+/// ≈ 10 % of a solve here; the entries (unit basis vectors and their images under S) are far
+/// from the overflow range, and this norm only feeds the "twice is enough" test.
+fn plain_norm(x: MatRef<'_, f64>, j: usize) -> f64 {
+    x.col(j).iter().map(|v| v * v).sum::<f64>().sqrt()
 }
 
 /// a · b for small square matrices, sequential (bit-reproducible whatever the thread count).
