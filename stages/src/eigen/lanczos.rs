@@ -50,6 +50,8 @@ pub struct BlockLanczos<F> {
     m: usize,
     /// Projected matrix: t[.., block j] = coefficients of S·(block j); (m + b) × (m + b) used.
     t: Mat<f64>,
+    /// Columns reserved for `basis`.
+    reserved: usize,
     rng: SplitMix,
 }
 
@@ -130,6 +132,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             n_locked,
             m: 0,
             t: Mat::zeros(b, b),
+            reserved: 0,
             rng: SplitMix(seed),
         };
         let mut start = Mat::zeros(n, b);
@@ -262,11 +265,17 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
     pub fn extend_to(&mut self, target: usize) {
         let n = self.basis.nrows();
         let b = self.b;
-        // Reserve once: faer's `resize_with` reserves the exact size, so growing block by
-        // block would copy the whole basis every step.
+        // Reserve ahead: faer's `resize_with` reserves the exact size, so growing block by
+        // block would copy the whole basis every step; and the driver extends several times
+        // (checkpoints), so the reservation grows geometrically (each growth copies the basis
+        // and faults in fresh pages).
         let cols = self.n_locked + target + 2 * b;
-        self.basis.reserve(n, cols);
-        self.t.reserve(target + 2 * b, target + 2 * b);
+        if cols > self.reserved {
+            self.reserved = cols.max(self.reserved + self.reserved / 2);
+            self.basis.reserve(n, self.reserved);
+            let t_size = self.reserved - self.n_locked;
+            self.t.reserve(t_size, t_size);
+        }
         while self.m < target {
             let j0 = self.n_locked + self.m;
             let mut x = Mat::<f64>::zeros(n, b);
