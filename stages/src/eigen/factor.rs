@@ -13,6 +13,7 @@ use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::SparseColMat;
 use faer::{Conj, MatMut, Par, Side};
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// A Cholesky factor L Lᵀ of an SPD sparse matrix, solvable from several threads at once.
 pub struct Cholesky {
@@ -73,28 +74,43 @@ impl Cholesky {
 /// The eigensolver does not trust the solves for that reason: every returned pair's true
 /// residual on (W, A) is checked, and the slice shift is moved if a pivot is tiny.
 pub struct Ldlt {
-    symbolic: SymbolicCholesky<usize>,
+    symbolic: Arc<SymbolicCholesky<usize>>,
     values: Vec<f64>,
     negative: usize,
     /// min |d_i| / max |d_i| over the pivots.
     pivot_ratio: f64,
 }
 
+/// The symbolic LDLᵀ (AMD ordering, supernodal structure) of a sparsity pattern: every
+/// shifted matrix W − sA has W's pattern, so the solver computes it once for all its
+/// interior shifts and inertia counts.
+pub fn ldlt_symbolic(m: &SparseColMat<usize, f64>) -> Result<Arc<SymbolicCholesky<usize>>, String> {
+    factorize_symbolic_cholesky(
+        m.symbolic(),
+        Side::Lower,
+        SymmetricOrdering::Amd,
+        CholeskySymbolicParams {
+            // The diagonal D is read supernode by supernode (see `Ldlt::with_symbolic`).
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        },
+    )
+    .map(Arc::new)
+    .map_err(|e| format!("symbolic LDLT: {e:?}"))
+}
+
 impl Ldlt {
     /// Factors `m` (both triangles stored; the lower one is read). Sequential, like
     /// [`Cholesky::new`], so that the values (and every solve) are bit-reproducible.
     pub fn new(m: &SparseColMat<usize, f64>) -> Result<Self, String> {
-        let symbolic = factorize_symbolic_cholesky(
-            m.symbolic(),
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams {
-                // The diagonal D is read supernode by supernode below.
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            },
-        )
-        .map_err(|e| format!("symbolic LDLT: {e:?}"))?;
+        Self::with_symbolic(ldlt_symbolic(m)?, m)
+    }
+
+    /// [`Ldlt::new`] with a symbolic factorisation from [`ldlt_symbolic`] of `m`'s pattern.
+    pub fn with_symbolic(
+        symbolic: Arc<SymbolicCholesky<usize>>,
+        m: &SparseColMat<usize, f64>,
+    ) -> Result<Self, String> {
         let mut values = vec![0.0; symbolic.len_val()];
         let par = Par::Seq;
         let mut mem =

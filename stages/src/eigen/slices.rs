@@ -22,7 +22,7 @@
 //! only up to (residual / gap); each slice's vectors are projected against all earlier ones
 //! (one block Gram–Schmidt pass) and renormalised, which keeps ΦᵀAΦ = I to rounding.
 
-use super::factor::{negative_inertia, Cholesky, Ldlt};
+use super::factor::{ldlt_symbolic, Cholesky, Ldlt};
 use super::lanczos::{gram, subtract_product, BlockLanczos};
 use super::problem::ActiveProblem;
 use super::{residuals, EigenError, EigenParams, SolveStats};
@@ -82,6 +82,12 @@ pub(super) fn solve_sliced(
     let mut psi = Mat::<f64>::zeros(n, 0);
     let mut lo = sigma;
     let mut slice = 0usize;
+    // One symbolic LDLᵀ for every interior shift and inertia count (all share W's pattern).
+    let symbolic = ldlt_symbolic(&problem.shifted(sigma)).map_err(EigenError::Factorisation)?;
+    let ldlt = |s: f64| {
+        Ldlt::with_symbolic(symbolic.clone(), &problem.shifted(s))
+            .map_err(EigenError::Factorisation)
+    };
     while lambda.len() < k {
         let remaining = k - lambda.len();
         // Run the rest as one slice when it is not much more than a slice.
@@ -102,18 +108,17 @@ pub(super) fn solve_sliced(
             let overlap = b;
             let window = p + margin + overlap;
             let mut shift = lo + spacing * (window as f64 / 2.0 - overlap as f64);
-            let mut ldlt = Ldlt::new(&problem.shifted(shift)).map_err(EigenError::Factorisation);
+            let mut factor = ldlt(shift);
             for _ in 0..3 {
-                match &ldlt {
+                match &factor {
                     Ok(f) if f.pivot_ratio() >= MIN_PIVOT_RATIO => break,
                     _ => {
                         shift += 0.137 * spacing;
-                        ldlt =
-                            Ldlt::new(&problem.shifted(shift)).map_err(EigenError::Factorisation);
+                        factor = ldlt(shift);
                     }
                 }
             }
-            (shift, Factor::Ldlt(ldlt?), overlap)
+            (shift, Factor::Ldlt(factor?), overlap)
         };
         let d = &problem.sqrt_mass;
         let op = |x: MatRef<'_, f64>, mut y: MatMut<'_, f64>| {
@@ -149,8 +154,7 @@ pub(super) fn solve_sliced(
         for round in 1..=4 {
             keep_above(&mut sl, &mut sp, lo);
             let (cut_at, tau) = cut(&sl, min_new, sigma);
-            let count =
-                negative_inertia(&problem.shifted(tau)).map_err(EigenError::Factorisation)?;
+            let count = ldlt(tau)?.negative_count();
             stats.inertia_count = count;
             stats.inertia_cut = tau;
             let expected = lambda.len() + cut_at;
