@@ -369,7 +369,8 @@ fn cholesky_qr(x: &mut Mat<f64>) -> Option<Mat<f64>> {
     let mut r = Mat::<f64>::zeros(b, b);
     for j in 0..b {
         let d = g[(j, j)] - (0..j).map(|i| r[(i, j)] * r[(i, j)]).sum::<f64>();
-        if !(d > 1e-8 * g[(j, j)]) || !d.is_finite() {
+        let well_conditioned = d.is_finite() && d > 1e-8 * g[(j, j)];
+        if !well_conditioned {
             return None;
         }
         r[(j, j)] = d.sqrt();

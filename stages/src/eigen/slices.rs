@@ -41,7 +41,7 @@ const MIN_PIVOT_RATIO: f64 = 1e-13;
 
 /// A shift-invert factor: Cholesky below the spectrum, LDLᵀ inside it.
 enum Factor {
-    Cholesky(Cholesky),
+    Cholesky(Box<Cholesky>),
     Ldlt(Ldlt),
 }
 
@@ -102,7 +102,7 @@ pub(super) fn solve_sliced(
         let min_new = if last { remaining } else { (3 * p) / 4 };
         let (shift, factor, overlap) = if slice == 0 {
             let chol = Cholesky::new(&problem.shifted(sigma)).map_err(EigenError::Factorisation)?;
-            (sigma, Factor::Cholesky(chol), 0)
+            (sigma, Factor::Cholesky(Box::new(chol)), 0)
         } else {
             let spacing = mean_spacing(&lambda);
             let overlap = b;
