@@ -6,9 +6,11 @@
 //! 80 % of its time, NUMERICS.md) and, being a single-vector method, can miss copies of a
 //! repeated eigenvalue. Here every block of `b` new vectors is orthogonalised against the whole
 //! basis by two passes of classical Gram–Schmidt written as matrix products (CGS2), which run at
-//! GEMM speed, and blocks find eigenvalues of multiplicity up to `b` directly. The basis is not
-//! restarted: the driver grows it until the wanted Ritz pairs converge (shift-invert makes that
-//! quick: the wanted part of the spectrum is the well-separated top of S).
+//! GEMM speed, and blocks find eigenvalues of multiplicity up to `b` directly; a new block is
+//! orthonormalised within itself by Cholesky QR (twice), with column-wise Gram–Schmidt as the
+//! fallback for ill-conditioned blocks. The basis is not restarted: the driver grows it until
+//! the wanted Ritz pairs converge, and keeps it small by asking each run for one spectrum slice
+//! of ≈ 100 pairs only (`slices`: the cost per run grows like m² and m³).
 //!
 //! Deflation: the first `n_locked` basis columns are given, already converged eigenvectors.
 //! New blocks are orthogonalised against them too, so a second run finds what the first missed.
