@@ -210,6 +210,17 @@ fn residuals(
         1.0,
         Par::rayon(0),
     );
+    residuals_given(problem, phi, wphi.as_ref(), lambda, sigma)
+}
+
+/// [`residuals`] with W φ already computed (`wphi`).
+fn residuals_given(
+    problem: &ActiveProblem,
+    phi: MatRef<'_, f64>,
+    wphi: MatRef<'_, f64>,
+    lambda: &[f64],
+    sigma: f64,
+) -> Vec<f64> {
     let w = problem.w.as_ref();
     let w_norm = (0..w.ncols())
         .map(|j| {
@@ -269,7 +280,8 @@ fn polish(
     order.sort_by(|&a, &b| rq[a].total_cmp(&rq[b]));
     let values: Vec<f64> = order.iter().map(|&j| rq[j]).collect();
     let vectors = Mat::from_fn(n, k, |i, j| vectors[(i, order[j])]);
-    let res = residuals(problem, vectors.as_ref(), &values, sigma);
+    let wphi = Mat::from_fn(n, k, |i, j| wphi[(i, order[j])]);
+    let res = residuals_given(problem, vectors.as_ref(), wphi.as_ref(), &values, sigma);
     (values, vectors, res)
 }
 
