@@ -1,13 +1,16 @@
-//! Block Lanczos with full reorthogonalisation, for the largest eigenvalues of a symmetric
-//! positive operator S (here the shift-inverted, mass-symmetrised Laplacian).
+//! Block Lanczos with full reorthogonalisation, for the eigenvalues of largest magnitude of a
+//! symmetric operator S (here the shift-inverted, mass-symmetrised Laplacian; positive definite
+//! for the first spectrum slice, indefinite for the interior ones).
 //!
 //! Why not faer's `partial_self_adjoint_eigen`: it reorthogonalises vector by vector (over
 //! 80 % of its time, NUMERICS.md) and, being a single-vector method, can miss copies of a
 //! repeated eigenvalue. Here every block of `b` new vectors is orthogonalised against the whole
 //! basis by two passes of classical Gram–Schmidt written as matrix products (CGS2), which run at
-//! GEMM speed, and blocks find eigenvalues of multiplicity up to `b` directly. The basis is not
-//! restarted: the driver grows it until the wanted Ritz pairs converge (shift-invert makes that
-//! quick: the wanted part of the spectrum is the well-separated top of S).
+//! GEMM speed, and blocks find eigenvalues of multiplicity up to `b` directly; a new block is
+//! orthonormalised within itself by Cholesky QR (twice), with column-wise Gram–Schmidt as the
+//! fallback for ill-conditioned blocks. The basis is not restarted: the driver grows it until
+//! the wanted Ritz pairs converge, and keeps it small by asking each run for one spectrum slice
+//! of ≈ 100 pairs only (`slices`: the cost per run grows like m² and m³).
 //!
 //! Deflation: the first `n_locked` basis columns are given, already converged eigenvectors.
 //! New blocks are orthogonalised against them too, so a second run finds what the first missed.
@@ -30,7 +33,7 @@ impl SplitMix {
     }
 }
 
-/// Ritz approximations from the current basis, largest first.
+/// Ritz approximations from the current basis, largest |θ| first.
 pub struct Ritz {
     pub values: Vec<f64>,
     /// Estimated ‖S y − θ y‖ for each Ritz pair (y of unit norm).
@@ -49,6 +52,8 @@ pub struct BlockLanczos<F> {
     m: usize,
     /// Projected matrix: t[.., block j] = coefficients of S·(block j); (m + b) × (m + b) used.
     t: Mat<f64>,
+    /// Columns reserved for `basis`.
+    reserved: usize,
     rng: SplitMix,
 }
 
@@ -67,23 +72,25 @@ pub fn gram(q: MatRef<'_, f64>, x: MatRef<'_, f64>) -> Mat<f64> {
         .into_par_iter()
         .map(|c| {
             let (r0, r1) = (c * ROW_CHUNK, ((c + 1) * ROW_CHUNK).min(n));
-            let mut h = Mat::<f64>::zeros(q.ncols(), x.ncols());
+            // Computed as (Xᵀ Q)ᵀ: with the tall Q as the right-hand side GEMM streams it in
+            // place, while as a transposed left-hand side it would be packed (copied) first.
+            let mut ht = Mat::<f64>::zeros(x.ncols(), q.ncols());
             matmul(
-                h.as_mut(),
+                ht.as_mut(),
                 Accum::Replace,
-                q.get(r0..r1, ..).transpose(),
-                x.get(r0..r1, ..),
+                x.get(r0..r1, ..).transpose(),
+                q.get(r0..r1, ..),
                 1.0,
                 Par::Seq,
             );
-            h
+            ht
         })
         .collect();
-    let mut out = Mat::<f64>::zeros(q.ncols(), x.ncols());
+    let mut out = Mat::<f64>::zeros(x.ncols(), q.ncols());
     for p in &partials {
         out += p;
     }
-    out
+    out.transpose().to_owned()
 }
 
 /// X ← X − Q H, rows split into fixed chunks (each row's result does not depend on the split).
@@ -127,6 +134,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             n_locked,
             m: 0,
             t: Mat::zeros(b, b),
+            reserved: 0,
             rng: SplitMix(seed),
         };
         let mut start = Mat::zeros(n, b);
@@ -186,12 +194,12 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         h_total.as_mut().get_mut(lo..c, ..).copy_from(&h);
         let q = self.basis.as_ref().get(.., 0..c);
         for pass in 0..2 {
-            let before: Vec<f64> = (0..b).map(|j| x.rb().col(j).norm_l2()).collect();
+            let before: Vec<f64> = (0..b).map(|j| plain_norm(x.rb(), j)).collect();
             let h = gram(q, x.rb());
             subtract_product(x.rb_mut(), q, h.as_ref());
             h_total += &h;
             let enough = (0..b)
-                .all(|j| x.rb().col(j).norm_l2() >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
+                .all(|j| plain_norm(x.rb(), j) >= std::f64::consts::FRAC_1_SQRT_2 * before[j]);
             if enough || pass == 1 {
                 break;
             }
@@ -205,6 +213,25 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
     /// fresh random direction orthogonal to everything, with a zero diagonal in R: the Krylov
     /// space was invariant there, and the fresh direction lets the search continue.
     fn orthonormalise_block(&mut self, x: &mut Mat<f64>, c: usize) -> Mat<f64> {
+        // Fast path: Cholesky QR twice, at GEMM speed. It is exact enough when the block is
+        // well conditioned, which `cholesky_qr` checks; otherwise (and for the columns that
+        // must be replaced) the column-by-column path below runs on what is left.
+        let b = x.ncols();
+        let mut r_acc = Mat::<f64>::identity(b, b);
+        for _ in 0..2 {
+            match cholesky_qr(x) {
+                Some(r) => r_acc = small_product(&r, &r_acc),
+                None => {
+                    let r = self.orthonormalise_columns(x, c);
+                    return small_product(&r, &r_acc);
+                }
+            }
+        }
+        r_acc
+    }
+
+    /// Column-by-column classical Gram–Schmidt (twice) of [`Self::orthonormalise_block`].
+    fn orthonormalise_columns(&mut self, x: &mut Mat<f64>, c: usize) -> Mat<f64> {
         let (n, b) = (x.nrows(), x.ncols());
         let mut r = Mat::<f64>::zeros(b, b);
         for j in 0..b {
@@ -240,11 +267,17 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
     pub fn extend_to(&mut self, target: usize) {
         let n = self.basis.nrows();
         let b = self.b;
-        // Reserve once: faer's `resize_with` reserves the exact size, so growing block by
-        // block would copy the whole basis every step.
+        // Reserve ahead: faer's `resize_with` reserves the exact size, so growing block by
+        // block would copy the whole basis every step; and the driver extends several times
+        // (checkpoints), so the reservation grows geometrically (each growth copies the basis
+        // and faults in fresh pages).
         let cols = self.n_locked + target + 2 * b;
-        self.basis.reserve(n, cols);
-        self.t.reserve(target + 2 * b, target + 2 * b);
+        if cols > self.reserved {
+            self.reserved = cols.max(self.reserved + self.reserved / 2);
+            self.basis.reserve(n, self.reserved);
+            let t_size = self.reserved - self.n_locked;
+            self.t.reserve(t_size, t_size);
+        }
         while self.m < target {
             let j0 = self.n_locked + self.m;
             let mut x = Mat::<f64>::zeros(n, b);
@@ -272,7 +305,7 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         }
     }
 
-    /// Rayleigh–Ritz on the current Krylov basis: the `p` largest Ritz pairs.
+    /// Rayleigh–Ritz on the current Krylov basis: the `p` Ritz pairs of largest |θ|.
     pub fn ritz(&self, p: usize) -> Result<Ritz, String> {
         let (m, b) = (self.m, self.b);
         let p = p.min(m);
@@ -287,8 +320,12 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
         let mut values = Vec::with_capacity(p);
         let mut residuals = Vec::with_capacity(p);
         let mut coords = Mat::<f64>::zeros(m, p);
-        for c in 0..p {
-            let idx = m - 1 - c;
+        // Largest |θ| first: for an interior shift S is indefinite, and the eigenvalues nearest
+        // the shift are the largest in magnitude at either end. (For a positive definite S
+        // this is the descending order.) Ties keep the descending order (stable sort).
+        let mut order: Vec<usize> = (0..m).rev().collect();
+        order.sort_by(|&a, &b| s[b].abs().total_cmp(&s[a].abs()));
+        for (c, &idx) in order.iter().enumerate().take(p) {
             values.push(s[idx]);
             let tail = u.get(m - b..m, idx);
             residuals.push((r_last * tail).norm_l2());
@@ -300,6 +337,85 @@ impl<F: Fn(MatRef<'_, f64>, MatMut<'_, f64>)> BlockLanczos<F> {
             coords,
         })
     }
+}
+
+/// √(Σ x_ij²) of column j. faer's `norm_l2` guards against overflow by scaling, which costs
+/// ≈ 10 % of a solve here; the entries (unit basis vectors and their images under S) are far
+/// from the overflow range, and this norm only feeds the "twice is enough" test.
+fn plain_norm(x: MatRef<'_, f64>, j: usize) -> f64 {
+    x.col(j).iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+/// a · b for small square matrices, sequential (bit-reproducible whatever the thread count).
+fn small_product(a: &Mat<f64>, b: &Mat<f64>) -> Mat<f64> {
+    let mut out = Mat::<f64>::zeros(a.nrows(), b.ncols());
+    matmul(
+        out.as_mut(),
+        Accum::Replace,
+        a.as_ref(),
+        b.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+    out
+}
+
+/// Cholesky QR: x ← x R⁻¹ where RᵀR = xᵀx (R upper triangular), returning R. Declines (None,
+/// `x` untouched) when some column keeps less than 1e-4 of its norm after the previous ones
+/// are projected out (pivot² < 1e-8 · its squared norm): then xᵀx is too ill-conditioned for
+/// the Gram route (its error grows like cond²) and the caller uses Gram–Schmidt instead.
+fn cholesky_qr(x: &mut Mat<f64>) -> Option<Mat<f64>> {
+    use rayon::prelude::*;
+    let b = x.ncols();
+    let g = gram(x.as_ref(), x.as_ref());
+    let mut r = Mat::<f64>::zeros(b, b);
+    for j in 0..b {
+        let d = g[(j, j)] - (0..j).map(|i| r[(i, j)] * r[(i, j)]).sum::<f64>();
+        let well_conditioned = d.is_finite() && d > 1e-8 * g[(j, j)];
+        if !well_conditioned {
+            return None;
+        }
+        r[(j, j)] = d.sqrt();
+        for l in j + 1..b {
+            let v = g[(j, l)] - (0..j).map(|i| r[(i, j)] * r[(i, l)]).sum::<f64>();
+            r[(j, l)] = v / r[(j, j)];
+        }
+    }
+    // R⁻¹ (upper triangular), by back substitution on the columns of the identity.
+    let mut rinv = Mat::<f64>::zeros(b, b);
+    for col in 0..b {
+        for i in (0..=col).rev() {
+            let mut v = if i == col { 1.0 } else { 0.0 };
+            for l in i + 1..=col {
+                v -= r[(i, l)] * rinv[(l, col)];
+            }
+            rinv[(i, col)] = v / r[(i, i)];
+        }
+    }
+    let n = x.nrows();
+    let mut parts = Vec::new();
+    let mut rest = x.as_mut();
+    let mut r0 = 0;
+    while r0 < n {
+        let take = ROW_CHUNK.min(n - r0);
+        let (head, tail) = rest.split_at_row_mut(take);
+        parts.push(head);
+        rest = tail;
+        r0 += take;
+    }
+    parts.into_par_iter().for_each(|mut part| {
+        let mut t = Mat::<f64>::zeros(part.nrows(), b);
+        matmul(
+            t.as_mut(),
+            Accum::Replace,
+            part.rb(),
+            rinv.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        part.copy_from(&t);
+    });
+    Some(r)
 }
 
 /// x_j ← x_j − Σ_{i<j} (x_i·x_j) x_i (one classical Gram–Schmidt pass within the block);
