@@ -7,9 +7,9 @@ evaluation that `cycomatch run --json` prints: mean geodesic error (diameter-nor
 error over every directed 3-cycle of the per-edge maps (`pairwise`: Algorithm 1), of the
 consistency refinement (`refined`) and of Consistent ZoomOut (`consistent_zoomout`).
 
-    python3 bench/collections.py                      # all ten collections
-    python3 bench/collections.py --only faust_r_3     # one of them (repeatable)
-    python3 bench/collections.py --write BENCHMARKS.md
+    python3 bench/all_collections.py                      # all ten collections
+    python3 bench/all_collections.py --only faust_r_3     # one of them (repeatable)
+    python3 bench/all_collections.py --write BENCHMARKS.md
 
 Only the Python standard library is used. Each collection gets its own fresh cache under --work
 (deleted after it is read unless --keep), so every time in the table is a cold run. The per
@@ -176,7 +176,7 @@ def main():
             f"CZO {fmt_pair(r['czo'])}, {r['seconds']:.0f} s\n"
         )
         rows.append(r)
-    command = "python3 bench/collections.py " + " ".join(sys.argv[1:])
+    command = "python3 bench/all_collections.py " + " ".join(sys.argv[1:])
     text = table(rows, command.strip())
     print(text)
     if a.write:
