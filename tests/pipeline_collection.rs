@@ -71,22 +71,18 @@ fn consistent_zoomout_is_cached_and_reruns_alone() {
     assert_eq!(warm["evaluation"], cold["evaluation"]);
 
     // One of its parameters: only Consistent ZoomOut reruns.
-    let step: Vec<&str> = four
-        .iter()
-        .copied()
-        .chain(["--set", "consistent_zoomout.step=2"])
-        .collect();
-    let changed = run(d, &step);
+    let changed = run(
+        d,
+        &[&four[..], &["--set", "consistent_zoomout.step=2"]].concat(),
+    );
     assert_eq!(computed(&changed, "consistent_zoomout"), 1);
     assert_eq!(total_computed(&changed), 1, "{}", changed["stages"]);
 
     // A consistency parameter reruns the other collection stage only.
-    let latent: Vec<&str> = four
-        .iter()
-        .copied()
-        .chain(["--set", "consistency.point_maps=\"pairwise\""])
-        .collect();
-    let pairwise = run(d, &latent);
+    let pairwise = run(
+        d,
+        &[&four[..], &["--set", "consistency.point_maps=\"pairwise\""]].concat(),
+    );
     assert_eq!(computed(&pairwise, "consistency"), 1);
     assert_eq!(total_computed(&pairwise), 1, "{}", pairwise["stages"]);
 }

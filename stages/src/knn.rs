@@ -264,6 +264,8 @@ fn validate<T: KnnScalar>(
 }
 
 /// Selected rows of a matrix, copied row-major in f64 (contiguous rows for the exact re-check).
+/// The default is empty (a buffer for [`RowMajor::refill`]).
+#[derive(Default)]
 pub(crate) struct RowMajor {
     data: Vec<f64>,
     n: usize,
@@ -276,11 +278,7 @@ const TILE: usize = 32;
 
 impl RowMajor {
     pub(crate) fn from_rows<T: KnnScalar>(m: MatRef<'_, T>, rows: &[u32]) -> Self {
-        let mut out = RowMajor {
-            data: Vec::new(),
-            n: 0,
-            d: 0,
-        };
+        let mut out = RowMajor::default();
         out.refill(m, rows);
         out
     }

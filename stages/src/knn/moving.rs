@@ -68,7 +68,7 @@ pub struct MovingTargets {
     queries: RowMajor,
     state: Option<State>,
     /// The buffer the next call's targets are copied into (the call before's targets).
-    spare: Option<RowMajor>,
+    spare: RowMajor,
     stats: MovingStats,
 }
 
@@ -81,7 +81,7 @@ impl MovingTargets {
         Ok(MovingTargets {
             queries: RowMajor::from_rows(queries, &rows),
             state: None,
-            spare: None,
+            spare: RowMajor::default(),
             stats: MovingStats::default(),
         })
     }
@@ -116,11 +116,7 @@ impl MovingTargets {
         let ids = validate(targets.subrows(0, 0), targets, None)?;
         // The new targets go into the spare buffer (the previous call's), so that no call
         // allocates (and page-faults) tens of MB afresh.
-        let mut t64 = self.spare.take().unwrap_or(RowMajor {
-            data: Vec::new(),
-            n: 0,
-            d: 0,
-        });
+        let mut t64 = std::mem::take(&mut self.spare);
         t64.refill(targets, &ids);
         let table = m.checked_mul(n).filter(|&e| e <= MAX_TABLE);
         let reuse = self
@@ -136,7 +132,7 @@ impl MovingTargets {
             };
             let rows: Vec<u32> = (0..m as u32).collect();
             let found = Prepared::new(&t64, ids).search(&self.queries, &rows, None);
-            self.spare = Some(t64);
+            self.spare = t64;
             return Ok(found);
         };
         if !reuse {
@@ -179,7 +175,7 @@ impl MovingTargets {
                 norm(t64.row(y))
             })
             .reduce(|| 0.0, f64::max);
-        self.spare = Some(std::mem::replace(&mut state.targets, t64));
+        self.spare = std::mem::replace(&mut state.targets, t64);
         let c64 = 4.0 * (state.targets.d as f64 + 4.0) * f64::EPSILON;
         let limit = (n / CANDIDATE_FRACTION).max(16);
         // The drift with the test's own rounding folded in (see `candidates`).
