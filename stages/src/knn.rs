@@ -54,6 +54,9 @@ pub use moving::{MovingStats, MovingTargets};
 /// 1024 → 3.0 s; the bare f32 GEMM takes 1.45 s.
 const BLOCK: usize = 256;
 
+/// The smallest block a search is split into for parallelism.
+const MIN_BLOCK: usize = 32;
+
 /// Unit round-off of f32.
 const U32: f64 = 1.0 / (1u64 << 24) as f64;
 
@@ -83,16 +86,19 @@ pub enum KnnError {
 
 /// The scalar types the search accepts (f32 and f64).
 pub trait KnnScalar: Copy + Send + Sync + 'static {
+    const ZERO: Self;
     fn to_f64(self) -> f64;
 }
 
 impl KnnScalar for f32 {
+    const ZERO: Self = 0.0;
     fn to_f64(self) -> f64 {
         self as f64
     }
 }
 
 impl KnnScalar for f64 {
+    const ZERO: Self = 0.0;
     fn to_f64(self) -> f64 {
         self
     }
@@ -175,27 +181,35 @@ pub fn nearest_neighbors_brute_force<T: KnnScalar>(
 }
 
 /// The f64 distance both the brute force and the fast search's re-check use (same order of
-/// summation, hence the same bits).
-fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+/// summation, hence the same bits). f32 entries are promoted to f64 first.
+fn squared_distance<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x.to_f64() - y.to_f64()) * (x.to_f64() - y.to_f64()))
+        .sum()
 }
 
 /// [`squared_distance`] from `q` to the rows `cand` of `t`, eight at a time: each sum keeps the
 /// naive loop's order (so the same bits), but eight independent chains run side by side instead
 /// of one 4-cycle add after another.
-pub(crate) fn squared_distances(q: &[f64], t: &RowMajor, cand: &[u32], out: &mut Vec<f64>) {
+pub(crate) fn squared_distances<S: KnnScalar>(
+    q: &[S],
+    t: &RowMajor<S>,
+    cand: &[u32],
+    out: &mut Vec<f64>,
+) {
     const LANES: usize = 8;
     out.clear();
     let d = q.len();
     let mut chunks = cand.chunks_exact(LANES);
     for c in &mut chunks {
-        let rows: [&[f64]; LANES] = std::array::from_fn(|l| &t.row(c[l] as usize)[..d]);
+        let rows: [&[S]; LANES] = std::array::from_fn(|l| &t.row(c[l] as usize)[..d]);
         // The terms are squares (≥ +0), so the start value 0.0 gives what `sum` gives.
         let mut acc = [0.0f64; LANES];
         for k in 0..d {
-            let qk = q[k];
+            let qk = q[k].to_f64();
             for l in 0..LANES {
-                let e = qk - rows[l][k];
+                let e = qk - rows[l][k].to_f64();
                 acc[l] += e * e;
             }
         }
@@ -206,8 +220,11 @@ pub(crate) fn squared_distances(q: &[f64], t: &RowMajor, cand: &[u32], out: &mut
     }
 }
 
-fn norm(a: &[f64]) -> f64 {
-    a.iter().map(|x| x * x).sum::<f64>().sqrt()
+fn norm<S: KnnScalar>(a: &[S]) -> f64 {
+    a.iter()
+        .map(|x| x.to_f64() * x.to_f64())
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// The first row of `m` with a NaN or infinite entry, as an error naming `which` matrix.
@@ -263,21 +280,31 @@ fn validate<T: KnnScalar>(
     }
 }
 
-/// Selected rows of a matrix, copied row-major in f64 (contiguous rows for the exact re-check).
-/// The default is empty (a buffer for [`RowMajor::refill`]).
-#[derive(Default)]
-pub(crate) struct RowMajor {
-    data: Vec<f64>,
+/// Selected rows of a matrix, copied row-major in their own precision (contiguous rows for the
+/// exact re-check, which promotes them to f64). The default is empty (a buffer for
+/// [`RowMajor::refill`]).
+pub(crate) struct RowMajor<S> {
+    data: Vec<S>,
     n: usize,
     d: usize,
+}
+
+impl<S> Default for RowMajor<S> {
+    fn default() -> Self {
+        RowMajor {
+            data: Vec::new(),
+            n: 0,
+            d: 0,
+        }
+    }
 }
 
 /// Rows per task of the transposing copy: 32 output rows stay in cache while the columns
 /// stream past (a plain column loop strides by d per write).
 const TILE: usize = 32;
 
-impl RowMajor {
-    pub(crate) fn from_rows<T: KnnScalar>(m: MatRef<'_, T>, rows: &[u32]) -> Self {
+impl<S: KnnScalar> RowMajor<S> {
+    pub(crate) fn from_rows(m: MatRef<'_, S>, rows: &[u32]) -> Self {
         let mut out = RowMajor::default();
         out.refill(m, rows);
         out
@@ -286,13 +313,27 @@ impl RowMajor {
     /// Overwrites `self` with `rows` of `m`, reusing its buffer when it is large enough: the
     /// repeated searches of a refinement copy 20–40 MB per call, and fresh allocations of that
     /// size come from the kernel as zeroed pages (page faults were 10 % of Algorithm 1's time).
-    pub(crate) fn refill<T: KnnScalar>(&mut self, m: MatRef<'_, T>, rows: &[u32]) {
+    pub(crate) fn refill(&mut self, m: MatRef<'_, S>, rows: &[u32]) {
         let d = m.ncols();
         self.n = rows.len();
         self.d = d;
         // Every entry is written below; the resize only touches new capacity.
-        self.data.resize(rows.len() * d, 0.0);
+        self.data.resize(rows.len() * d, S::ZERO);
         if d == 0 {
+            return;
+        }
+        // Row-major input (a transposed product, as `PointMapSearch` makes): rows are copied
+        // whole instead of gathered column by column.
+        if m.col_stride() == 1 {
+            self.data
+                .par_chunks_mut(TILE * d)
+                .zip(rows.par_chunks(TILE))
+                .for_each(|(out, chunk)| {
+                    for (dst, &r) in out.chunks_exact_mut(d).zip(chunk) {
+                        let row = m.row(r as usize).try_as_row_major();
+                        dst.copy_from_slice(row.expect("unit column stride").as_slice());
+                    }
+                });
             return;
         }
         self.data
@@ -302,13 +343,26 @@ impl RowMajor {
                 for j in 0..d {
                     let col = m.col(j);
                     for (k, &r) in chunk.iter().enumerate() {
-                        out[k * d + j] = col[r as usize].to_f64();
+                        out[k * d + j] = col[r as usize];
                     }
                 }
             });
     }
 
-    pub(crate) fn row(&self, i: usize) -> &[f64] {
+    /// The first row with a NaN or infinite entry.
+    pub(crate) fn first_non_finite_row(&self) -> Option<usize> {
+        let d = self.d.max(1);
+        self.data
+            .par_chunks(ROW_CHUNK * d)
+            .enumerate()
+            .find_map_first(|(chunk, rows)| {
+                rows.chunks_exact(d)
+                    .position(|row| row.iter().any(|x| !x.to_f64().is_finite()))
+                    .map(|i| chunk * ROW_CHUNK + i)
+            })
+    }
+
+    pub(crate) fn row(&self, i: usize) -> &[S] {
         &self.data[i * self.d..(i + 1) * self.d]
     }
 }
@@ -336,9 +390,9 @@ pub(crate) struct BoundRows<'a> {
 
 /// The allowed targets, ready for the blocked GEMM search: exact f64 rows (borrowed), a centred
 /// f32 copy and the norms of the error bound.
-pub(crate) struct Prepared<'t> {
+pub(crate) struct Prepared<'t, S> {
     ids: Vec<u32>,
-    t64: &'t RowMajor,
+    t64: &'t RowMajor<S>,
     mean: Vec<f64>,
     /// n × d column-major, centred at `mean`.
     t32: Mat<f32>,
@@ -351,12 +405,12 @@ pub(crate) struct Prepared<'t> {
 /// Columns per task when the f32 copy is built: 16 contiguous f64 of each row (two cache lines).
 const COLUMN_BLOCK: usize = 16;
 
-impl<'t> Prepared<'t> {
+impl<'t, S: KnnScalar> Prepared<'t, S> {
     /// Everything here is parallel over rows or columns. None of it can change an answer: the
     /// mean is only a translation of the f32 data (any value keeps the certificate, whose
     /// bound covers the centring's rounding) and the f32 copy only selects candidates that
     /// the f64 re-check ranks.
-    fn new(t64: &'t RowMajor, ids: Vec<u32>) -> Self {
+    fn new(t64: &'t RowMajor<S>, ids: Vec<u32>) -> Self {
         let (n, d) = (t64.n, t64.d);
         // The f32 GEMM works on data centred at the targets' mean: distances do not change,
         // and the f32 error, proportional to (‖q‖ + ‖t‖)², shrinks when the data sit far from 0.
@@ -366,7 +420,7 @@ impl<'t> Prepared<'t> {
             .map(|rows| {
                 let mut sum = vec![0.0f64; d];
                 for row in rows.chunks_exact(d.max(1)) {
-                    sum.iter_mut().zip(row).for_each(|(s, &x)| *s += x);
+                    sum.iter_mut().zip(row).for_each(|(s, &x)| *s += x.to_f64());
                 }
                 sum
             })
@@ -386,7 +440,7 @@ impl<'t> Prepared<'t> {
                 for i in 0..n {
                     let row = &t64.row(i)[j0..j0 + cols.ncols()];
                     for (jj, &x) in row.iter().enumerate() {
-                        cols[(i, jj)] = (x - mean[j0 + jj]) as f32;
+                        cols[(i, jj)] = (x.to_f64() - mean[j0 + jj]) as f32;
                     }
                 }
             });
@@ -397,7 +451,7 @@ impl<'t> Prepared<'t> {
                 let sq = row
                     .iter()
                     .zip(&mean)
-                    .map(|(&x, &mu)| ((x - mu) as f32 as f64).powi(2))
+                    .map(|(&x, &mu)| ((x.to_f64() - mu) as f32 as f64).powi(2))
                     .sum::<f64>() as f32;
                 (sq, norm(row))
             })
@@ -424,7 +478,12 @@ impl<'t> Prepared<'t> {
     /// The exact nearest allowed target of each query row `rows` of `q64`, in order. With
     /// `bounds`, also writes for every listed query (its entry of `bounds.rows`, same order)
     /// and every target `y` a lower bound on their distance plus `bounds.drift[y]`.
-    fn search(&self, q64: &RowMajor, rows: &[u32], bounds: Option<BoundRows<'_>>) -> Vec<Neighbor> {
+    fn search(
+        &self,
+        q64: &RowMajor<S>,
+        rows: &[u32],
+        bounds: Option<BoundRows<'_>>,
+    ) -> Vec<Neighbor> {
         let (d, n) = (self.t64.d, self.t64.n);
         let (c, c64) = self.constants();
         let (mut bound_rows, drift) = match bounds {
@@ -434,16 +493,20 @@ impl<'t> Prepared<'t> {
         if bound_rows.is_empty() {
             bound_rows.resize_with(rows.len(), || None);
         }
+        // Full blocks where there are enough queries; a few queries (a repeated search's
+        // fallback) are split so that every thread gets some.
+        let threads = rayon::current_num_threads().max(1);
+        let block_size = rows.len().div_ceil(threads).clamp(MIN_BLOCK, BLOCK);
         let blocks: Vec<Vec<Neighbor>> = rows
-            .par_chunks(BLOCK)
-            .zip(bound_rows.par_chunks_mut(BLOCK))
+            .par_chunks(block_size)
+            .zip(bound_rows.par_chunks_mut(block_size))
             .map_init(
-                || (Mat::<f32>::zeros(n, BLOCK), Vec::<usize>::new()),
+                || (Mat::<f32>::zeros(n, block_size), Vec::<usize>::new()),
                 |(scores, cand), (block, block_bounds)| {
                     let b = block.len();
                     // d × b column-major f32 transposed queries, centred like the targets.
                     let qt32 = Mat::<f32>::from_fn(d, b, |j, i| {
-                        (q64.row(block[i] as usize)[j] - self.mean[j]) as f32
+                        (q64.row(block[i] as usize)[j].to_f64() - self.mean[j]) as f32
                     });
                     let mut s = scores.as_mut().subcols_mut(0, b);
                     faer::linalg::matmul::matmul(
@@ -480,7 +543,7 @@ impl<'t> Prepared<'t> {
 
     /// The exact winner for one query from its f32 scores `col`: the smallest score, every
     /// target within `slack` of it, and the naive loop's f64 distance on those.
-    fn winner(&self, qi: &[f64], col: &[f32], slack: f64, cand: &mut Vec<usize>) -> Neighbor {
+    fn winner(&self, qi: &[S], col: &[f32], slack: f64, cand: &mut Vec<usize>) -> Neighbor {
         // Pass 1: the smallest f32 score ‖t‖² − 2 q·t.
         let best = min_score(&self.t_sq, col);
         // Pass 2: every target whose score may hide the exact minimum. The slack is rounded

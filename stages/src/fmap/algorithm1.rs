@@ -57,13 +57,14 @@ impl Default for Algorithm1Params {
 /// The stage: an initial point map in, the refined functional and point maps out.
 pub struct Algorithm1;
 
-/// Version 3: the wavelet least squares by the normal equations and the SVD on one thread
-/// (`dense.rs`), so that the maps no longer depend on the number of threads; this moves the
-/// map on a few vertices of some edges (rounding), hence the new version. (Version 2 set the
-/// landmark floor to k.)
+/// Version 4: the point maps of the wavelet rounds and of the blend come from f32 embeddings
+/// (`PointMapSearch`), which moves a vertex where two targets tie to f32 rounding. Version 3:
+/// the wavelet least squares by the normal equations and the SVD on one thread (`dense.rs`),
+/// so that the maps no longer depend on the number of threads. (Version 2 set the landmark
+/// floor to k.)
 impl Stage for Algorithm1 {
     const NAME: &'static str = "algorithm1";
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 4;
     type Params = Algorithm1Params;
 }
 
@@ -154,12 +155,13 @@ fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
 fn reuse_search<'s>(
     slot: &'s mut Option<PointMapSearch>,
     source: &Spectrum,
+    target: &Spectrum,
     k: usize,
 ) -> Result<&'s mut PointMapSearch, FmapError> {
     if slot.as_ref().is_none_or(|s| s.k() != k) {
         // Drop the old table before allocating the new one.
         *slot = None;
-        *slot = Some(PointMapSearch::new(source, k)?);
+        *slot = Some(PointMapSearch::new(source, target, k)?);
     }
     Ok(slot.as_mut().expect("just filled"))
 }
@@ -233,7 +235,7 @@ pub fn refine(
         }
         lap(&mut seconds.rematch);
 
-        let wavelet_search = reuse_search(&mut search, source, dim)?;
+        let wavelet_search = reuse_search(&mut search, source, target, dim)?;
         let (c_wavelet, _, split) = mwp::reconstruct_with(
             source,
             target,
@@ -253,7 +255,7 @@ pub fn refine(
             };
             params.alpha * c_landmark[(a, b)] + (1.0 - params.alpha) * r
         });
-        map = reuse_search(&mut search, source, k)?.point_map(source, target, fmap.as_ref())?;
+        map = reuse_search(&mut search, source, target, k)?.point_map(fmap.as_ref())?;
         lap(&mut seconds.blend_nn);
         let finite: Vec<f64> = lmd.iter().copied().filter(|d| d.is_finite()).collect();
         iterations.push(IterationReport {

@@ -255,52 +255,72 @@ fn embed_targets_into(
     Ok(())
 }
 
-/// [`fmap_to_pointmap`] for a sequence of maps `C` with the same source basis
-/// `Φ_i[:, :k]`: the nearest-neighbour search keeps bounds between calls
-/// ([`knn::MovingTargets`]), so that a map that changed little costs little. Every answer
-/// equals [`fmap_to_pointmap`]'s for the same `C`.
+/// [`fmap_to_pointmap`] for a sequence of maps `C` between the same two shapes, in f32: the
+/// nearest-neighbour search keeps bounds between calls ([`knn::MovingTargets`]), so that a
+/// map that changed little costs little.
+///
+/// Single precision, because this is the refinements' hot loop and f32 halves both its
+/// products and the bytes every distance reads: the queries are `Φ_i[:, :k]` rounded to f32
+/// once, the targets `C Φ_jᵀ` are an f32 product (written transposed, so each target's
+/// coordinates are contiguous, as the search reads them), and each answer is the exact
+/// nearest neighbour among those f32 points (distances summed in f64). Against the f64
+/// [`fmap_to_pointmap`], a vertex moves only where two targets are equally near to within
+/// f32 rounding (≈ 1e-7 relative).
 pub struct PointMapSearch {
-    search: knn::MovingTargets,
-    /// `Φ_j Cᵀ` of the last call, kept for its storage.
-    embedded: Mat<f64>,
+    search: knn::MovingTargets<f32>,
+    /// `Φ_j[:, :k]ᵀ` in f32 (k × n_j).
+    target_t: Mat<f32>,
+    /// `C` of the last call in f32.
+    c32: Mat<f32>,
+    /// `C Φ_jᵀ` of the last call (k × n_j): column `y` is target `y` in the source's coordinates.
+    embedded_t: Mat<f32>,
+}
+
+/// `m` rounded to f32.
+fn to_f32(m: MatRef<'_, f64>) -> Mat<f32> {
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] as f32)
 }
 
 impl PointMapSearch {
-    /// For maps with `k` rows, from `source`'s first `k` eigenfunctions.
-    pub fn new(source: &Spectrum, k: usize) -> Result<Self, FmapError> {
+    /// For `k × k` maps from `source` to `target` (their first `k` eigenfunctions).
+    pub fn new(source: &Spectrum, target: &Spectrum, k: usize) -> Result<Self, FmapError> {
         Ok(PointMapSearch {
-            search: knn::MovingTargets::new(source.basis(k)?)?,
-            embedded: Mat::zeros(0, 0),
+            search: knn::MovingTargets::new(to_f32(source.basis(k)?).as_ref())?,
+            target_t: to_f32(target.basis(k)?.transpose()),
+            c32: Mat::zeros(k, k),
+            embedded_t: Mat::zeros(k, target.n_vertices()),
         })
     }
 
-    /// The `k` of the source basis.
+    /// The `k` of the maps.
     pub fn k(&self) -> usize {
         self.search.dim()
     }
 
-    /// The point map of `c` (k × k_j).
-    pub fn point_map(
-        &mut self,
-        source: &Spectrum,
-        target: &Spectrum,
-        c: MatRef<'_, f64>,
-    ) -> Result<Vec<u32>, FmapError> {
-        if c.nrows() != self.k() || source.n_vertices() != self.search.n_queries() {
+    /// The point map of the `k × k` map `c`.
+    pub fn point_map(&mut self, c: MatRef<'_, f64>) -> Result<Vec<u32>, FmapError> {
+        let k = self.k();
+        if c.nrows() != k || c.ncols() != k {
             return Err(FmapError::Parameter {
-                name: "fmap rows",
-                value: format!(
-                    "{} (source with {} vertices)",
-                    c.nrows(),
-                    source.n_vertices()
-                ),
-                expected: "the k and the source this point-map search was made for",
+                name: "fmap shape",
+                value: format!("{} × {}", c.nrows(), c.ncols()),
+                expected: "the k × k this point-map search was made for",
             });
         }
-        embed_targets_into(&mut self.embedded, target, c)?;
+        self.c32
+            .as_mut()
+            .copy_from(Mat::from_fn(k, k, |a, b| c[(a, b)] as f32));
+        faer::linalg::matmul::matmul(
+            self.embedded_t.as_mut(),
+            Accum::Replace,
+            self.c32.as_ref(),
+            self.target_t.as_ref(),
+            1.0f32,
+            Par::rayon(0),
+        );
         Ok(self
             .search
-            .search(self.embedded.as_ref())?
+            .search(self.embedded_t.transpose())?
             .into_iter()
             .map(|nb| nb.index)
             .collect())
@@ -356,5 +376,64 @@ mod tests {
                 "{changes}: {diff}"
             );
         }
+    }
+
+    /// The f32 repeated search against the f64 one-off conversion: the same vertex wherever
+    /// the nearest target is nearer than the runner-up by more than f32 rounding, and
+    /// otherwise an equally near one; and a repeated call answers as a fresh search does.
+    #[test]
+    fn repeated_f32_point_maps_agree_with_the_f64_conversion() {
+        let mut rng = SplitMix64::new(21);
+        let (n, k) = (900, 60);
+        let source_vectors = Mat::from_fn(n, k, |_, _| rng.uniform() - 0.5);
+        // The target: the source's vertices shuffled and jittered.
+        let perm: Vec<usize> = (0..n).map(|i| (i * 379 + 11) % n).collect();
+        let target_vectors = Mat::from_fn(n, k, |i, j| {
+            source_vectors[(perm[i], j)] + 0.05 * (rng.uniform() - 0.5)
+        });
+        let values: Vec<f64> = (0..k).map(|i| i as f64).collect();
+        let mass = vec![1.0; n];
+        let source = Spectrum {
+            values: &values,
+            vectors: source_vectors.as_ref(),
+            mass: &mass,
+        };
+        let target = Spectrum {
+            values: &values,
+            vectors: target_vectors.as_ref(),
+            mass: &mass,
+        };
+        let mut search = PointMapSearch::new(&source, &target, k).unwrap();
+        let mut c = Mat::<f64>::identity(k, k);
+        for round in 0..4 {
+            let fast = search.point_map(c.as_ref()).unwrap();
+            let exact = fmap_to_pointmap(&source, &target, c.as_ref(), None).unwrap();
+            let embedded = embedded_targets(&target, c.as_ref()).unwrap();
+            let dist = |x: usize, y: u32| -> f64 {
+                (0..k)
+                    .map(|a| (source_vectors[(x, a)] - embedded[(y as usize, a)]).powi(2))
+                    .sum()
+            };
+            let mut differ = 0;
+            for x in 0..n {
+                if fast[x] != exact[x] {
+                    differ += 1;
+                    let (f, e) = (dist(x, fast[x]), dist(x, exact[x]));
+                    assert!(
+                        (f - e).abs() <= 1e-5 * e,
+                        "round {round} vertex {x}: {f} vs {e}"
+                    );
+                }
+            }
+            assert!(differ <= n / 100, "round {round}: {differ} of {n} differ");
+            let mut fresh = PointMapSearch::new(&source, &target, k).unwrap();
+            assert_eq!(fresh.point_map(c.as_ref()).unwrap(), fast, "round {round}");
+            // A small change of the map, as between refinement rounds.
+            c = Mat::from_fn(k, k, |a, b| c[(a, b)] + 0.01 * (rng.uniform() - 0.5));
+        }
+        assert!(matches!(
+            search.point_map(Mat::<f64>::zeros(k, k - 1).as_ref()),
+            Err(FmapError::Parameter { .. })
+        ));
     }
 }

@@ -83,7 +83,7 @@ pub fn reconstruct(
     k: usize,
     iterations: usize,
 ) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
-    let mut search = PointMapSearch::new(source, k)?;
+    let mut search = PointMapSearch::new(source, target, k)?;
     reconstruct_with(source, target, map, iterations, &mut search).map(|(c, map, _)| (c, map))
 }
 
@@ -131,7 +131,7 @@ pub fn reconstruct_with(
         };
         c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
         lap(&mut split.fit);
-        let next = search.point_map(source, target, c.as_ref())?;
+        let next = search.point_map(c.as_ref())?;
         fit = Some((cf, std::mem::replace(&mut map, next)));
         lap(&mut split.nn);
     }

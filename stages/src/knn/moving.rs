@@ -27,8 +27,8 @@
 //! the pruning is certified, never heuristic.
 
 use super::{
-    check_finite, norm, squared_distance, squared_distances, store_down, validate, BoundRows,
-    KnnError, KnnScalar, Neighbor, Prepared, RowMajor,
+    check_finite, norm, squared_distance, squared_distances, store_down, BoundRows, KnnError,
+    KnnScalar, Neighbor, Prepared, RowMajor,
 };
 use faer::MatRef;
 use rayon::prelude::*;
@@ -54,8 +54,8 @@ pub struct MovingStats {
     pub candidates: usize,
 }
 
-struct State {
-    targets: RowMajor,
+struct State<S> {
+    targets: RowMajor<S>,
     /// `m × n`, row per query: lower bound on the distance plus the target's drift then.
     bounds: Vec<f32>,
     /// Per target, the sum of its moves so far (rounded up).
@@ -64,22 +64,26 @@ struct State {
 }
 
 /// Exact nearest neighbours of fixed queries among targets given anew at each call.
-pub struct MovingTargets {
-    queries: RowMajor,
-    state: Option<State>,
+pub struct MovingTargets<S> {
+    queries: RowMajor<S>,
+    /// `‖q‖` of each query (for the rounding bound).
+    query_norms: Vec<f64>,
+    state: Option<State<S>>,
     /// The buffer the next call's targets are copied into (the call before's targets).
-    spare: RowMajor,
+    spare: RowMajor<S>,
     stats: MovingStats,
 }
 
-impl MovingTargets {
+impl<S: KnnScalar> MovingTargets<S> {
     /// The queries (m × d), fixed for the life of the search.
-    pub fn new<T: KnnScalar>(queries: MatRef<'_, T>) -> Result<Self, KnnError> {
+    pub fn new(queries: MatRef<'_, S>) -> Result<Self, KnnError> {
         // Finiteness of the queries (the targets are checked at each call).
         check_finite("query", queries)?;
         let rows: Vec<u32> = (0..queries.nrows() as u32).collect();
+        let queries = RowMajor::from_rows(queries, &rows);
         Ok(MovingTargets {
-            queries: RowMajor::from_rows(queries, &rows),
+            query_norms: (0..queries.n).map(|x| norm(queries.row(x))).collect(),
+            queries,
             state: None,
             spare: RowMajor::default(),
             stats: MovingStats::default(),
@@ -102,10 +106,7 @@ impl MovingTargets {
 
     /// For each query, its nearest row of `targets` (n × d): equal to
     /// [`super::nearest_neighbors_brute_force`] on the same data.
-    pub fn search<T: KnnScalar>(
-        &mut self,
-        targets: MatRef<'_, T>,
-    ) -> Result<Vec<Neighbor>, KnnError> {
+    pub fn search(&mut self, targets: MatRef<'_, S>) -> Result<Vec<Neighbor>, KnnError> {
         let (m, n) = (self.queries.n, targets.nrows());
         if targets.ncols() != self.queries.d {
             return Err(KnnError::DimensionMismatch {
@@ -113,11 +114,25 @@ impl MovingTargets {
                 target_dim: targets.ncols(),
             });
         }
-        let ids = validate(targets.subrows(0, 0), targets, None)?;
+        if n == 0 {
+            return Err(KnnError::NoTargets);
+        }
+        if n > u32::MAX as usize {
+            return Err(KnnError::TooManyTargets(n));
+        }
+        let ids: Vec<u32> = (0..n as u32).collect();
         // The new targets go into the spare buffer (the previous call's), so that no call
-        // allocates (and page-faults) tens of MB afresh.
+        // allocates (and page-faults) tens of MB afresh. Finiteness is checked on the copy,
+        // whose rows are contiguous whatever the layout of `targets`.
         let mut t64 = std::mem::take(&mut self.spare);
         t64.refill(targets, &ids);
+        if let Some(row) = t64.first_non_finite_row() {
+            self.spare = t64;
+            return Err(KnnError::NonFinite {
+                which: "target",
+                row,
+            });
+        }
         let table = m.checked_mul(n).filter(|&e| e <= MAX_TABLE);
         let reuse = self
             .state
@@ -178,11 +193,12 @@ impl MovingTargets {
         self.spare = std::mem::replace(&mut state.targets, t64);
         let c64 = 4.0 * (state.targets.d as f64 + 4.0) * f64::EPSILON;
         let limit = (n / CANDIDATE_FRACTION).max(16);
-        // The drift with the test's own rounding folded in (see `candidates`).
-        let drift_up: Vec<f64> = state.drift.iter().map(|s| s * (1.0 + 2e-12)).collect();
+        // The drift rounded up to f32 for the test (see `candidates`).
+        let drift_up: Vec<f32> = state.drift.iter().map(|&s| round_up_f32(s)).collect();
 
         let targets = &state.targets;
         let queries = &self.queries;
+        let query_norms = &self.query_norms;
         let answers = &state.answers;
         let drift = &state.drift;
         let pruned: Vec<(Option<Neighbor>, usize)> = state
@@ -195,8 +211,8 @@ impl MovingTargets {
                     let q = queries.row(x);
                     let v0 = squared_distance(q, targets.row(answers[x] as usize));
                     // The naive loop's value differs from the true squared distance by at most this.
-                    let eps = c64 * (norm(q) + t_raw_max).powi(2);
-                    let tau = (v0 + eps).sqrt() * (1.0 + 2e-12);
+                    let eps = c64 * (query_norms[x] + t_raw_max).powi(2);
+                    let tau = round_up_f32((v0 + eps).sqrt() * (1.0 + 2e-12));
                     if !candidates(row, &drift_up, tau, limit, cand) {
                         return (None, 0);
                     }
@@ -265,45 +281,52 @@ impl MovingTargets {
 }
 
 /// `‖a − b‖` in f64.
-fn norm_of_difference(a: &[f64], b: &[f64]) -> f64 {
+fn norm_of_difference<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
     a.iter()
         .zip(b)
-        .map(|(x, y)| (x - y) * (x - y))
+        .map(|(x, y)| (x.to_f64() - y.to_f64()) * (x.to_f64() - y.to_f64()))
         .sum::<f64>()
         .sqrt()
 }
 
 /// The targets whose bound does not rule them out, `B(x, y) ≤ τ + S_y`, in index order; false
-/// (and `cand` incomplete) as soon as there are more than `limit`. `drift_up` is `S_y` times
-/// `1 + 2e-12` and `tau` carries the same factor, so that the f64 sum, rounded, is still at
-/// least `τ + S_y`: a target left out has `B − S_y > τ` exactly.
-fn candidates(row: &[f32], drift_up: &[f64], tau: f64, limit: usize, cand: &mut Vec<u32>) -> bool {
+/// (and `cand` incomplete) as soon as there are more than `limit`. In f32, 16 lanes at a time:
+/// `drift_up` is `S_y` and `tau` is `τ`, each rounded *up* by a relative 1e-6 before the
+/// conversion to f32 (see [`round_up_f32`]), far more than the f32 sum's own rounding
+/// (6e-8), so the f32 sum is still at least `τ + S_y`: a target left out has `B − S_y > τ`
+/// exactly.
+fn candidates(row: &[f32], drift_up: &[f32], tau: f32, limit: usize, cand: &mut Vec<u32>) -> bool {
+    const LANES: usize = 16;
     cand.clear();
-    const LANES: usize = 8;
-    let chunks = row.chunks_exact(LANES).zip(drift_up.chunks_exact(LANES));
-    let tail = row.len() - row.len() % LANES;
-    for (c, (b, s)) in chunks.enumerate() {
-        let mut any = false;
+    let full = row.len() - row.len() % LANES;
+    for base in (0..full).step_by(LANES) {
+        let b = &row[base..base + LANES];
+        let s = &drift_up[base..base + LANES];
+        // A bit per lane (compare into a mask register), then only the set bits are visited.
+        let mut mask = 0u32;
         for l in 0..LANES {
-            any |= (b[l] as f64) <= tau + s[l];
+            mask |= ((b[l] <= tau + s[l]) as u32) << l;
         }
-        if any {
-            for l in 0..LANES {
-                if (b[l] as f64) <= tau + s[l] {
-                    cand.push((c * LANES + l) as u32);
-                }
-            }
-            if cand.len() > limit {
-                return false;
-            }
+        while mask != 0 {
+            cand.push((base + mask.trailing_zeros() as usize) as u32);
+            mask &= mask - 1;
+        }
+        if cand.len() > limit {
+            return false;
         }
     }
-    for y in tail..row.len() {
-        if (row[y] as f64) <= tau + drift_up[y] {
+    for y in full..row.len() {
+        if row[y] <= tau + drift_up[y] {
             cand.push(y as u32);
         }
     }
     cand.len() <= limit
+}
+
+/// `x` (≥ 0) raised by a relative 1e-6 and converted to f32: at least `x · (1 + 9e-7)` after
+/// the conversion's rounding to nearest (relative 6e-8).
+fn round_up_f32(x: f64) -> f32 {
+    (x * (1.0 + 1e-6)) as f32
 }
 
 #[cfg(test)]
@@ -350,6 +373,44 @@ mod tests {
                 assert!(pruned > 0, "small drifts must be answered from the bounds");
             }
         }
+    }
+
+    /// The same in f32 (the refinements' point maps): exact among the f32 points.
+    #[test]
+    fn drifting_f32_targets_give_the_naive_answer() {
+        let mut rng = SplitMix64::new(17);
+        let (m, n, d) = (300, 500, 48);
+        let q = Mat::<f32>::from_fn(m, d, |_, _| (rng.uniform() * 2.0 - 1.0) as f32);
+        let mut t = Mat::<f32>::from_fn(n, d, |i, j| {
+            q[(i % m, j)] + (0.2 * (rng.uniform() - 0.5)) as f32
+        });
+        let mut search = MovingTargets::new(q.as_ref()).unwrap();
+        let mut pruned = 0;
+        for call in 0..6 {
+            // Row-major targets on odd calls (as `PointMapSearch` passes them).
+            let fast = if call % 2 == 1 {
+                let rows = t.transpose().to_owned();
+                search.search(rows.transpose()).unwrap()
+            } else {
+                search.search(t.as_ref()).unwrap()
+            };
+            let slow = nearest_neighbors_brute_force(q.as_ref(), t.as_ref(), None).unwrap();
+            assert_eq!(fast, slow, "call {call}");
+            pruned += search.stats().pruned_queries;
+            t = Mat::from_fn(n, d, |i, j| {
+                t[(i, j)] + (0.01 * (rng.uniform() - 0.5)) as f32
+            });
+        }
+        assert!(pruned > 0, "small drifts must be answered from the bounds");
+        let mut bad = t.clone();
+        bad[(7, 3)] = f32::NAN;
+        assert!(matches!(
+            search.search(bad.as_ref()),
+            Err(KnnError::NonFinite {
+                which: "target",
+                row: 7
+            })
+        ));
     }
 
     /// Exact ties and duplicates survive the bounds: the smallest index still wins, and a
