@@ -103,10 +103,11 @@ fn main() {
         ..Default::default()
     };
     println!(
-        "| pair | n | refine wall s (best of {}) | CPU s (best) | k* per round | err / diameter | vs --compare |",
+        "| pair | n | refine wall s (best of {}) | CPU s (best) | k* per round | err / diameter | vs --compare \
+         | searches (GEMM queries / all) | GEMM G mult-add | candidates G mult-add |",
         args.reps
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut total = 0.0;
     let mut nn_throughput = String::new();
     let mut total_cpu = 0.0;
@@ -247,9 +248,15 @@ fn main() {
             .iter()
             .map(|it| format!("{} ({} lm)", it.dimension, it.landmarks))
             .collect();
+        let w = r.search_work;
         println!(
-            "| {ds} {s} → {t} | {na} | {best:.2} | {best_cpu:.2} | {} | {err:.5} | {versus} |",
-            dims.join(", ")
+            "| {ds} {s} → {t} | {na} | {best:.2} | {best_cpu:.2} | {} | {err:.5} | {versus} | {} ({} / {}) | {:.1} | {:.2} |",
+            dims.join(", "),
+            w.calls,
+            w.gemm_queries,
+            w.calls * na,
+            w.gemm_madds / 1e9,
+            w.candidate_madds / 1e9,
         );
         profile.push(format!(
             "| {s} → {t} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} |",

@@ -385,7 +385,8 @@ fn search<T: KnnScalar>(
 /// query, and the drift already subtracted from each target (see `moving.rs`).
 pub(crate) struct BoundRows<'a> {
     pub rows: Vec<&'a mut [f32]>,
-    pub drift: &'a [f64],
+    /// Per target, its drift so far rounded *down* to f32.
+    pub drift: &'a [f32],
 }
 
 /// The allowed targets, ready for the blocked GEMM search: exact f64 rows (borrowed), a centred
@@ -550,14 +551,21 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         // up to f32 (and a hair more) so the cut never shrinks.
         let cut = best + (slack * (1.0 + 4.0 * U32)) as f32;
         cand.clear();
-        cand.extend(
-            self.t_sq
-                .iter()
-                .zip(col)
-                .enumerate()
-                .filter(|(_, (&ts, &g))| ts - 2.0 * g <= cut)
-                .map(|(k, _)| k),
-        );
+        const LANES: usize = 16;
+        let full = col.len() - col.len() % LANES;
+        for base in (0..full).step_by(LANES) {
+            let (ts, g) = (&self.t_sq[base..base + LANES], &col[base..base + LANES]);
+            // A bit per lane, then only the set bits are visited (usually none).
+            let mut mask = 0u32;
+            for l in 0..LANES {
+                mask |= ((ts[l] - 2.0 * g[l] <= cut) as u32) << l;
+            }
+            while mask != 0 {
+                cand.push(base + mask.trailing_zeros() as usize);
+                mask &= mask - 1;
+            }
+        }
+        cand.extend((full..col.len()).filter(|&k| self.t_sq[k] - 2.0 * col[k] <= cut));
         // Exact re-check in the naive loop's arithmetic, smallest index first.
         let mut winner = Neighbor {
             index: 0,
@@ -598,14 +606,37 @@ fn min_score(t_sq: &[f32], col: &[f32]) -> f32 {
 
 /// One query's lower bounds from its f32 scores: the exact squared distance is at least
 /// `‖q‖² + score − half`, so `sqrt` of that (rounded down) bounds the distance; stored plus
-/// the target's drift so far, rounded down to f32.
-fn write_bounds(row: &mut [f32], col: &[f32], t_sq: &[f32], q_sq: f64, half: f64, drift: &[f64]) {
+/// the target's drift so far (`drift_down`: rounded down to f32, which only lowers a bound).
+///
+/// In f32 so that it vectorises (25 M entries per full search). The f32 sum `base + score`
+/// and the conversion of `base` each err by at most `u₃₂ (‖q‖ + max ‖t‖)²`, less than
+/// `half / 16` (`half ≥ 4 (d + 4) u₃₂ (‖q‖ + max ‖t‖)²`), so subtracting `3·half` instead of
+/// the certificate's `half` (which already carries a factor 2 of margin) covers them; the
+/// square root and the final add round by half an ulp each, which the factor `1 − 1e-6` covers.
+fn write_bounds(
+    row: &mut [f32],
+    col: &[f32],
+    t_sq: &[f32],
+    q_sq: f64,
+    half: f64,
+    drift_down: &[f32],
+) {
     // ‖q‖² was summed in f64 from f32 squares: a relative 1e-9 covers its rounding.
-    // `half` already carries a factor 2 of margin (module docs); doubling it costs nothing.
-    let base = q_sq * (1.0 - 1e-9) - 2.0 * half;
-    for (((out, &ts), &g), &s) in row.iter_mut().zip(t_sq).zip(col).zip(drift) {
-        let lower = (base + (ts - 2.0 * g) as f64).max(0.0).sqrt();
-        *out = store_down(lower + s);
+    let base = round_down_f32(q_sq * (1.0 - 1e-9) - 3.0 * half);
+    const SHRINK: f32 = 1.0 - 1e-6;
+    for (((out, &ts), &g), &s) in row.iter_mut().zip(t_sq).zip(col).zip(drift_down) {
+        let lower = (base + (ts - 2.0 * g)).max(0.0).sqrt();
+        *out = (lower + s) * SHRINK;
+    }
+}
+
+/// The largest f32 not above `x`.
+fn round_down_f32(x: f64) -> f32 {
+    let f = x as f32;
+    if f as f64 > x {
+        f.next_down()
+    } else {
+        f
     }
 }
 

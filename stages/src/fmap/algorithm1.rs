@@ -8,7 +8,7 @@
 //! the map for the next iteration. Nothing looks at vertex indices except through the map
 //! itself, so the result is invariant to shuffling either mesh (tested).
 
-use super::convert::{fmap_to_pointmap_rows, PointMapSearch, Spectrum};
+use super::convert::{fmap_to_pointmap_rows, PointMapSearch, SearchWork, Spectrum};
 use super::lmd::{local_mapping_distortion, DistanceMatrix, LmdVariant};
 use super::{landmarks, mwp, FmapError};
 use crate::stage::Stage;
@@ -117,6 +117,8 @@ pub struct RefineReport {
     pub map: Vec<u32>,
     pub iterations: Vec<IterationReport>,
     pub seconds: PhaseSeconds,
+    /// What the point-map searches of the wavelet rounds and the blends cost.
+    pub search_work: SearchWork,
 }
 
 fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
@@ -151,16 +153,25 @@ fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
     Ok(())
 }
 
+/// The wavelet rounds search in the full k dimensions when k* ≥ k · 9/10: the padded
+/// coordinates cost at most 11 % more per round, and a search started from scratch (no
+/// bounds) costs about twice a repeated one.
+const PAD_NUMERATOR: usize = 9;
+const PAD_DENOMINATOR: usize = 10;
+
 /// The point-map search for dimension `k`: `slot`'s if it has that dimension, else a new one.
 fn reuse_search<'s>(
     slot: &'s mut Option<PointMapSearch>,
+    work: &mut SearchWork,
     source: &Spectrum,
     target: &Spectrum,
     k: usize,
 ) -> Result<&'s mut PointMapSearch, FmapError> {
     if slot.as_ref().is_none_or(|s| s.k() != k) {
         // Drop the old table before allocating the new one.
-        *slot = None;
+        if let Some(old) = slot.take() {
+            work.add(old.work());
+        }
         *slot = Some(PointMapSearch::new(source, target, k)?);
     }
     Ok(slot.as_mut().expect("just filled"))
@@ -187,6 +198,7 @@ pub fn refine(
     // One point-map search at a time (its bounds are n_i × n_j): the wavelet rounds at k* and
     // the blend at k share it when k* = k, as in late outer iterations.
     let mut search: Option<PointMapSearch> = None;
+    let mut work = SearchWork::default();
     let mut clock = std::time::Instant::now();
     let mut lap = |slot: &mut f64| {
         let now = std::time::Instant::now();
@@ -235,11 +247,20 @@ pub fn refine(
         }
         lap(&mut seconds.rematch);
 
-        let wavelet_search = reuse_search(&mut search, source, target, dim)?;
+        // Close to k, the wavelet rounds search in k dimensions (their map zero-padded, same
+        // answers: `mwp::reconstruct_with`), so that the blend's search and the next
+        // iteration's rounds start from their bounds instead of from scratch.
+        let search_dim = if dim * PAD_DENOMINATOR >= k * PAD_NUMERATOR {
+            k
+        } else {
+            dim
+        };
+        let wavelet_search = reuse_search(&mut search, &mut work, source, target, search_dim)?;
         let (c_wavelet, _, split) = mwp::reconstruct_with(
             source,
             target,
             map,
+            dim,
             params.wavelet_iterations,
             wavelet_search,
         )?;
@@ -255,7 +276,7 @@ pub fn refine(
             };
             params.alpha * c_landmark[(a, b)] + (1.0 - params.alpha) * r
         });
-        map = reuse_search(&mut search, source, target, k)?.point_map(fmap.as_ref())?;
+        map = reuse_search(&mut search, &mut work, source, target, k)?.point_map(fmap.as_ref())?;
         lap(&mut seconds.blend_nn);
         let finite: Vec<f64> = lmd.iter().copied().filter(|d| d.is_finite()).collect();
         iterations.push(IterationReport {
@@ -265,11 +286,15 @@ pub fn refine(
             mean_distortion: finite.iter().sum::<f64>() / finite.len().max(1) as f64,
         });
     }
+    if let Some(last) = &search {
+        work.add(last.work());
+    }
     Ok(RefineReport {
         fmap,
         map,
         iterations,
         seconds,
+        search_work: work,
     })
 }
 

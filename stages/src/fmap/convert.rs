@@ -268,12 +268,35 @@ fn embed_targets_into(
 /// f32 rounding (≈ 1e-7 relative).
 pub struct PointMapSearch {
     search: knn::MovingTargets<f32>,
+    work: SearchWork,
     /// `Φ_j[:, :k]ᵀ` in f32 (k × n_j).
     target_t: Mat<f32>,
     /// `C` of the last call in f32.
     c32: Mat<f32>,
     /// `C Φ_jᵀ` of the last call (k × n_j): column `y` is target `y` in the source's coordinates.
     embedded_t: Mat<f32>,
+}
+
+/// What a [`PointMapSearch`]'s calls cost in multiply-adds: a count, unlike time on a shared
+/// machine, so two versions can be compared on one run each (the benchmark prints it).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SearchWork {
+    pub calls: usize,
+    /// Queries that went through the blocked GEMM (all of them on a first call).
+    pub gemm_queries: usize,
+    /// `Σ gemm queries × targets × k`.
+    pub gemm_madds: f64,
+    /// `Σ exact candidate distances × k` of the queries answered from bounds.
+    pub candidate_madds: f64,
+}
+
+impl SearchWork {
+    pub fn add(&mut self, other: SearchWork) {
+        self.calls += other.calls;
+        self.gemm_queries += other.gemm_queries;
+        self.gemm_madds += other.gemm_madds;
+        self.candidate_madds += other.candidate_madds;
+    }
 }
 
 /// `m` rounded to f32.
@@ -286,6 +309,7 @@ impl PointMapSearch {
     pub fn new(source: &Spectrum, target: &Spectrum, k: usize) -> Result<Self, FmapError> {
         Ok(PointMapSearch {
             search: knn::MovingTargets::new(to_f32(source.basis(k)?).as_ref())?,
+            work: SearchWork::default(),
             target_t: to_f32(target.basis(k)?.transpose()),
             c32: Mat::zeros(k, k),
             embedded_t: Mat::zeros(k, target.n_vertices()),
@@ -318,12 +342,21 @@ impl PointMapSearch {
             1.0f32,
             Par::rayon(0),
         );
-        Ok(self
-            .search
-            .search(self.embedded_t.transpose())?
-            .into_iter()
-            .map(|nb| nb.index)
-            .collect())
+        let found = self.search.search(self.embedded_t.transpose())?;
+        let stats = self.search.stats();
+        let k = k as f64;
+        self.work.add(SearchWork {
+            calls: 1,
+            gemm_queries: stats.gemm_queries,
+            gemm_madds: stats.gemm_queries as f64 * self.embedded_t.ncols() as f64 * k,
+            candidate_madds: stats.candidates as f64 * k,
+        });
+        Ok(found.into_iter().map(|nb| nb.index).collect())
+    }
+
+    /// What all calls so far cost.
+    pub fn work(&self) -> SearchWork {
+        self.work
     }
 
     /// What the last search did.

@@ -84,7 +84,7 @@ pub fn reconstruct(
     iterations: usize,
 ) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
     let mut search = PointMapSearch::new(source, target, k)?;
-    reconstruct_with(source, target, map, iterations, &mut search).map(|(c, map, _)| (c, map))
+    reconstruct_with(source, target, map, k, iterations, &mut search).map(|(c, map, _)| (c, map))
 }
 
 /// Wall-clock seconds of [`reconstruct`]'s three parts.
@@ -95,17 +95,33 @@ pub struct Split {
     pub nn: f64,
 }
 
-/// [`reconstruct`] at the dimension `k = search.k()`, recovering the point maps through
-/// `search` (so that bounds from earlier calls carry over: the answers are the same), with the
-/// time of its parts (for Algorithm 1's profile).
+/// [`reconstruct`] at the dimension `k`, recovering the point maps through `search` (so that
+/// bounds from earlier calls carry over: the answers are the same), with the time of its parts
+/// (for Algorithm 1's profile).
+///
+/// `search` may be wider than `k` (made for `k' ≥ k` functions): the `k × k` map is then
+/// zero-padded to `k' × k'`. That finds the same nearest targets: the padded coordinates of
+/// every target are 0, so each distance gains the same `Σ_{a ≥ k} q_a²` for a given query,
+/// and the rounded sum is monotone in the first `k` terms (a target can only tie with the
+/// nearest one where their distances agree to the sum's last bit). Algorithm 1 uses this to
+/// keep one search, and its bounds, across the wavelet rounds and the blend when `k` is close
+/// to `k'`.
 pub fn reconstruct_with(
     source: &Spectrum,
     target: &Spectrum,
     mut map: Vec<u32>,
+    k: usize,
     iterations: usize,
     search: &mut PointMapSearch,
 ) -> Result<(Mat<f64>, Vec<u32>, Split), FmapError> {
-    let k = search.k();
+    let wide = search.k();
+    if wide < k {
+        return Err(FmapError::Parameter {
+            name: "wavelet dimension",
+            value: format!("{k} (point-map search for {wide})"),
+            expected: "a point-map search at least as wide as the reconstruction",
+        });
+    }
     let mut split = Split::default();
     let mut clock = std::time::Instant::now();
     let mut lap = |slot: &mut f64| {
@@ -131,7 +147,22 @@ pub fn reconstruct_with(
         };
         c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
         lap(&mut split.fit);
-        let next = search.point_map(c.as_ref())?;
+        let next = if wide == k {
+            search.point_map(c.as_ref())?
+        } else {
+            let padded = Mat::from_fn(
+                wide,
+                wide,
+                |a, b| {
+                    if a < k && b < k {
+                        c[(a, b)]
+                    } else {
+                        0.0
+                    }
+                },
+            );
+            search.point_map(padded.as_ref())?
+        };
         fit = Some((cf, std::mem::replace(&mut map, next)));
         lap(&mut split.nn);
     }

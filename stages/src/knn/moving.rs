@@ -165,7 +165,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                 &rows,
                 Some(BoundRows {
                     rows: state.bounds.chunks_mut(n.max(1)).collect(),
-                    drift: &state.drift,
+                    drift: &vec![0.0; n],
                 }),
             );
             state.answers = found.iter().map(|nb| nb.index).collect();
@@ -195,6 +195,9 @@ impl<S: KnnScalar> MovingTargets<S> {
         let limit = (n / CANDIDATE_FRACTION).max(16);
         // The drift rounded up to f32 for the test (see `candidates`).
         let drift_up: Vec<f32> = state.drift.iter().map(|&s| round_up_f32(s)).collect();
+        // And rounded down for the bounds the GEMM fallback writes (a lower drift only
+        // lowers a stored bound).
+        let drift_down: Vec<f32> = state.drift.iter().map(|&s| round_down(s)).collect();
 
         let targets = &state.targets;
         let queries = &self.queries;
@@ -263,7 +266,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                 &fallback,
                 Some(BoundRows {
                     rows,
-                    drift: &state.drift,
+                    drift: &drift_down,
                 }),
             );
             for (&x, nb) in fallback.iter().zip(answered) {
@@ -321,6 +324,11 @@ fn candidates(row: &[f32], drift_up: &[f32], tau: f32, limit: usize, cand: &mut 
         }
     }
     cand.len() <= limit
+}
+
+/// `x` (≥ 0) lowered by a relative 1e-6 and converted to f32: at most `x`.
+fn round_down(x: f64) -> f32 {
+    (x * (1.0 - 1e-6)) as f32
 }
 
 /// `x` (≥ 0) raised by a relative 1e-6 and converted to f32: at least `x · (1 + 9e-7)` after
