@@ -200,4 +200,39 @@ mod tests {
             prev = g;
         }
     }
+
+    /// A search wider than the reconstruction (its map zero-padded) finds the same point maps
+    /// as one of the reconstruction's own width.
+    #[test]
+    fn a_wider_search_gives_the_same_maps() {
+        let mut rng = crate::synth::SplitMix64::new(8);
+        let (n, k, wide) = (700, 36, 40);
+        let source_vectors = Mat::from_fn(n, wide, |_, _| rng.uniform() - 0.5);
+        let target_vectors = Mat::from_fn(n, wide, |i, j| {
+            source_vectors[((i * 211 + 5) % n, j)] + 0.1 * (rng.uniform() - 0.5)
+        });
+        let values: Vec<f64> = (0..wide).map(|i| 0.1 * i as f64).collect();
+        let mass = vec![1.0; n];
+        let source = Spectrum {
+            values: &values,
+            vectors: source_vectors.as_ref(),
+            mass: &mass,
+        };
+        let target = Spectrum {
+            vectors: target_vectors.as_ref(),
+            ..source
+        };
+        let initial: Vec<u32> = (0..n as u32).map(|i| (i * 7) % n as u32).collect();
+        let mut narrow_search = PointMapSearch::new(&source, &target, k).unwrap();
+        let mut wide_search = PointMapSearch::new(&source, &target, wide).unwrap();
+        let narrow =
+            reconstruct_with(&source, &target, initial.clone(), k, 5, &mut narrow_search).unwrap();
+        let widened =
+            reconstruct_with(&source, &target, initial.clone(), k, 5, &mut wide_search).unwrap();
+        assert_ne!(narrow.1, initial, "the rounds must move the map");
+        assert_eq!(narrow.1, widened.1);
+        assert_eq!(narrow.0, widened.0);
+        let too_narrow = reconstruct_with(&source, &target, initial, wide, 1, &mut narrow_search);
+        assert!(matches!(too_narrow, Err(FmapError::Parameter { .. })));
+    }
 }
