@@ -551,19 +551,10 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         // up to f32 (and a hair more) so the cut never shrinks.
         let cut = best + (slack * (1.0 + 4.0 * U32)) as f32;
         cand.clear();
-        const LANES: usize = 16;
         let full = col.len() - col.len() % LANES;
         for base in (0..full).step_by(LANES) {
             let (ts, g) = (&self.t_sq[base..base + LANES], &col[base..base + LANES]);
-            // A bit per lane, then only the set bits are visited (usually none).
-            let mut mask = 0u32;
-            for l in 0..LANES {
-                mask |= ((ts[l] - 2.0 * g[l] <= cut) as u32) << l;
-            }
-            while mask != 0 {
-                cand.push(base + mask.trailing_zeros() as usize);
-                mask &= mask - 1;
-            }
+            cand.extend(set_lanes(base, lane_mask(|l| ts[l] - 2.0 * g[l] <= cut)));
         }
         cand.extend((full..col.len()).filter(|&k| self.t_sq[k] - 2.0 * col[k] <= cut));
         // Exact re-check in the naive loop's arithmetic, smallest index first.
@@ -602,6 +593,33 @@ fn min_score(t_sq: &[f32], col: &[f32]) -> f32 {
         best = best.min(ts - 2.0 * g);
     }
     best
+}
+
+/// Lanes of the filters over f32 rows (the GEMM's candidate filter, the repeated search's
+/// bound test): 16 compares per chunk into one mask, then only the set bits are visited.
+pub(crate) const LANES: usize = 16;
+
+/// Bit `l` set where `test(l)`, for `l < LANES` (written as a loop over lanes so that it
+/// compiles to one vector compare).
+#[inline(always)]
+pub(crate) fn lane_mask(test: impl Fn(usize) -> bool) -> u32 {
+    let mut mask = 0u32;
+    for l in 0..LANES {
+        mask |= (test(l) as u32) << l;
+    }
+    mask
+}
+
+/// `base + l` for each set bit `l` of `mask`, in increasing order.
+#[inline(always)]
+pub(crate) fn set_lanes(base: usize, mut mask: u32) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let l = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            base + l
+        })
+    })
 }
 
 /// One query's lower bounds from its f32 scores: the exact squared distance is at least

@@ -248,7 +248,7 @@ pub fn refine(
         lap(&mut seconds.rematch);
 
         // Close to k, the wavelet rounds search in k dimensions (their map zero-padded, same
-        // answers: `mwp::reconstruct_with`), so that the blend's search and the next
+        // answers: `PointMapSearch::point_map`), so that the blend's search and the next
         // iteration's rounds start from their bounds instead of from scratch.
         let search_dim = if dim * PAD_DENOMINATOR >= k * PAD_NUMERATOR {
             k

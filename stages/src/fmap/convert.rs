@@ -271,7 +271,7 @@ pub struct PointMapSearch {
     work: SearchWork,
     /// `Φ_j[:, :k]ᵀ` in f32 (k × n_j).
     target_t: Mat<f32>,
-    /// `C` of the last call in f32.
+    /// `C` of the last call in f32, zero-padded to k × k.
     c32: Mat<f32>,
     /// `C Φ_jᵀ` of the last call (k × n_j): column `y` is target `y` in the source's coordinates.
     embedded_t: Mat<f32>,
@@ -321,19 +321,32 @@ impl PointMapSearch {
         self.search.dim()
     }
 
-    /// The point map of the `k × k` map `c`.
+    /// The point map of the square map `c`, `k' × k'` with `k' ≤ k`.
+    ///
+    /// A smaller map is zero-padded to `k × k`, which finds the same nearest targets as a
+    /// search of its own width: the padded coordinates of every target are 0, so each
+    /// distance of a query gains the same `Σ_{a ≥ k'} q_a²`, and the rounded sum is monotone
+    /// in the first `k'` terms (a target can only tie with the nearest one where their
+    /// distances agree to the sum's last bit). Algorithm 1 uses this to keep one search, and
+    /// its bounds, across the wavelet rounds and the blend when k* is close to k.
     pub fn point_map(&mut self, c: MatRef<'_, f64>) -> Result<Vec<u32>, FmapError> {
         let k = self.k();
-        if c.nrows() != k || c.ncols() != k {
+        let small = c.nrows();
+        if c.ncols() != small || small > k {
             return Err(FmapError::Parameter {
                 name: "fmap shape",
                 value: format!("{} × {}", c.nrows(), c.ncols()),
-                expected: "the k × k this point-map search was made for",
+                expected:
+                    "a square map no larger than the k × k this point-map search was made for",
             });
         }
-        self.c32
-            .as_mut()
-            .copy_from(Mat::from_fn(k, k, |a, b| c[(a, b)] as f32));
+        self.c32 = Mat::from_fn(k, k, |a, b| {
+            if a < small && b < small {
+                c[(a, b)] as f32
+            } else {
+                0.0
+            }
+        });
         faer::linalg::matmul::matmul(
             self.embedded_t.as_mut(),
             Accum::Replace,
@@ -432,9 +445,8 @@ mod tests {
             mass: &mass,
         };
         let target = Spectrum {
-            values: &values,
             vectors: target_vectors.as_ref(),
-            mass: &mass,
+            ..source
         };
         let mut search = PointMapSearch::new(&source, &target, k).unwrap();
         let mut c = Mat::<f64>::identity(k, k);

@@ -97,15 +97,8 @@ pub struct Split {
 
 /// [`reconstruct`] at the dimension `k`, recovering the point maps through `search` (so that
 /// bounds from earlier calls carry over: the answers are the same), with the time of its parts
-/// (for Algorithm 1's profile).
-///
-/// `search` may be wider than `k` (made for `k' ≥ k` functions): the `k × k` map is then
-/// zero-padded to `k' × k'`. That finds the same nearest targets: the padded coordinates of
-/// every target are 0, so each distance gains the same `Σ_{a ≥ k} q_a²` for a given query,
-/// and the rounded sum is monotone in the first `k` terms (a target can only tie with the
-/// nearest one where their distances agree to the sum's last bit). Algorithm 1 uses this to
-/// keep one search, and its bounds, across the wavelet rounds and the blend when `k` is close
-/// to `k'`.
+/// (for Algorithm 1's profile). `search` may be wider than `k` (made for `k' ≥ k` functions):
+/// it pads the `k × k` maps and finds the same point maps ([`PointMapSearch::point_map`]).
 pub fn reconstruct_with(
     source: &Spectrum,
     target: &Spectrum,
@@ -147,22 +140,7 @@ pub fn reconstruct_with(
         };
         c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
         lap(&mut split.fit);
-        let next = if wide == k {
-            search.point_map(c.as_ref())?
-        } else {
-            let padded = Mat::from_fn(
-                wide,
-                wide,
-                |a, b| {
-                    if a < k && b < k {
-                        c[(a, b)]
-                    } else {
-                        0.0
-                    }
-                },
-            );
-            search.point_map(padded.as_ref())?
-        };
+        let next = search.point_map(c.as_ref())?;
         fit = Some((cf, std::mem::replace(&mut map, next)));
         lap(&mut split.nn);
     }

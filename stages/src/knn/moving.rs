@@ -27,8 +27,8 @@
 //! the pruning is certified, never heuristic.
 
 use super::{
-    check_finite, norm, squared_distance, squared_distances, store_down, BoundRows, KnnError,
-    KnnScalar, Neighbor, Prepared, RowMajor,
+    check_finite, lane_mask, norm, set_lanes, squared_distance, squared_distances, store_down,
+    BoundRows, KnnError, KnnScalar, Neighbor, Prepared, RowMajor, LANES,
 };
 use faer::MatRef;
 use rayon::prelude::*;
@@ -197,7 +197,7 @@ impl<S: KnnScalar> MovingTargets<S> {
         let drift_up: Vec<f32> = state.drift.iter().map(|&s| round_up_f32(s)).collect();
         // And rounded down for the bounds the GEMM fallback writes (a lower drift only
         // lowers a stored bound).
-        let drift_down: Vec<f32> = state.drift.iter().map(|&s| round_down(s)).collect();
+        let drift_down: Vec<f32> = state.drift.iter().map(|&s| store_down(s)).collect();
 
         let targets = &state.targets;
         let queries = &self.queries;
@@ -299,21 +299,11 @@ fn norm_of_difference<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
 /// (6e-8), so the f32 sum is still at least `τ + S_y`: a target left out has `B − S_y > τ`
 /// exactly.
 fn candidates(row: &[f32], drift_up: &[f32], tau: f32, limit: usize, cand: &mut Vec<u32>) -> bool {
-    const LANES: usize = 16;
     cand.clear();
     let full = row.len() - row.len() % LANES;
     for base in (0..full).step_by(LANES) {
-        let b = &row[base..base + LANES];
-        let s = &drift_up[base..base + LANES];
-        // A bit per lane (compare into a mask register), then only the set bits are visited.
-        let mut mask = 0u32;
-        for l in 0..LANES {
-            mask |= ((b[l] <= tau + s[l]) as u32) << l;
-        }
-        while mask != 0 {
-            cand.push((base + mask.trailing_zeros() as usize) as u32);
-            mask &= mask - 1;
-        }
+        let (b, s) = (&row[base..base + LANES], &drift_up[base..base + LANES]);
+        cand.extend(set_lanes(base, lane_mask(|l| b[l] <= tau + s[l])).map(|y| y as u32));
         if cand.len() > limit {
             return false;
         }
@@ -324,11 +314,6 @@ fn candidates(row: &[f32], drift_up: &[f32], tau: f32, limit: usize, cand: &mut 
         }
     }
     cand.len() <= limit
-}
-
-/// `x` (≥ 0) lowered by a relative 1e-6 and converted to f32: at most `x`.
-fn round_down(x: f64) -> f32 {
-    (x * (1.0 - 1e-6)) as f32
 }
 
 /// `x` (≥ 0) raised by a relative 1e-6 and converted to f32: at least `x · (1 + 9e-7)` after
