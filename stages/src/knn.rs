@@ -35,16 +35,27 @@
 //!
 //! The result is therefore identical to the naive loop, bit for bit in the returned distance.
 //!
+//! # The bf16 filter
+//!
+//! Where the CPU has Intel AMX (`knn/amx.rs`), the filter's dot products are bf16 products on
+//! the tile unit instead of the f32 GEMM, about five times faster. Its extra error has a
+//! bound per query (from the norms of the bf16 rounding residuals, `amx.rs`), which is added
+//! to `E` with the same factor 2; the candidates grow from 1–3 to some 2–35 per query, and
+//! the answers stay the naive loop's. So the choice of filter changes no answer and no
+//! cached result, only the time (`CYCOMATCH_NO_AMX=1` forces the f32 filter).
+//!
 //! # Repeated searches
 //!
 //! [`MovingTargets`] (`knn/moving.rs`) answers the same queries against targets that change a
 //! little from call to call (the point maps of an iterative refinement) from lower bounds kept
 //! between calls, with the same exact answers; see there.
 
-use faer::{Accum, Mat, MatRef, Par};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 use thiserror::Error;
 
+#[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+mod amx;
 pub mod moving;
 pub use moving::{MovingStats, MovingTargets};
 
@@ -372,10 +383,19 @@ fn search<T: KnnScalar>(
     targets: MatRef<'_, T>,
     allowed: Option<&[bool]>,
 ) -> Result<Vec<Neighbor>, KnnError> {
+    search_with(queries, targets, allowed, FilterKind::Fastest)
+}
+
+fn search_with<T: KnnScalar>(
+    queries: MatRef<'_, T>,
+    targets: MatRef<'_, T>,
+    allowed: Option<&[bool]>,
+    filter: FilterKind,
+) -> Result<Vec<Neighbor>, KnnError> {
     let ids = validate(queries, targets, allowed)?;
     let m = queries.nrows();
     let t64 = RowMajor::from_rows(targets, &ids);
-    let prepared = Prepared::new(&t64, ids);
+    let prepared = Prepared::new(&t64, ids, filter);
     let q64 = RowMajor::from_rows(queries, &(0..m as u32).collect::<Vec<_>>());
     let rows: Vec<u32> = (0..m as u32).collect();
     Ok(prepared.search(&q64, &rows, None))
@@ -389,19 +409,45 @@ pub(crate) struct BoundRows<'a> {
     pub drift: &'a [f32],
 }
 
-/// The allowed targets, ready for the blocked GEMM search: exact f64 rows (borrowed), a centred
-/// f32 copy and the norms of the error bound.
+/// The allowed targets, ready for the blocked GEMM search: exact f64 rows (borrowed), the
+/// filter's low-precision copy and the norms of the error bound.
 pub(crate) struct Prepared<'t, S> {
     ids: Vec<u32>,
     t64: &'t RowMajor<S>,
     mean: Vec<f64>,
-    /// n × d column-major, centred at `mean`.
-    t32: Mat<f32>,
+    filter: Filter,
+    /// The f32 copy for query blocks out of the bf16 filter's range, made when first needed.
+    f32_fallback: std::sync::OnceLock<Mat<f32>>,
     /// ‖t‖² of the centred f32 targets, in f32 (the score's own precision).
     t_sq: Vec<f32>,
     t_norm_max: f64,
     t_raw_max: f64,
 }
+
+/// How the candidate filter computes its dot products `q·t` (the targets centred at `mean`
+/// and rounded to f32 either way; the certificate covers both, module docs).
+enum Filter {
+    /// faer's f32 GEMM against an n × d column-major copy.
+    F32(Mat<f32>),
+    /// bf16 products on the AMX tile unit (`knn/amx.rs`).
+    #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+    Bf16(amx::Bf16Targets),
+}
+
+/// Which filter a search uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum FilterKind {
+    /// (Chosen by the tests, which compare the two.)
+    #[cfg_attr(not(test), allow(dead_code))]
+    F32,
+    /// The AMX tile unit where there is one (else the f32 filter).
+    Fastest,
+}
+
+/// Centred coordinates up to this magnitude take the bf16 filter: their products and sums
+/// stay far from f32's overflow (larger ones, never met by spectral embeddings, take the f32
+/// filter).
+const BF16_INPUT_LIMIT: f64 = 1e15;
 
 /// Columns per task when the f32 copy is built: 16 contiguous f64 of each row (two cache lines).
 const COLUMN_BLOCK: usize = 16;
@@ -411,7 +457,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
     /// mean is only a translation of the f32 data (any value keeps the certificate, whose
     /// bound covers the centring's rounding) and the f32 copy only selects candidates that
     /// the f64 re-check ranks.
-    fn new(t64: &'t RowMajor<S>, ids: Vec<u32>) -> Self {
+    fn new(t64: &'t RowMajor<S>, ids: Vec<u32>, kind: FilterKind) -> Self {
         let (n, d) = (t64.n, t64.d);
         // The f32 GEMM works on data centred at the targets' mean: distances do not change,
         // and the f32 error, proportional to (‖q‖ + ‖t‖)², shrinks when the data sit far from 0.
@@ -433,7 +479,55 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                 a
             });
         mean.iter_mut().for_each(|mu| *mu /= n.max(1) as f64);
-        let mut t32 = Mat::<f32>::zeros(n, d);
+        let ((t_sq, raw), largest): ((Vec<f32>, Vec<f64>), Vec<f64>) = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let row = t64.row(i);
+                let centred = row
+                    .iter()
+                    .zip(&mean)
+                    .map(|(&x, &mu)| (x.to_f64() - mu) as f32);
+                let (sq, largest) = centred.fold((0.0f64, 0.0f64), |(sq, big), x| {
+                    (sq + (x as f64).powi(2), big.max((x as f64).abs()))
+                });
+                ((sq as f32, norm(row)), largest)
+            })
+            .unzip();
+        let t_norm_max = t_sq.iter().fold(0f64, |a, &b| a.max((b as f64).sqrt()));
+        let t_raw_max = raw.iter().copied().fold(0f64, f64::max);
+        let fits = largest.iter().all(|&x| x <= BF16_INPUT_LIMIT);
+        let filter = Self::filter(t64, &mean, kind, fits);
+        Prepared {
+            ids,
+            t64,
+            mean,
+            filter,
+            f32_fallback: std::sync::OnceLock::new(),
+            t_sq,
+            t_norm_max,
+            t_raw_max,
+        }
+    }
+
+    /// The filter's copy of the targets: bf16 tiles where asked for, available and in range.
+    fn filter(t64: &RowMajor<S>, mean: &[f64], kind: FilterKind, fits: bool) -> Filter {
+        #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+        if kind == FilterKind::Fastest && fits && t64.d > 0 && amx::available() {
+            let centred = |i: usize, out: &mut [f32]| {
+                for ((o, &x), &mu) in out.iter_mut().zip(t64.row(i)).zip(mean) {
+                    *o = (x.to_f64() - mu) as f32;
+                }
+            };
+            return Filter::Bf16(amx::Bf16Targets::new(t64.n, t64.d, centred));
+        }
+        let _ = (kind, fits);
+        Filter::F32(Self::f32_copy(t64, mean))
+    }
+
+    /// The centred targets in f32, n × d column-major.
+    fn f32_copy(t64: &RowMajor<S>, mean: &[f64]) -> Mat<f32> {
+        let n = t64.n;
+        let mut t32 = Mat::<f32>::zeros(n, t64.d);
         t32.par_col_chunks_mut(COLUMN_BLOCK)
             .enumerate()
             .for_each(|(block, mut cols)| {
@@ -445,29 +539,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                     }
                 }
             });
-        let (t_sq, raw): (Vec<f32>, Vec<f64>) = (0..n)
-            .into_par_iter()
-            .map(|i| {
-                let row = t64.row(i);
-                let sq = row
-                    .iter()
-                    .zip(&mean)
-                    .map(|(&x, &mu)| ((x.to_f64() - mu) as f32 as f64).powi(2))
-                    .sum::<f64>() as f32;
-                (sq, norm(row))
-            })
-            .unzip();
-        let t_norm_max = t_sq.iter().fold(0f64, |a, &b| a.max((b as f64).sqrt()));
-        let t_raw_max = raw.iter().copied().fold(0f64, f64::max);
-        Prepared {
-            ids,
-            t64,
-            mean,
-            t32,
-            t_sq,
-            t_norm_max,
-            t_raw_max,
-        }
+        t32
     }
 
     /// Error constants of the f32 scores and of the f64 arithmetic (centring, brute force).
@@ -502,38 +574,36 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
             .par_chunks(block_size)
             .zip(bound_rows.par_chunks_mut(block_size))
             .map_init(
-                || (Mat::<f32>::zeros(n, block_size), Vec::<usize>::new()),
-                |(scores, cand), (block, block_bounds)| {
-                    let b = block.len();
-                    // d × b column-major f32 transposed queries, centred like the targets.
-                    let qt32 = Mat::<f32>::from_fn(d, b, |j, i| {
-                        (q64.row(block[i] as usize)[j].to_f64() - self.mean[j]) as f32
-                    });
-                    let mut s = scores.as_mut().subcols_mut(0, b);
-                    faer::linalg::matmul::matmul(
-                        s.as_mut(),
-                        Accum::Replace,
-                        self.t32.as_ref(),
-                        qt32.as_ref(),
-                        1.0f32,
-                        Par::Seq,
-                    );
-                    (0..b)
-                        .map(|jb| {
-                            let qi = q64.row(block[jb] as usize);
-                            let q_sq = (0..d).map(|j| (qt32[(j, jb)] as f64).powi(2)).sum::<f64>();
-                            let q_norm = q_sq.sqrt();
-                            let col = s.as_ref().col(jb).try_as_col_major().map(|c| c.as_slice());
-                            let col = col.expect("a column of a column-major Mat is contiguous");
+                || (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
+                |(q32, scores, cand, dist), (block, block_bounds)| {
+                    // b × d row-major f32 queries, centred like the targets.
+                    q32.clear();
+                    for &r in block {
+                        let row = q64.row(r as usize).iter().zip(&self.mean);
+                        q32.extend(row.map(|(&x, &mu)| (x.to_f64() - mu) as f32));
+                    }
+                    let q_sq: Vec<f64> = q32
+                        .chunks_exact(d.max(1))
+                        .map(|x| x.iter().map(|&v| (v as f64).powi(2)).sum())
+                        .collect();
+                    let (stride, extra) = self.scores(q32, &q_sq, scores);
+                    block
+                        .iter()
+                        .enumerate()
+                        .map(|(jb, &r)| {
+                            let qi = q64.row(r as usize);
+                            let q_norm = q_sq[jb].sqrt();
+                            let col = &scores[jb * stride..][..n];
                             // Every f32 score is within `half` of the exact one (module docs).
                             let half = c * (q_norm + self.t_norm_max).powi(2)
-                                + c64 * (norm(qi) + self.t_raw_max).powi(2);
+                                + c64 * (norm(qi) + self.t_raw_max).powi(2)
+                                + extra.get(jb).copied().unwrap_or(0.0);
                             if let (Some(row), Some(drift)) =
                                 (block_bounds[jb].as_deref_mut(), drift)
                             {
-                                write_bounds(row, col, &self.t_sq, q_sq, half, drift);
+                                write_bounds(row, col, &self.t_sq, q_sq[jb], half, drift);
                             }
-                            self.winner(qi, col, 2.0 * half, cand)
+                            self.winner(qi, col, 2.0 * half, cand, dist)
                         })
                         .collect()
                 },
@@ -542,9 +612,65 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         blocks.into_iter().flatten().collect()
     }
 
+    /// The dot products `q·t` of the centred f32 queries `q32` (b × d row-major, squared
+    /// norms `q_sq`) with every target into `scores`, query after query. Returns the stride
+    /// between queries and, for the bf16 filter, each query's extra score error `4 δ`: twice
+    /// the score's share `2 δ` of the dot-product bound `δ` of `amx.rs` (the f32 GEMM's own
+    /// error is already in the certificate's constant). Empty for the f32 filter.
+    fn scores(&self, q32: &[f32], q_sq: &[f64], scores: &mut Vec<f32>) -> (usize, Vec<f64>) {
+        let (n, d) = (self.t64.n, self.t64.d);
+        let b = q_sq.len();
+        let gemm = |t32: &Mat<f32>, scores: &mut Vec<f32>| {
+            scores.clear();
+            scores.resize(n * b, 0.0);
+            faer::linalg::matmul::matmul(
+                MatMut::from_column_major_slice_mut(scores, n, b),
+                Accum::Replace,
+                t32.as_ref(),
+                MatRef::from_row_major_slice(q32, b, d).transpose(),
+                1.0f32,
+                Par::Seq,
+            );
+            (n, Vec::new())
+        };
+        match &self.filter {
+            Filter::F32(t32) => gemm(t32, scores),
+            #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+            Filter::Bf16(targets) => {
+                if q32.iter().any(|x| x.abs() as f64 > BF16_INPUT_LIMIT) {
+                    let t32 = self
+                        .f32_fallback
+                        .get_or_init(|| Self::f32_copy(self.t64, &self.mean));
+                    return gemm(t32, scores);
+                }
+                let queries = amx::Bf16Queries::new(q32, d, targets);
+                queries.scores(targets, scores);
+                // ‖t‖ ≤ t_norm_max up to the f32 rounding of ‖t‖² (relative 2⁻²⁴ at most),
+                // ‖q‖ up to the f64 sum's.
+                let t_norm_max = self.t_norm_max * (1.0 + 1e-6);
+                let extra = q_sq
+                    .iter()
+                    .enumerate()
+                    .map(|(jb, &sq)| {
+                        let q_norm = sq.sqrt() * (1.0 + 1e-9);
+                        4.0 * queries.dot_error(jb, q_norm, targets, t_norm_max)
+                    })
+                    .collect();
+                (targets.n_pad(), extra)
+            }
+        }
+    }
+
     /// The exact winner for one query from its f32 scores `col`: the smallest score, every
     /// target within `slack` of it, and the naive loop's f64 distance on those.
-    fn winner(&self, qi: &[S], col: &[f32], slack: f64, cand: &mut Vec<usize>) -> Neighbor {
+    fn winner(
+        &self,
+        qi: &[S],
+        col: &[f32],
+        slack: f64,
+        cand: &mut Vec<u32>,
+        dist: &mut Vec<f64>,
+    ) -> Neighbor {
         // Pass 1: the smallest f32 score ‖t‖² − 2 q·t.
         let best = min_score(&self.t_sq, col);
         // Pass 2: every target whose score may hide the exact minimum. The slack is rounded
@@ -554,19 +680,21 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         let full = col.len() - col.len() % LANES;
         for base in (0..full).step_by(LANES) {
             let (ts, g) = (&self.t_sq[base..base + LANES], &col[base..base + LANES]);
-            cand.extend(set_lanes(base, lane_mask(|l| ts[l] - 2.0 * g[l] <= cut)));
+            let set = set_lanes(base, lane_mask(|l| ts[l] - 2.0 * g[l] <= cut));
+            cand.extend(set.map(|k| k as u32));
         }
-        cand.extend((full..col.len()).filter(|&k| self.t_sq[k] - 2.0 * col[k] <= cut));
+        let rest = (full..col.len()).filter(|&k| self.t_sq[k] - 2.0 * col[k] <= cut);
+        cand.extend(rest.map(|k| k as u32));
         // Exact re-check in the naive loop's arithmetic, smallest index first.
         let mut winner = Neighbor {
             index: 0,
             squared_distance: f64::INFINITY,
         };
-        for &k in cand.iter() {
-            let d2 = squared_distance(qi, self.t64.row(k));
+        squared_distances(qi, self.t64, cand, dist);
+        for (&k, &d2) in cand.iter().zip(dist.iter()) {
             if d2 < winner.squared_distance {
                 winner = Neighbor {
-                    index: self.ids[k],
+                    index: self.ids[k as usize],
                     squared_distance: d2,
                 };
             }
@@ -687,10 +815,13 @@ mod tests {
         Mat::from_fn(rows, cols, |_, _| rng.uniform() * 2.0 - 1.0)
     }
 
+    /// The fast search with either filter (the bf16 one where the machine has AMX) equals
+    /// the brute force.
     fn check<T: KnnScalar>(q: MatRef<'_, T>, t: MatRef<'_, T>) {
         let fast = nearest_neighbors_with_distances(q, t).unwrap();
         let slow = nearest_neighbors_brute_force(q, t, None).unwrap();
         assert_eq!(fast, slow);
+        assert_eq!(search_with(q, t, None, FilterKind::F32).unwrap(), slow);
         assert_eq!(
             nearest_neighbors(q, t).unwrap(),
             slow.iter().map(|nb| nb.index).collect::<Vec<_>>()
@@ -765,6 +896,22 @@ mod tests {
         let nn = nearest_neighbors(q.as_ref(), t.as_ref()).unwrap();
         assert_eq!(nn, vec![1, 3, 4, 3]); // 2.5 → 3.0 (row 1) ties with 2.0 (row 2): row 1 first
         check(q.as_ref(), t.as_ref());
+    }
+
+    /// Coordinates beyond the bf16 filter's range (queries, then targets) take the f32 one,
+    /// with the same exact answers.
+    #[test]
+    fn large_coordinates_take_the_f32_filter() {
+        let mut rng = Rng(4);
+        let (m, n, d) = (70, 90, 40);
+        let t = random(&mut rng, n, d);
+        let mut q = random(&mut rng, m, d);
+        for j in 0..d {
+            q[(m - 1, j)] *= 1e16;
+        }
+        check(q.as_ref(), t.as_ref());
+        let t_far = Mat::<f64>::from_fn(n, d, |i, j| t[(i, j)] * if i == 3 { 1e16 } else { 1.0 });
+        check(q.as_ref(), t_far.as_ref());
     }
 
     #[test]

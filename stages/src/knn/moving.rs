@@ -28,7 +28,7 @@
 
 use super::{
     check_finite, lane_mask, norm, set_lanes, squared_distance, squared_distances, store_down,
-    BoundRows, KnnError, KnnScalar, Neighbor, Prepared, RowMajor, LANES,
+    BoundRows, FilterKind, KnnError, KnnScalar, Neighbor, Prepared, RowMajor, LANES,
 };
 use faer::MatRef;
 use rayon::prelude::*;
@@ -72,6 +72,8 @@ pub struct MovingTargets<S> {
     /// The buffer the next call's targets are copied into (the call before's targets).
     spare: RowMajor<S>,
     stats: MovingStats,
+    /// The GEMM filter of the searches (the answers do not depend on it).
+    filter: FilterKind,
 }
 
 impl<S: KnnScalar> MovingTargets<S> {
@@ -87,7 +89,15 @@ impl<S: KnnScalar> MovingTargets<S> {
             state: None,
             spare: RowMajor::default(),
             stats: MovingStats::default(),
+            filter: FilterKind::Fastest,
         })
+    }
+
+    /// The same search with the GEMM filter `filter` (the tests compare them).
+    #[cfg(test)]
+    fn with_filter(mut self, filter: FilterKind) -> Self {
+        self.filter = filter;
+        self
     }
 
     /// The number of queries.
@@ -146,7 +156,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                 ..Default::default()
             };
             let rows: Vec<u32> = (0..m as u32).collect();
-            let found = Prepared::new(&t64, ids).search(&self.queries, &rows, None);
+            let found = Prepared::new(&t64, ids, self.filter).search(&self.queries, &rows, None);
             self.spare = t64;
             return Ok(found);
         };
@@ -160,7 +170,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                 answers: Vec::new(),
             };
             let rows: Vec<u32> = (0..m as u32).collect();
-            let found = Prepared::new(&state.targets, ids).search(
+            let found = Prepared::new(&state.targets, ids, self.filter).search(
                 &self.queries,
                 &rows,
                 Some(BoundRows {
@@ -253,7 +263,7 @@ impl<S: KnnScalar> MovingTargets<S> {
             })
             .collect();
         if !fallback.is_empty() {
-            let prepared = Prepared::new(&state.targets, (0..n as u32).collect());
+            let prepared = Prepared::new(&state.targets, (0..n as u32).collect(), self.filter);
             let rows: Vec<&mut [f32]> = state
                 .bounds
                 .chunks_mut(n)
@@ -349,11 +359,15 @@ mod tests {
             let mut t =
                 Mat::<f64>::from_fn(n, d, |i, j| q[(i % m, j)] + 0.2 * (rng.uniform() - 0.5));
             let mut search = MovingTargets::new(q.as_ref()).unwrap();
+            let mut with_f32 = MovingTargets::new(q.as_ref())
+                .unwrap()
+                .with_filter(FilterKind::F32);
             let mut pruned = 0;
             for call in 0..6 {
                 let fast = search.search(t.as_ref()).unwrap();
                 let slow = nearest_neighbors_brute_force(q.as_ref(), t.as_ref(), None).unwrap();
                 assert_eq!(fast, slow, "m {m} n {n} d {d} step {step} call {call}");
+                assert_eq!(with_f32.search(t.as_ref()).unwrap(), slow);
                 let stats = search.stats();
                 assert_eq!(stats.gemm_queries + stats.pruned_queries, m);
                 if call == 0 {
