@@ -57,6 +57,7 @@ use thiserror::Error;
 #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
 mod amx;
 pub mod moving;
+mod screen;
 pub use moving::{MovingStats, MovingTargets};
 
 /// Queries per GEMM block: large enough for the GEMM to run at full speed, small enough that
@@ -98,22 +99,45 @@ pub enum KnnError {
 /// The scalar types the search accepts (f32 and f64).
 pub trait KnnScalar: Copy + Send + Sync + 'static {
     const ZERO: Self;
+    /// Unit round-off of the type (2⁻²⁴, 2⁻⁵³).
+    const UNIT: f64;
     fn to_f64(self) -> f64;
+    /// `Σ (a_k − b_k)²` in the type's own precision over 32 lanes (so that it vectorises):
+    /// the screening value of `knn/screen.rs`, which bounds its error.
+    fn lane_squared_distance(a: &[Self], b: &[Self]) -> f64;
 }
 
-impl KnnScalar for f32 {
-    const ZERO: Self = 0.0;
-    fn to_f64(self) -> f64 {
-        self as f64
-    }
+macro_rules! knn_scalar {
+    ($t:ty) => {
+        impl KnnScalar for $t {
+            const ZERO: Self = 0.0;
+            const UNIT: f64 = <$t>::EPSILON as f64 / 2.0;
+            fn to_f64(self) -> f64 {
+                self as f64
+            }
+            fn lane_squared_distance(a: &[Self], b: &[Self]) -> f64 {
+                const W: usize = 32;
+                let mut acc = [0.0 as $t; W];
+                let (ca, cb) = (a.chunks_exact(W), b.chunks_exact(W));
+                let (ra, rb) = (ca.remainder(), cb.remainder());
+                for (x, y) in ca.zip(cb) {
+                    for l in 0..W {
+                        let e = x[l] - y[l];
+                        acc[l] += e * e;
+                    }
+                }
+                for (l, (x, y)) in ra.iter().zip(rb).enumerate() {
+                    let e = x - y;
+                    acc[l] += e * e;
+                }
+                acc.iter().sum::<$t>() as f64
+            }
+        }
+    };
 }
 
-impl KnnScalar for f64 {
-    const ZERO: Self = 0.0;
-    fn to_f64(self) -> f64 {
-        self
-    }
-}
+knn_scalar!(f32);
+knn_scalar!(f64);
 
 /// One query's nearest target.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -198,37 +222,6 @@ fn squared_distance<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
         .zip(b)
         .map(|(x, y)| (x.to_f64() - y.to_f64()) * (x.to_f64() - y.to_f64()))
         .sum()
-}
-
-/// [`squared_distance`] from `q` to the rows `cand` of `t`, eight at a time: each sum keeps the
-/// naive loop's order (so the same bits), but eight independent chains run side by side instead
-/// of one 4-cycle add after another.
-pub(crate) fn squared_distances<S: KnnScalar>(
-    q: &[S],
-    t: &RowMajor<S>,
-    cand: &[u32],
-    out: &mut Vec<f64>,
-) {
-    const LANES: usize = 8;
-    out.clear();
-    let d = q.len();
-    let mut chunks = cand.chunks_exact(LANES);
-    for c in &mut chunks {
-        let rows: [&[S]; LANES] = std::array::from_fn(|l| &t.row(c[l] as usize)[..d]);
-        // The terms are squares (≥ +0), so the start value 0.0 gives what `sum` gives.
-        let mut acc = [0.0f64; LANES];
-        for k in 0..d {
-            let qk = q[k].to_f64();
-            for l in 0..LANES {
-                let e = qk - rows[l][k].to_f64();
-                acc[l] += e * e;
-            }
-        }
-        out.extend_from_slice(&acc);
-    }
-    for &c in chunks.remainder() {
-        out.push(squared_distance(q, t.row(c as usize)));
-    }
 }
 
 fn norm<S: KnnScalar>(a: &[S]) -> f64 {
@@ -574,8 +567,9 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
             .par_chunks(block_size)
             .zip(bound_rows.par_chunks_mut(block_size))
             .map_init(
-                || (Vec::new(), Vec::new(), Vec::new(), Vec::new()),
-                |(q32, scores, cand, dist), (block, block_bounds)| {
+                || Default::default(),
+                |(q32, scores, cand, lower, keep): &mut (Vec<f32>, Vec<f32>, _, _, _),
+                 (block, block_bounds)| {
                     // b × d row-major f32 queries, centred like the targets.
                     q32.clear();
                     for &r in block {
@@ -603,7 +597,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                             {
                                 write_bounds(row, col, &self.t_sq, q_sq[jb], half, drift);
                             }
-                            self.winner(qi, col, 2.0 * half, cand, dist)
+                            self.winner(qi, col, 2.0 * half, cand, (lower, keep))
                         })
                         .collect()
                 },
@@ -669,7 +663,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         col: &[f32],
         slack: f64,
         cand: &mut Vec<u32>,
-        dist: &mut Vec<f64>,
+        (lower, keep): (&mut Vec<f64>, &mut Vec<u32>),
     ) -> Neighbor {
         // Pass 1: the smallest f32 score ‖t‖² − 2 q·t.
         let best = min_score(&self.t_sq, col);
@@ -686,20 +680,13 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         let rest = (full..col.len()).filter(|&k| self.t_sq[k] - 2.0 * col[k] <= cut);
         cand.extend(rest.map(|k| k as u32));
         // Exact re-check in the naive loop's arithmetic, smallest index first.
-        let mut winner = Neighbor {
-            index: 0,
-            squared_distance: f64::INFINITY,
-        };
-        squared_distances(qi, self.t64, cand, dist);
-        for (&k, &d2) in cand.iter().zip(dist.iter()) {
-            if d2 < winner.squared_distance {
-                winner = Neighbor {
-                    index: self.ids[k as usize],
-                    squared_distance: d2,
-                };
-            }
+        let screen = screen::Screen::new::<S>(self.t64.d);
+        let winner = screen.nearest(qi, self.t64, cand, lower, keep);
+        let winner = winner.expect("the smallest score is always a candidate");
+        Neighbor {
+            index: self.ids[winner.index as usize],
+            ..winner
         }
-        winner
     }
 }
 

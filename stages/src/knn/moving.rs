@@ -27,7 +27,7 @@
 //! the pruning is certified, never heuristic.
 
 use super::{
-    check_finite, lane_mask, norm, set_lanes, squared_distance, squared_distances, store_down,
+    check_finite, lane_mask, norm, screen::Screen, set_lanes, squared_distance, store_down,
     BoundRows, FilterKind, KnnError, KnnScalar, Neighbor, Prepared, RowMajor, LANES,
 };
 use faer::MatRef;
@@ -210,6 +210,7 @@ impl<S: KnnScalar> MovingTargets<S> {
         let drift_down: Vec<f32> = state.drift.iter().map(|&s| store_down(s)).collect();
 
         let targets = &state.targets;
+        let screen = Screen::new::<S>(targets.d);
         let queries = &self.queries;
         let query_norms = &self.query_norms;
         let answers = &state.answers;
@@ -219,8 +220,8 @@ impl<S: KnnScalar> MovingTargets<S> {
             .par_chunks_mut(n)
             .enumerate()
             .map_init(
-                || (Vec::<u32>::new(), Vec::<f64>::new()),
-                |(cand, dist), (x, row)| {
+                || (Vec::<u32>::new(), Vec::<f64>::new(), Vec::<u32>::new()),
+                |(cand, lower, keep), (x, row)| {
                     let q = queries.row(x);
                     let v0 = squared_distance(q, targets.row(answers[x] as usize));
                     // The naive loop's value differs from the true squared distance by at most this.
@@ -229,22 +230,12 @@ impl<S: KnnScalar> MovingTargets<S> {
                     if !candidates(row, &drift_up, tau, limit, cand) {
                         return (None, 0);
                     }
-                    let mut winner = Neighbor {
-                        index: 0,
-                        squared_distance: f64::INFINITY,
-                    };
-                    squared_distances(q, targets, cand, dist);
-                    for (&y, &d2) in cand.iter().zip(dist.iter()) {
-                        row[y as usize] =
-                            store_down((d2 - eps).max(0.0).sqrt() + drift[y as usize]);
-                        if d2 < winner.squared_distance {
-                            winner = Neighbor {
-                                index: y,
-                                squared_distance: d2,
-                            };
-                        }
+                    // The previous answer is a candidate (its bound is at most its distance).
+                    let winner = screen.nearest(q, targets, cand, lower, keep);
+                    for (&y, &low) in cand.iter().zip(lower.iter()) {
+                        row[y as usize] = store_down(low.sqrt() + drift[y as usize]);
                     }
-                    (Some(winner), cand.len())
+                    (winner, cand.len())
                 },
             )
             .collect();
