@@ -567,7 +567,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
             .par_chunks(block_size)
             .zip(bound_rows.par_chunks_mut(block_size))
             .map_init(
-                || Default::default(),
+                Default::default,
                 |(q32, scores, cand, lower, keep): &mut (Vec<f32>, Vec<f32>, _, _, _),
                  (block, block_bounds)| {
                     // b × d row-major f32 queries, centred like the targets.
