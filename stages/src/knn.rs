@@ -615,10 +615,8 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         let (n, d) = (self.t64.n, self.t64.d);
         let b = q_sq.len();
         let gemm = |t32: &Mat<f32>, scores: &mut Vec<f32>| {
-            scores.clear();
-            scores.resize(n * b, 0.0);
             faer::linalg::matmul::matmul(
-                MatMut::from_column_major_slice_mut(scores, n, b),
+                MatMut::from_column_major_slice_mut(at_least(scores, n * b), n, b),
                 Accum::Replace,
                 t32.as_ref(),
                 MatRef::from_row_major_slice(q32, b, d).transpose(),
@@ -638,7 +636,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                     return gemm(t32, scores);
                 }
                 let queries = amx::Bf16Queries::new(q32, d, targets);
-                queries.scores(targets, scores);
+                queries.scores(targets, at_least(scores, queries.scores_len(targets)));
                 // ‖t‖ ≤ t_norm_max up to the f32 rounding of ‖t‖² (relative 2⁻²⁴ at most),
                 // ‖q‖ up to the f64 sum's.
                 let t_norm_max = self.t_norm_max * (1.0 + 1e-6);
@@ -688,6 +686,15 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
             ..winner
         }
     }
+}
+
+/// The first `len` entries of `buffer`, grown (never shrunk or cleared: every user overwrites
+/// them, and clearing 5 MB per block of queries cost 2 % of Algorithm 1's time) to hold them.
+fn at_least(buffer: &mut Vec<f32>, len: usize) -> &mut [f32] {
+    if buffer.len() < len {
+        buffer.resize(len, 0.0);
+    }
+    &mut buffer[..len]
 }
 
 /// `min_t (‖t‖² − 2 q·t)` over one score column, in 16 independent lanes so that it

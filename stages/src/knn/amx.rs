@@ -220,14 +220,22 @@ impl Bf16Queries {
             + d * f64::from(f32::MIN_POSITIVE)
     }
 
+    /// The length of [`Self::scores`]' output: `b_pad × n_pad`.
+    pub(crate) fn scores_len(&self, t: &Bf16Targets) -> usize {
+        self.b_pad * t.n_pad
+    }
+
     /// `out[r · n_pad + y] = q̂_r · t̂_y` for every query `r` of the block and every (padded)
-    /// target `y`, `n_pad = t.n_pad()`; `out` is resized to hold `b_pad × n_pad`.
-    /// Call only where [`available`] is true.
-    pub(crate) fn scores(&self, t: &Bf16Targets, out: &mut Vec<f32>) {
+    /// target `y`, `n_pad = t.n_pad()`, overwriting all of `out` (length
+    /// [`Self::scores_len`]). Call only where [`available`] is true.
+    pub(crate) fn scores(&self, t: &Bf16Targets, out: &mut [f32]) {
         assert!(available(), "the AMX tile unit is not available");
         assert_eq!(self.k_blocks, t.k_blocks);
-        out.clear();
-        out.resize(self.b_pad * t.n_pad, 0.0);
+        assert_eq!(
+            out.len(),
+            self.scores_len(t),
+            "one score per query and target"
+        );
         let group_len = t.k_blocks * TILE_LEN;
         let row_bytes = t.n_pad * std::mem::size_of::<f32>();
         let config = TileConfig::all_full();
@@ -359,7 +367,7 @@ mod tests {
                 .collect();
             let targets = Bf16Targets::new(n, d, |i, out| out.copy_from_slice(&t[i * d..][..d]));
             let queries = Bf16Queries::new(&q, d, &targets);
-            let mut out = Vec::new();
+            let mut out = vec![f32::NAN; queries.scores_len(&targets)];
             queries.scores(&targets, &mut out);
             let t_norm_max = (0..n)
                 .map(|i| {
