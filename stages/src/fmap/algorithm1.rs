@@ -230,14 +230,38 @@ pub fn refine(
         let others: Vec<u32> = (0..source.n_vertices() as u32)
             .filter(|&v| !is_landmark[v as usize])
             .collect();
-        if !others.is_empty() {
-            // The k*-dimensional landmark map (the k-dimensional one when k* = k: same inputs).
-            let c_dim = if dim == k {
-                c_landmark.clone()
-            } else {
-                landmarks::procrustes(source, target, &chosen, &images, dim)?.0
-            };
-            lap(&mut seconds.landmark_maps);
+        // Close to k, the wavelet rounds search in k dimensions (their map zero-padded, same
+        // answers: `PointMapSearch::point_map`), so that the blend's search and the next
+        // iteration's rounds start from their bounds instead of from scratch.
+        let search_dim = if dim * PAD_DENOMINATOR >= k * PAD_NUMERATOR {
+            k
+        } else {
+            dim
+        };
+        // The k*-dimensional landmark map (the k-dimensional one when k* = k: same inputs)
+        // and what the wavelet rounds need of k* alone, side by side: the map's SVD runs on
+        // one thread (`dense.rs`), and the set-up's products take the other.
+        let (c_dim, setup) = rayon::join(
+            || match others.is_empty() {
+                true => Ok(None),
+                false if dim == k => Ok(Some(c_landmark.clone())),
+                false => landmarks::procrustes(source, target, &chosen, &images, dim)
+                    .map(|(c, _)| Some(c)),
+            },
+            || {
+                let clock = std::time::Instant::now();
+                let setup = reuse_search(&mut search, &mut work, source, target, search_dim)
+                    .and_then(|_| mwp::Reconstruction::new(source, target, dim));
+                (setup, clock.elapsed().as_secs_f64())
+            },
+        );
+        let (setup, setup_seconds) = setup;
+        let (c_dim, setup) = (c_dim?, setup?);
+        // What the pair took beyond the set-up counts as landmark maps.
+        lap(&mut seconds.landmark_maps);
+        seconds.landmark_maps -= setup_seconds;
+        seconds.wavelet_setup += setup_seconds;
+        if let Some(c_dim) = c_dim {
             let mask = free.iter().any(|&f| f).then_some(free.as_slice());
             let rematched =
                 fmap_to_pointmap_rows(source, target, c_dim.as_ref(), Some(&others), mask)?;
@@ -247,24 +271,9 @@ pub fn refine(
         }
         lap(&mut seconds.rematch);
 
-        // Close to k, the wavelet rounds search in k dimensions (their map zero-padded, same
-        // answers: `PointMapSearch::point_map`), so that the blend's search and the next
-        // iteration's rounds start from their bounds instead of from scratch.
-        let search_dim = if dim * PAD_DENOMINATOR >= k * PAD_NUMERATOR {
-            k
-        } else {
-            dim
-        };
         let wavelet_search = reuse_search(&mut search, &mut work, source, target, search_dim)?;
-        let (c_wavelet, _, split) = mwp::reconstruct_with(
-            source,
-            target,
-            map,
-            dim,
-            params.wavelet_iterations,
-            wavelet_search,
-        )?;
-        seconds.wavelet_setup += split.setup;
+        let (c_wavelet, _, split) =
+            setup.run(target, map, params.wavelet_iterations, wavelet_search)?;
         seconds.wavelet_fit += split.fit;
         seconds.wavelet_nn += split.nn;
         lap(&mut 0.0);

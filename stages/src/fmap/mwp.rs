@@ -102,49 +102,88 @@ pub struct Split {
 pub fn reconstruct_with(
     source: &Spectrum,
     target: &Spectrum,
-    mut map: Vec<u32>,
+    map: Vec<u32>,
     k: usize,
     iterations: usize,
     search: &mut PointMapSearch,
 ) -> Result<(Mat<f64>, Vec<u32>, Split), FmapError> {
-    let wide = search.k();
-    if wide < k {
-        return Err(FmapError::Parameter {
-            name: "wavelet dimension",
-            value: format!("{k} (point-map search for {wide})"),
-            expected: "a point-map search at least as wide as the reconstruction",
-        });
-    }
-    let mut split = Split::default();
-    let mut clock = std::time::Instant::now();
-    let mut lap = |slot: &mut f64| {
-        let now = std::time::Instant::now();
-        *slot += (now - clock).as_secs_f64();
-        clock = now;
-    };
-    let operator = lstsq_operator(source.basis(k)?);
-    let _ = target.basis(k)?;
-    let kern = kernel(source.values, target.values, k);
-    lap(&mut split.setup);
-    let mut c = Mat::zeros(k, k);
-    // The least-squares map of the previous round and its point map: late rounds change few
-    // vertices, and the fit follows by a rank update.
-    let mut fit: Option<(Mat<f64>, Vec<u32>)> = None;
-    for _ in 0..iterations {
-        let cf = match fit.take() {
-            None => lstsq_apply(operator.as_ref(), target, &map)?,
-            Some((mut cf, old)) => {
-                lstsq_update(&mut cf, operator.as_ref(), target, &old, &map)?;
-                cf
-            }
-        };
-        c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
-        lap(&mut split.fit);
-        let next = search.point_map(c.as_ref())?;
-        fit = Some((cf, std::mem::replace(&mut map, next)));
-        lap(&mut split.nn);
-    }
+    let clock = std::time::Instant::now();
+    let setup = Reconstruction::new(source, target, k)?;
+    let seconds = clock.elapsed().as_secs_f64();
+    let (c, map, mut split) = setup.run(target, map, iterations, search)?;
+    split.setup = seconds;
     Ok((c, map, split))
+}
+
+/// What the rounds of a reconstruction at one dimension share: the least-squares operator of
+/// `Φ_i[:, :k]` and the wavelet kernel. Depends on the dimension only, not on the map, so
+/// Algorithm 1 builds it while the landmark map of that dimension is computed.
+pub struct Reconstruction {
+    operator: Mat<f64>,
+    kernel: Mat<f64>,
+}
+
+impl Reconstruction {
+    pub fn new(source: &Spectrum, target: &Spectrum, k: usize) -> Result<Self, FmapError> {
+        let operator = lstsq_operator(source.basis(k)?);
+        let _ = target.basis(k)?;
+        Ok(Reconstruction {
+            operator,
+            kernel: kernel(source.values, target.values, k),
+        })
+    }
+
+    /// The dimension `k`.
+    pub fn k(&self) -> usize {
+        self.operator.nrows()
+    }
+
+    /// `iterations` rounds from `map` (see [`reconstruct_with`], whose `setup` time this
+    /// leaves at 0).
+    pub fn run(
+        &self,
+        target: &Spectrum,
+        mut map: Vec<u32>,
+        iterations: usize,
+        search: &mut PointMapSearch,
+    ) -> Result<(Mat<f64>, Vec<u32>, Split), FmapError> {
+        let k = self.k();
+        let wide = search.k();
+        if wide < k {
+            return Err(FmapError::Parameter {
+                name: "wavelet dimension",
+                value: format!("{k} (point-map search for {wide})"),
+                expected: "a point-map search at least as wide as the reconstruction",
+            });
+        }
+        let mut split = Split::default();
+        let mut clock = std::time::Instant::now();
+        let mut lap = |slot: &mut f64| {
+            let now = std::time::Instant::now();
+            *slot += (now - clock).as_secs_f64();
+            clock = now;
+        };
+        let (operator, kern) = (&self.operator, &self.kernel);
+        let mut c = Mat::zeros(k, k);
+        // The least-squares map of the previous round and its point map: late rounds change
+        // few vertices, and the fit follows by a rank update.
+        let mut fit: Option<(Mat<f64>, Vec<u32>)> = None;
+        for _ in 0..iterations {
+            let cf = match fit.take() {
+                None => lstsq_apply(operator.as_ref(), target, &map)?,
+                Some((mut cf, old)) => {
+                    lstsq_update(&mut cf, operator.as_ref(), target, &old, &map)?;
+                    cf
+                }
+            };
+            c = Mat::from_fn(k, k, |a, b| cf[(a, b)] * kern[(a, b)]);
+            lap(&mut split.fit);
+            let next = search.point_map(c.as_ref())?;
+            fit = Some((cf, std::mem::replace(&mut map, next)));
+            lap(&mut split.nn);
+        }
+        Ok((c, map, split))
+    }
 }
 
 #[cfg(test)]
