@@ -224,11 +224,42 @@ fn squared_distance<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
         .sum()
 }
 
+/// `Σ (a_k − b_k)²` in f64 (entries promoted) over 16 lanes, so that it vectorises: for the
+/// error bounds and drifts, which need it to a relative `(d + 2) 2⁻⁵³`, far inside their
+/// margins (unlike [`squared_distance`], whose order of summation defines the answer).
+fn lane_squared_difference<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
+    const W: usize = 16;
+    let mut acc = [0.0f64; W];
+    let (ca, cb) = (a.chunks_exact(W), b.chunks_exact(W));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..W {
+            let e = x[l].to_f64() - y[l].to_f64();
+            acc[l] += e * e;
+        }
+    }
+    for (l, (x, y)) in ra.iter().zip(rb).enumerate() {
+        let e = x.to_f64() - y.to_f64();
+        acc[l] += e * e;
+    }
+    acc.iter().sum()
+}
+
+/// `‖a‖` for the error bounds (lane sums, see [`lane_squared_difference`]).
 fn norm<S: KnnScalar>(a: &[S]) -> f64 {
-    a.iter()
-        .map(|x| x.to_f64() * x.to_f64())
-        .sum::<f64>()
-        .sqrt()
+    const W: usize = 16;
+    let mut acc = [0.0f64; W];
+    let chunks = a.chunks_exact(W);
+    let rest = chunks.remainder();
+    for x in chunks {
+        for l in 0..W {
+            acc[l] += x[l].to_f64() * x[l].to_f64();
+        }
+    }
+    for (l, x) in rest.iter().enumerate() {
+        acc[l] += x.to_f64() * x.to_f64();
+    }
+    acc.iter().sum::<f64>().sqrt()
 }
 
 /// The first row of `m` with a NaN or infinite entry, as an error naming `which` matrix.
@@ -472,23 +503,23 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                 a
             });
         mean.iter_mut().for_each(|mu| *mu /= n.max(1) as f64);
-        let ((t_sq, raw), largest): ((Vec<f32>, Vec<f64>), Vec<f64>) = (0..n)
+        let ((t_sq, raw), fits): ((Vec<f32>, Vec<f64>), Vec<bool>) = (0..n)
             .into_par_iter()
-            .map(|i| {
+            .map_init(Vec::new, |centred: &mut Vec<f32>, i| {
                 let row = t64.row(i);
-                let centred = row
-                    .iter()
-                    .zip(&mean)
-                    .map(|(&x, &mu)| (x.to_f64() - mu) as f32);
-                let (sq, largest) = centred.fold((0.0f64, 0.0f64), |(sq, big), x| {
-                    (sq + (x as f64).powi(2), big.max((x as f64).abs()))
-                });
-                ((sq as f32, norm(row)), largest)
+                centred.clear();
+                centred.extend(
+                    row.iter()
+                        .zip(&mean)
+                        .map(|(&x, &mu)| (x.to_f64() - mu) as f32),
+                );
+                let fits = centred.iter().all(|x| x.abs() as f64 <= BF16_INPUT_LIMIT);
+                ((norm(centred).powi(2) as f32, norm(row)), fits)
             })
             .unzip();
         let t_norm_max = t_sq.iter().fold(0f64, |a, &b| a.max((b as f64).sqrt()));
         let t_raw_max = raw.iter().copied().fold(0f64, f64::max);
-        let fits = largest.iter().all(|&x| x <= BF16_INPUT_LIMIT);
+        let fits = fits.iter().all(|&f| f);
         let filter = Self::filter(t64, &mean, kind, fits);
         Prepared {
             ids,

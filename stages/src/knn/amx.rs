@@ -92,15 +92,22 @@ fn from_bf16(h: u16) -> f32 {
     f32::from_bits((h as u32) << 16)
 }
 
-/// `(‖x̂‖, ‖x − x̂‖)` of a vector and its bf16 rounding, rounded up.
-fn norms(x: &[f32], rounded: impl Iterator<Item = u16>) -> (f64, f64) {
-    let (mut sq, mut err) = (0.0f64, 0.0f64);
-    for (&v, h) in x.iter().zip(rounded) {
-        let r = from_bf16(h) as f64;
-        sq += r * r;
-        err += (v as f64 - r) * (v as f64 - r);
+/// `rounded` = the bf16 roundings of `x`; returns `(‖x̂‖, ‖x − x̂‖)`, rounded up (computed in
+/// f64 over 16 lanes: a relative `(d + 2) 2⁻⁵³` at most, far inside [`NORM_SLACK`]).
+fn round_with_norms(x: &[f32], rounded: &mut Vec<u16>) -> (f64, f64) {
+    rounded.clear();
+    rounded.extend(x.iter().map(|&v| to_bf16(v)));
+    const W: usize = 16;
+    let (mut sq, mut err) = ([0.0f64; W], [0.0f64; W]);
+    for (xs, hs) in x.chunks(W).zip(rounded.chunks(W)) {
+        for (l, (&v, &h)) in xs.iter().zip(hs).enumerate() {
+            let r = from_bf16(h) as f64;
+            sq[l] += r * r;
+            err[l] += (v as f64 - r) * (v as f64 - r);
+        }
     }
-    (sq.sqrt() * NORM_SLACK, err.sqrt() * NORM_SLACK)
+    let total = |a: [f64; W]| a.iter().sum::<f64>().sqrt() * NORM_SLACK;
+    (total(sq), total(err))
 }
 
 /// Target points in the tile unit's B layout: per group of 16 targets and per block of 32
@@ -129,7 +136,7 @@ impl Bf16Targets {
             .par_chunks_mut(group_len)
             .enumerate()
             .map(|(group, tiles)| {
-                let mut x = vec![0f32; d];
+                let (mut x, mut rounded) = (vec![0f32; d], Vec::with_capacity(d));
                 let mut maxima = (0.0f64, 0.0f64);
                 for lane in 0..TILE_ROWS {
                     let i = group * TILE_ROWS + lane;
@@ -137,13 +144,16 @@ impl Bf16Targets {
                         break;
                     }
                     row(i, &mut x);
-                    for (j, &v) in x.iter().enumerate() {
-                        let (block, within) = (j / TILE_K, j % TILE_K);
-                        let at = block * TILE_LEN + (within / 2) * TILE_K + lane * 2 + within % 2;
-                        tiles[at] = to_bf16(v);
-                    }
-                    let (r, e) = norms(&x, x.iter().map(|&v| to_bf16(v)));
+                    let (r, e) = round_with_norms(&x, &mut rounded);
                     maxima = (maxima.0.max(r), maxima.1.max(e));
+                    // Coordinate j = 32 block + 2 pair + half goes to row `pair` of the
+                    // block's tile, at column 2 lane + half.
+                    for (block, chunk) in rounded.chunks(TILE_K).enumerate() {
+                        let tile = &mut tiles[block * TILE_LEN..][..TILE_LEN];
+                        for (pair, h) in chunk.chunks(2).enumerate() {
+                            tile[pair * TILE_K + lane * 2..][..h.len()].copy_from_slice(h);
+                        }
+                    }
                 }
                 maxima
             })
@@ -188,14 +198,16 @@ impl Bf16Queries {
         let k_blocks = t.k_blocks;
         let mut data = vec![0u16; b_pad / TILE_ROWS * k_blocks * TILE_LEN];
         let (mut rounded_norms, mut error_norms) = (Vec::with_capacity(b), Vec::with_capacity(b));
+        let mut rounded = Vec::with_capacity(d);
         for (r, x) in rows.chunks_exact(d).enumerate() {
-            let tile_base = (r / TILE_ROWS) * k_blocks * TILE_LEN + (r % TILE_ROWS) * TILE_K;
-            for (j, &v) in x.iter().enumerate() {
-                data[tile_base + (j / TILE_K) * TILE_LEN + j % TILE_K] = to_bf16(v);
-            }
-            let (q, e) = norms(x, x.iter().map(|&v| to_bf16(v)));
+            let (q, e) = round_with_norms(x, &mut rounded);
             rounded_norms.push(q);
             error_norms.push(e);
+            // Query r's 32 coordinates of each block are row r % 16 of that block's tile.
+            let tile_base = (r / TILE_ROWS) * k_blocks * TILE_LEN + (r % TILE_ROWS) * TILE_K;
+            for (block, chunk) in rounded.chunks(TILE_K).enumerate() {
+                data[tile_base + block * TILE_LEN..][..chunk.len()].copy_from_slice(chunk);
+            }
         }
         Bf16Queries {
             data,

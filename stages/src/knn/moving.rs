@@ -27,8 +27,9 @@
 //! the pruning is certified, never heuristic.
 
 use super::{
-    check_finite, lane_mask, norm, screen::Screen, set_lanes, squared_distance, store_down,
-    BoundRows, FilterKind, KnnError, KnnScalar, Neighbor, Prepared, RowMajor, LANES,
+    check_finite, lane_mask, lane_squared_difference, norm, screen::Screen, set_lanes,
+    squared_distance, store_down, BoundRows, FilterKind, KnnError, KnnScalar, Neighbor, Prepared,
+    RowMajor, LANES,
 };
 use faer::MatRef;
 use rayon::prelude::*;
@@ -43,6 +44,12 @@ const MAX_TABLE: usize = 1 << 28;
 /// refreshes the whole row of bounds).
 const CANDIDATE_FRACTION: usize = 32;
 
+/// Up to this many queries left over by the bounds are answered one by one against every
+/// target (the screened exact check of `screen.rs`, about 50 µs a query at 5000 × 500)
+/// instead of by the GEMM search, whose set-up alone (the filter's copy of all targets) takes
+/// 5–15 ms there whatever the number of queries.
+const DIRECT_FALLBACK: usize = 128;
+
 /// What the last [`MovingTargets::search`] did (for benchmarks and tests).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct MovingStats {
@@ -50,7 +57,10 @@ pub struct MovingStats {
     pub gemm_queries: usize,
     /// Queries answered from their bounds.
     pub pruned_queries: usize,
-    /// Exact distances computed for the pruned queries.
+    /// Queries the bounds left over that were checked against every target instead of
+    /// going through the GEMM search (few of them: [`DIRECT_FALLBACK`]).
+    pub direct_queries: usize,
+    /// Exact (screened) distances computed for the pruned and the direct queries.
     pub candidates: usize,
 }
 
@@ -253,7 +263,34 @@ impl<S: KnnScalar> MovingTargets<S> {
                 })
             })
             .collect();
-        if !fallback.is_empty() {
+        if !fallback.is_empty() && fallback.len() <= DIRECT_FALLBACK {
+            let all: Vec<u32> = (0..n as u32).collect();
+            let mut rows: Vec<(u32, &mut [f32])> = state
+                .bounds
+                .chunks_mut(n)
+                .zip(&pruned)
+                .enumerate()
+                .filter(|(_, (_, (nb, _)))| nb.is_none())
+                .map(|(x, (row, _))| (x as u32, row))
+                .collect();
+            let answered: Vec<Neighbor> = rows
+                .par_iter_mut()
+                .map_init(
+                    || (Vec::new(), Vec::new()),
+                    |(lower, keep), (x, row)| {
+                        let q = queries.row(*x as usize);
+                        let winner = screen.nearest(q, targets, &all, lower, keep);
+                        for ((out, &low), &s) in row.iter_mut().zip(lower.iter()).zip(drift) {
+                            *out = store_down(low.sqrt() + s);
+                        }
+                        winner.expect("there are targets")
+                    },
+                )
+                .collect();
+            for (&x, nb) in fallback.iter().zip(answered) {
+                found[x as usize] = nb;
+            }
+        } else if !fallback.is_empty() {
             let prepared = Prepared::new(&state.targets, (0..n as u32).collect(), self.filter);
             let rows: Vec<&mut [f32]> = state
                 .bounds
@@ -275,10 +312,13 @@ impl<S: KnnScalar> MovingTargets<S> {
             }
         }
         state.answers = found.iter().map(|nb| nb.index).collect();
+        let direct = fallback.len() <= DIRECT_FALLBACK;
         self.stats = MovingStats {
-            gemm_queries: fallback.len(),
+            gemm_queries: if direct { 0 } else { fallback.len() },
             pruned_queries: m - fallback.len(),
-            candidates: pruned.iter().map(|(_, c)| c).sum(),
+            direct_queries: if direct { fallback.len() } else { 0 },
+            candidates: pruned.iter().map(|(_, c)| c).sum::<usize>()
+                + if direct { fallback.len() * n } else { 0 },
         };
         Ok(found)
     }
@@ -286,11 +326,7 @@ impl<S: KnnScalar> MovingTargets<S> {
 
 /// `‖a − b‖` in f64.
 fn norm_of_difference<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x.to_f64() - y.to_f64()) * (x.to_f64() - y.to_f64()))
-        .sum::<f64>()
-        .sqrt()
+    lane_squared_difference(a, b).sqrt()
 }
 
 /// The targets whose bound does not rule them out, `B(x, y) ≤ τ + S_y`, in index order; false
@@ -360,7 +396,10 @@ mod tests {
                 assert_eq!(fast, slow, "m {m} n {n} d {d} step {step} call {call}");
                 assert_eq!(with_f32.search(t.as_ref()).unwrap(), slow);
                 let stats = search.stats();
-                assert_eq!(stats.gemm_queries + stats.pruned_queries, m);
+                assert_eq!(
+                    stats.gemm_queries + stats.pruned_queries + stats.direct_queries,
+                    m
+                );
                 if call == 0 {
                     assert_eq!(stats.gemm_queries, m, "a first call has no bounds");
                 }
