@@ -83,32 +83,62 @@ pub fn local_mapping_distortion(
             })
         }
     };
-    Ok((0..source.n())
-        .into_par_iter()
-        .map(|k| {
-            let di = source.row(k);
-            let dj = target.row(map[k] as usize);
-            let (mut num, mut den, mut ecc) = (0.0f64, 0.0f64, 0.0f64);
-            for m in 0..di.len() {
-                let d = di[m] as f64;
-                if !d.is_finite() || gamma.is_some_and(|g| d > g) {
-                    continue;
-                }
-                let e = dj[map[m] as usize] as f64;
-                let e = if e.is_finite() { e } else { continue };
-                let a = source_area[m];
-                num += a * (d - e).abs();
-                den += a;
-                ecc = ecc.max(d);
-            }
-            let rho = gamma.unwrap_or(ecc);
-            if den > 0.0 && rho > 0.0 {
-                num / (rho * den)
-            } else {
-                f64::INFINITY
-            }
-        })
-        .collect())
+    // Two source vertices at a time: each one's sums still run over m in order (the same
+    // bits as one vertex at a time), but two independent chains hide the adds' latency and
+    // share the loads of `map[m]` and the area. The time goes to the gathers from the target
+    // rows `dj[map[m]]`: two rows of 5000 f32 stay in L1, eight do not (measured on FAUST_r:
+    // 2 lanes 0.09 s per edge, 4 lanes 0.10 s, 8 lanes 0.11 s, one at a time 0.13 s).
+    let n = source.n();
+    let mut out = vec![0.0; n];
+    out.par_chunks_mut(LANES)
+        .enumerate()
+        .for_each(|(chunk, out)| {
+            let ks: Vec<usize> = (chunk * LANES..chunk * LANES + out.len()).collect();
+            distortion_of(source, target, source_area, map, gamma, &ks, out);
+        });
+    Ok(out)
+}
+
+/// Vertices distorted side by side by [`distortion_of`].
+const LANES: usize = 2;
+
+/// The distortion of `map` at the source vertices `ks` (at most [`LANES`]) into `out`.
+fn distortion_of(
+    source: DistanceMatrix,
+    target: DistanceMatrix,
+    source_area: &[f64],
+    map: &[u32],
+    gamma: Option<f64>,
+    ks: &[usize],
+    out: &mut [f64],
+) {
+    // Unused lanes repeat the first vertex (their results are dropped).
+    let lane = |l: usize| ks[l.min(ks.len() - 1)];
+    let di: [&[f32]; LANES] = std::array::from_fn(|l| source.row(lane(l)));
+    let dj: [&[f32]; LANES] = std::array::from_fn(|l| target.row(map[lane(l)] as usize));
+    let radius = gamma.unwrap_or(f64::INFINITY);
+    let (mut num, mut den, mut ecc) = ([0.0f64; LANES], [0.0f64; LANES], [0.0f64; LANES]);
+    for m in 0..source.n() {
+        let (tm, a) = (map[m] as usize, source_area[m]);
+        for l in 0..LANES {
+            let d = di[l][m] as f64;
+            let e = dj[l][tm] as f64;
+            // A pair outside the ball or with an infinite distance adds nothing: +0.0 to
+            // sums that are ≥ +0, which leaves their bits as a skipped term would.
+            let used = d.is_finite() && d <= radius && e.is_finite();
+            num[l] += if used { a * (d - e).abs() } else { 0.0 };
+            den[l] += if used { a } else { 0.0 };
+            ecc[l] = if used && d > ecc[l] { d } else { ecc[l] };
+        }
+    }
+    for (l, o) in out.iter_mut().enumerate() {
+        let rho = gamma.unwrap_or(ecc[l]);
+        *o = if den[l] > 0.0 && rho > 0.0 {
+            num[l] / (rho * den[l])
+        } else {
+            f64::INFINITY
+        };
+    }
 }
 
 #[cfg(test)]
@@ -145,6 +175,78 @@ mod tests {
             .unwrap();
         assert_eq!(ball[10], 0.0, "vertex 10 is far from both swapped vertices");
         assert!(ball[2] > 0.5);
+    }
+
+    /// The evaluation in lanes gives the bits of the plain per-vertex loop (the reference
+    /// below), also with infinite distances (disconnected parts) and on the ball.
+    #[test]
+    fn lanes_give_the_per_vertex_bits() {
+        fn reference(
+            source: DistanceMatrix,
+            target: DistanceMatrix,
+            area: &[f64],
+            map: &[u32],
+            gamma: Option<f64>,
+        ) -> Vec<f64> {
+            (0..source.n())
+                .map(|k| {
+                    let (di, dj) = (source.row(k), target.row(map[k] as usize));
+                    let (mut num, mut den, mut ecc) = (0.0f64, 0.0f64, 0.0f64);
+                    for m in 0..di.len() {
+                        let d = di[m] as f64;
+                        if !d.is_finite() || gamma.is_some_and(|g| d > g) {
+                            continue;
+                        }
+                        let e = dj[map[m] as usize] as f64;
+                        if !e.is_finite() {
+                            continue;
+                        }
+                        num += area[m] * (d - e).abs();
+                        den += area[m];
+                        ecc = ecc.max(d);
+                    }
+                    let rho = gamma.unwrap_or(ecc);
+                    if den > 0.0 && rho > 0.0 {
+                        num / (rho * den)
+                    } else {
+                        f64::INFINITY
+                    }
+                })
+                .collect()
+        }
+        let mut rng = crate::synth::SplitMix64::new(6);
+        let n = 29; // not a multiple of the lanes
+        let mut random_distances = || -> Vec<f32> {
+            let mut d = vec![0f32; n * n];
+            for a in 0..n {
+                for b in 0..a {
+                    let v = if (a + b) % 11 == 0 {
+                        f32::INFINITY
+                    } else {
+                        rng.uniform() as f32
+                    };
+                    d[a * n + b] = v;
+                    d[b * n + a] = v;
+                }
+            }
+            d
+        };
+        let (ds, dt) = (random_distances(), random_distances());
+        let (src, tgt) = (
+            DistanceMatrix::new(n, &ds).unwrap(),
+            DistanceMatrix::new(n, &dt).unwrap(),
+        );
+        let area: Vec<f64> = (0..n).map(|_| 0.5 + rng.uniform()).collect();
+        let map: Vec<u32> = (0..n as u32).map(|i| (i * 7 + 3) % n as u32).collect();
+        for (variant, gamma) in [
+            (LmdVariant::Whole, None),
+            (LmdVariant::Ball { radius: 0.4 }, Some(0.4 * src.diameter())),
+        ] {
+            let fast = local_mapping_distortion(src, tgt, &area, &map, variant).unwrap();
+            let slow = reference(src, tgt, &area, &map, gamma);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&fast), bits(&slow), "{variant:?}");
+        }
     }
 
     #[test]
