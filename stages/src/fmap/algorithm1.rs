@@ -159,20 +159,20 @@ fn check(params: &Algorithm1Params) -> Result<(), FmapError> {
 const PAD_NUMERATOR: usize = 9;
 const PAD_DENOMINATOR: usize = 10;
 
-/// The point-map search for dimension `k`: `slot`'s if it has that dimension, else a new one.
+/// The point-map search for dimension `k`: `slot`'s if it has that dimension, else a new one
+/// that takes over the old one's buffers and work count ([`PointMapSearch::recycle`]).
 fn reuse_search<'s>(
     slot: &'s mut Option<PointMapSearch>,
-    work: &mut SearchWork,
     source: &Spectrum,
     target: &Spectrum,
     k: usize,
 ) -> Result<&'s mut PointMapSearch, FmapError> {
     if slot.as_ref().is_none_or(|s| s.k() != k) {
-        // Drop the old table before allocating the new one.
+        let mut fresh = PointMapSearch::new(source, target, k)?;
         if let Some(old) = slot.take() {
-            work.add(old.work());
+            fresh.recycle(old);
         }
-        *slot = Some(PointMapSearch::new(source, target, k)?);
+        *slot = Some(fresh);
     }
     Ok(slot.as_mut().expect("just filled"))
 }
@@ -198,7 +198,6 @@ pub fn refine(
     // One point-map search at a time (its bounds are n_i × n_j): the wavelet rounds at k* and
     // the blend at k share it when k* = k, as in late outer iterations.
     let mut search: Option<PointMapSearch> = None;
-    let mut work = SearchWork::default();
     let mut clock = std::time::Instant::now();
     let mut lap = |slot: &mut f64| {
         let now = std::time::Instant::now();
@@ -250,7 +249,7 @@ pub fn refine(
             },
             || {
                 let clock = std::time::Instant::now();
-                let setup = reuse_search(&mut search, &mut work, source, target, search_dim)
+                let setup = reuse_search(&mut search, source, target, search_dim)
                     .and_then(|_| mwp::Reconstruction::new(source, target, dim));
                 (setup, clock.elapsed().as_secs_f64())
             },
@@ -271,7 +270,7 @@ pub fn refine(
         }
         lap(&mut seconds.rematch);
 
-        let wavelet_search = reuse_search(&mut search, &mut work, source, target, search_dim)?;
+        let wavelet_search = reuse_search(&mut search, source, target, search_dim)?;
         let (c_wavelet, _, split) =
             setup.run(target, map, params.wavelet_iterations, wavelet_search)?;
         seconds.wavelet_fit += split.fit;
@@ -285,7 +284,7 @@ pub fn refine(
             };
             params.alpha * c_landmark[(a, b)] + (1.0 - params.alpha) * r
         });
-        map = reuse_search(&mut search, &mut work, source, target, k)?.point_map(fmap.as_ref())?;
+        map = reuse_search(&mut search, source, target, k)?.point_map(fmap.as_ref())?;
         lap(&mut seconds.blend_nn);
         let finite: Vec<f64> = lmd.iter().copied().filter(|d| d.is_finite()).collect();
         iterations.push(IterationReport {
@@ -295,15 +294,13 @@ pub fn refine(
             mean_distortion: finite.iter().sum::<f64>() / finite.len().max(1) as f64,
         });
     }
-    if let Some(last) = &search {
-        work.add(last.work());
-    }
     Ok(RefineReport {
         fmap,
         map,
         iterations,
         seconds,
-        search_work: work,
+        // The last search has taken over the counts of those before it.
+        search_work: search.map(|s| s.work()).unwrap_or_default(),
     })
 }
 

@@ -316,6 +316,13 @@ impl PointMapSearch {
         })
     }
 
+    /// Takes over the large buffers of a search that is done with (see
+    /// [`knn::MovingTargets::recycle`]); answers are unaffected.
+    pub fn recycle(&mut self, old: PointMapSearch) {
+        self.work.add(old.work);
+        self.search.recycle(old.search);
+    }
+
     /// The `k` of the maps.
     pub fn k(&self) -> usize {
         self.search.dim()

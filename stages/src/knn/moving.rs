@@ -12,8 +12,9 @@
 //! lower bound now, without touching the table when targets move.
 //!
 //! Each call, for each query:
-//! * `v₀` = the naive loop's f64 squared distance to the previous call's answer, and
-//!   `τ = √(v₀ + ε)` with `ε` the naive loop's own rounding bound (module `knn`);
+//! * `v₀` = an upper bound on the naive loop's f64 squared distance to the previous call's
+//!   answer (`screen.rs`), and `τ = √(v₀ + ε)` with `ε` the naive loop's own rounding bound
+//!   (module `knn`);
 //! * every target with `B(x, y) − S_y ≤ τ` is a candidate; any other target `y` has true
 //!   distance above `τ`, hence a naive f64 value above `v₀`, so it cannot be the answer;
 //! * the candidates are evaluated with the naive loop's arithmetic in index order (first strict
@@ -27,9 +28,8 @@
 //! the pruning is certified, never heuristic.
 
 use super::{
-    check_finite, lane_mask, lane_squared_difference, norm, screen::Screen, set_lanes,
-    squared_distance, store_down, BoundRows, FilterKind, KnnError, KnnScalar, Neighbor, Prepared,
-    RowMajor, LANES,
+    check_finite, lane_mask, lane_squared_difference, norm, screen::Screen, set_lanes, store_down,
+    BoundRows, FilterKind, KnnError, KnnScalar, Neighbor, Prepared, RowMajor, LANES,
 };
 use faer::MatRef;
 use rayon::prelude::*;
@@ -81,6 +81,10 @@ pub struct MovingTargets<S> {
     state: Option<State<S>>,
     /// The buffer the next call's targets are copied into (the call before's targets).
     spare: RowMajor<S>,
+    /// A bound table to reuse when a new one is needed (from [`Self::recycle`] or a change
+    /// of shape): a fresh 100 MB table is 25k zeroed pages from the kernel, 30–150 ms of
+    /// page faults on the benchmark machine.
+    spare_bounds: Vec<f32>,
     stats: MovingStats,
     /// The GEMM filter of the searches (the answers do not depend on it).
     filter: FilterKind,
@@ -98,6 +102,7 @@ impl<S: KnnScalar> MovingTargets<S> {
             queries,
             state: None,
             spare: RowMajor::default(),
+            spare_bounds: Vec::new(),
             stats: MovingStats::default(),
             filter: FilterKind::Fastest,
         })
@@ -108,6 +113,21 @@ impl<S: KnnScalar> MovingTargets<S> {
     fn with_filter(mut self, filter: FilterKind) -> Self {
         self.filter = filter;
         self
+    }
+
+    /// Takes over the buffers of a search that is done with (its bound table and target
+    /// copy), so that this one's first call need not fault in fresh memory.
+    pub fn recycle(&mut self, old: MovingTargets<S>) {
+        let (bounds, targets) = match old.state {
+            Some(state) => (state.bounds, state.targets),
+            None => (old.spare_bounds, old.spare),
+        };
+        if bounds.capacity() > self.spare_bounds.capacity() {
+            self.spare_bounds = bounds;
+        }
+        if targets.data.capacity() > self.spare.data.capacity() {
+            self.spare = targets;
+        }
     }
 
     /// The number of queries.
@@ -171,11 +191,17 @@ impl<S: KnnScalar> MovingTargets<S> {
             return Ok(found);
         };
         if !reuse {
-            // Drop an old table before allocating the new one.
-            self.state = None;
+            // The old table's storage (or a recycled one) becomes the new table. Its stale
+            // entries are never read: the first search below writes every row whole.
+            if let Some(old) = self.state.take() {
+                self.spare_bounds = old.bounds;
+            }
+            let mut bounds = std::mem::take(&mut self.spare_bounds);
+            bounds.resize(entries, 0.0);
+            bounds.truncate(entries);
             let mut state = State {
                 targets: t64,
-                bounds: vec![0.0; entries],
+                bounds,
                 drift: vec![0.0; n],
                 answers: Vec::new(),
             };
@@ -233,7 +259,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                 || (Vec::<u32>::new(), Vec::<f64>::new(), Vec::<u32>::new()),
                 |(cand, lower, keep), (x, row)| {
                     let q = queries.row(x);
-                    let v0 = squared_distance(q, targets.row(answers[x] as usize));
+                    let v0 = screen.upper_distance(q, targets.row(answers[x] as usize));
                     // The naive loop's value differs from the true squared distance by at most this.
                     let eps = c64 * (query_norms[x] + t_raw_max).powi(2);
                     let tau = round_up_f32((v0 + eps).sqrt() * (1.0 + 2e-12));

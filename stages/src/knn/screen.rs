@@ -55,6 +55,12 @@ impl Screen {
         }
     }
 
+    /// An upper bound on the naive loop's squared distance from `q` to `t` (from the
+    /// screening value, without the naive loop's serial sum).
+    pub(crate) fn upper_distance<S: KnnScalar>(&self, q: &[S], t: &[S]) -> f64 {
+        self.upper(S::lane_squared_distance(q, t))
+    }
+
     /// The naive loop's nearest of the rows `cand` of `t` to `q` (its index into `t`'s rows
     /// and naive distance), `None` if `cand` is empty; `lower` gets, per candidate in order,
     /// a lower bound on the real squared distance. `keep` is scratch.
