@@ -428,7 +428,7 @@ fn search_with<T: KnnScalar>(
 /// Lower bounds on query–target distances for [`moving::MovingTargets`]: one row of `n` per
 /// query, and the drift already subtracted from each target (see `moving.rs`).
 pub(crate) struct BoundRows<'a> {
-    pub rows: Vec<&'a mut [f32]>,
+    pub rows: Vec<&'a mut [Bound]>,
     /// Per target, its drift so far rounded *down* to f32.
     pub drift: &'a [f32],
 }
@@ -785,7 +785,7 @@ pub(crate) fn set_lanes(base: usize, mut mask: u32) -> impl Iterator<Item = usiz
 /// the certificate's `half` (which already carries a factor 2 of margin) covers them; the
 /// square root and the final add round by half an ulp each, which the factor `1 − 1e-6` covers.
 fn write_bounds(
-    row: &mut [f32],
+    row: &mut [Bound],
     col: &[f32],
     t_sq: &[f32],
     q_sq: f64,
@@ -797,8 +797,26 @@ fn write_bounds(
     const SHRINK: f32 = 1.0 - 1e-6;
     for (((out, &ts), &g), &s) in row.iter_mut().zip(t_sq).zip(col).zip(drift_down) {
         let lower = (base + (ts - 2.0 * g)).max(0.0).sqrt();
-        *out = (lower + s) * SHRINK;
+        *out = bound_down((lower + s) * SHRINK);
     }
+}
+
+/// A stored lower bound: the bf16 bits of a non-negative f32, rounded *down* (truncated), so
+/// that the repeated search's m × n table and its scan take half the bytes of f32 (the scan
+/// is bound by memory; a bound lower by at most 2⁻⁸ relative lets a few more candidates
+/// through).
+pub(crate) type Bound = u16;
+
+/// `x ≥ 0` rounded down to a [`Bound`].
+#[inline(always)]
+pub(crate) fn bound_down(x: f32) -> Bound {
+    (x.max(0.0).to_bits() >> 16) as Bound
+}
+
+/// The value of a stored bound.
+#[inline(always)]
+pub(crate) fn bound_value(b: Bound) -> f32 {
+    f32::from_bits((b as u32) << 16)
 }
 
 /// The largest f32 not above `x`.

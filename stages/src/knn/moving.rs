@@ -6,7 +6,7 @@
 //! # Method (Elkan's bounds for k-means, applied to a nearest-neighbour search)
 //!
 //! For every query `x` and target `y` a lower bound on their distance is kept in one `m × n`
-//! f32 table, together with the drift `S_y`: the sum over calls of how far target `y` moved,
+//! table (bf16, rounded down: `knn::Bound`), together with the drift `S_y`: the sum over calls of how far target `y` moved,
 //! `‖t'_y − t_y‖`. By the triangle inequality `‖q − t'_y‖ ≥ ‖q − t_y‖ − ‖t'_y − t_y‖`, so the
 //! table stores `B(x, y) = bound + S_y` at the time the bound was made, and `B(x, y) − S_y` is a
 //! lower bound now, without touching the table when targets move.
@@ -17,25 +17,29 @@
 //!   (module `knn`);
 //! * every target with `B(x, y) − S_y ≤ τ` is a candidate; any other target `y` has true
 //!   distance above `τ`, hence a naive f64 value above `v₀`, so it cannot be the answer;
-//! * the candidates are evaluated with the naive loop's arithmetic in index order (first strict
-//!   minimum, as the naive loop), and their bounds refreshed with the exact value.
+//! * the candidates get the naive loop's answer among them (screened, `screen.rs`: first
+//!   strict minimum of the naive loop's values), and their bounds refreshed from the
+//!   screening's lower ends.
 //!
-//! Queries with too many candidates (early rounds, when targets move a lot) go through the
-//! blocked GEMM search of the module instead, which also rewrites their whole row of bounds.
+//! A query whose bounds leave too many candidates is answered by the blocked GEMM search of
+//! the module (which rewrites its whole row of bounds), or when only a few queries are left
+//! over, by the screened check against every target.
+//!
 //! Either way the answer equals [`super::nearest_neighbors_brute_force`], bit for bit.
 //!
 //! Every bound is rounded *down* and every drift *up* (margins far above the f64 rounding), so
 //! the pruning is certified, never heuristic.
 
 use super::{
-    check_finite, lane_mask, lane_squared_difference, norm, screen::Screen, set_lanes, store_down,
-    BoundRows, FilterKind, KnnError, KnnScalar, Neighbor, Prepared, RowMajor, LANES,
+    bound_down, bound_value, check_finite, lane_mask, lane_squared_difference, norm,
+    screen::Screen, set_lanes, store_down, Bound, BoundRows, FilterKind, KnnError, KnnScalar,
+    Neighbor, Prepared, RowMajor, LANES,
 };
 use faer::MatRef;
 use rayon::prelude::*;
 
 /// The bound table is skipped (every call is a plain search) above this many entries: 2²⁸
-/// entries are 1 GiB of f32 (a 12.5k-vertex pair needs 0.6 GiB).
+/// entries are 512 MiB (a 12.5k-vertex pair needs 0.3 GiB).
 const MAX_TABLE: usize = 1 << 28;
 
 /// A query takes the GEMM path when more than `n / CANDIDATE_FRACTION` targets survive its
@@ -67,7 +71,7 @@ pub struct MovingStats {
 struct State<S> {
     targets: RowMajor<S>,
     /// `m × n`, row per query: lower bound on the distance plus the target's drift then.
-    bounds: Vec<f32>,
+    bounds: Vec<Bound>,
     /// Per target, the sum of its moves so far (rounded up).
     drift: Vec<f64>,
     answers: Vec<u32>,
@@ -84,7 +88,7 @@ pub struct MovingTargets<S> {
     /// A bound table to reuse when a new one is needed (from [`Self::recycle`] or a change
     /// of shape): a fresh 100 MB table is 25k zeroed pages from the kernel, 30–150 ms of
     /// page faults on the benchmark machine.
-    spare_bounds: Vec<f32>,
+    spare_bounds: Vec<Bound>,
     stats: MovingStats,
     /// The GEMM filter of the searches (the answers do not depend on it).
     filter: FilterKind,
@@ -197,7 +201,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                 self.spare_bounds = old.bounds;
             }
             let mut bounds = std::mem::take(&mut self.spare_bounds);
-            bounds.resize(entries, 0.0);
+            bounds.resize(entries, 0);
             bounds.truncate(entries);
             let mut state = State {
                 targets: t64,
@@ -269,7 +273,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                     // The previous answer is a candidate (its bound is at most its distance).
                     let winner = screen.nearest(q, targets, cand, lower, keep);
                     for (&y, &low) in cand.iter().zip(lower.iter()) {
-                        row[y as usize] = store_down(low.sqrt() + drift[y as usize]);
+                        row[y as usize] = bound_down(store_down(low.sqrt() + drift[y as usize]));
                     }
                     (winner, cand.len())
                 },
@@ -291,7 +295,7 @@ impl<S: KnnScalar> MovingTargets<S> {
             .collect();
         if !fallback.is_empty() && fallback.len() <= DIRECT_FALLBACK {
             let all: Vec<u32> = (0..n as u32).collect();
-            let mut rows: Vec<(u32, &mut [f32])> = state
+            let mut rows: Vec<(u32, &mut [Bound])> = state
                 .bounds
                 .chunks_mut(n)
                 .zip(&pruned)
@@ -307,7 +311,7 @@ impl<S: KnnScalar> MovingTargets<S> {
                         let q = queries.row(*x as usize);
                         let winner = screen.nearest(q, targets, &all, lower, keep);
                         for ((out, &low), &s) in row.iter_mut().zip(lower.iter()).zip(drift) {
-                            *out = store_down(low.sqrt() + s);
+                            *out = bound_down(store_down(low.sqrt() + s));
                         }
                         winner.expect("there are targets")
                     },
@@ -318,7 +322,7 @@ impl<S: KnnScalar> MovingTargets<S> {
             }
         } else if !fallback.is_empty() {
             let prepared = Prepared::new(&state.targets, (0..n as u32).collect(), self.filter);
-            let rows: Vec<&mut [f32]> = state
+            let rows: Vec<&mut [Bound]> = state
                 .bounds
                 .chunks_mut(n)
                 .zip(&pruned)
@@ -356,23 +360,31 @@ fn norm_of_difference<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
 }
 
 /// The targets whose bound does not rule them out, `B(x, y) ≤ τ + S_y`, in index order; false
-/// (and `cand` incomplete) as soon as there are more than `limit`. In f32, 16 lanes at a time:
+/// (and `cand` incomplete) as soon as there are more than `limit`. In f32 (a stored bound is
+/// an exact f32 value), 16 lanes at a time:
 /// `drift_up` is `S_y` and `tau` is `τ`, each rounded *up* by a relative 1e-6 before the
 /// conversion to f32 (see [`round_up_f32`]), far more than the f32 sum's own rounding
 /// (6e-8), so the f32 sum is still at least `τ + S_y`: a target left out has `B − S_y > τ`
 /// exactly.
-fn candidates(row: &[f32], drift_up: &[f32], tau: f32, limit: usize, cand: &mut Vec<u32>) -> bool {
+fn candidates(
+    row: &[Bound],
+    drift_up: &[f32],
+    tau: f32,
+    limit: usize,
+    cand: &mut Vec<u32>,
+) -> bool {
     cand.clear();
     let full = row.len() - row.len() % LANES;
     for base in (0..full).step_by(LANES) {
         let (b, s) = (&row[base..base + LANES], &drift_up[base..base + LANES]);
-        cand.extend(set_lanes(base, lane_mask(|l| b[l] <= tau + s[l])).map(|y| y as u32));
+        let mask = lane_mask(|l| bound_value(b[l]) <= tau + s[l]);
+        cand.extend(set_lanes(base, mask).map(|y| y as u32));
         if cand.len() > limit {
             return false;
         }
     }
     for y in full..row.len() {
-        if row[y] <= tau + drift_up[y] {
+        if bound_value(row[y]) <= tau + drift_up[y] {
             cand.push(y as u32);
         }
     }
