@@ -3,6 +3,7 @@
 use super::FmapError;
 use crate::knn;
 use faer::{Accum, Mat, MatRef, Par};
+use rayon::prelude::*;
 
 /// A read-only view of one shape's eigenbasis: `vectors` is n × k (columns A-orthonormal),
 /// `values` ascending, `mass` the lumped vertex areas. A view, so that it can sit on
@@ -50,8 +51,25 @@ pub(crate) fn check_map(map: &[u32], n_source: usize, n_target: usize) -> Result
 
 /// Rows `map` of `m` (the pulled-back basis `Φ_j[T, :]`).
 pub fn gather_rows(m: MatRef<'_, f64>, map: &[u32]) -> Mat<f64> {
-    Mat::from_fn(map.len(), m.ncols(), |r, c| m[(map[r] as usize, c)])
+    let mut out = Mat::zeros(map.len(), m.ncols());
+    // Column blocks in parallel (a 5000 × 500 gather is 20 MB; Algorithm 1 makes a dozen per
+    // edge): each task reads its columns of `m`, whose entries are contiguous.
+    out.par_col_chunks_mut(GATHER_COLUMNS)
+        .enumerate()
+        .for_each(|(block, mut cols)| {
+            for jj in 0..cols.ncols() {
+                let column = m.col(block * GATHER_COLUMNS + jj);
+                let mut target = cols.as_mut().col_mut(jj);
+                for (r, &row) in map.iter().enumerate() {
+                    target[r] = column[row as usize];
+                }
+            }
+        });
+    out
 }
+
+/// Columns per task of [`gather_rows`] and [`to_f32`].
+const GATHER_COLUMNS: usize = 16;
 
 /// `C = Φ_iᵀ A_i Φ_j[T, :]` (k_i × k_j): the A-weighted projection, exact least squares in the
 /// mass inner product for which Φ_i is orthonormal (what ZoomOut uses).
@@ -301,7 +319,19 @@ impl SearchWork {
 
 /// `m` rounded to f32.
 fn to_f32(m: MatRef<'_, f64>) -> Mat<f32> {
-    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] as f32)
+    let mut out = Mat::zeros(m.nrows(), m.ncols());
+    out.par_col_chunks_mut(GATHER_COLUMNS)
+        .enumerate()
+        .for_each(|(block, mut cols)| {
+            for jj in 0..cols.ncols() {
+                let column = m.col(block * GATHER_COLUMNS + jj);
+                let mut target = cols.as_mut().col_mut(jj);
+                for r in 0..column.nrows() {
+                    target[r] = column[r] as f32;
+                }
+            }
+        });
+    out
 }
 
 impl PointMapSearch {

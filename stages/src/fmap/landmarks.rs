@@ -33,8 +33,8 @@ pub fn procrustes(
 ) -> Result<(Mat<f64>, Vec<f64>), FmapError> {
     let phi_i = source.basis(k)?;
     let phi_j = target.basis(k)?;
-    let a = Mat::from_fn(landmarks.len(), k, |r, c| phi_i[(landmarks[r] as usize, c)]);
-    let b = Mat::from_fn(images.len(), k, |r, c| phi_j[(images[r] as usize, c)]);
+    let a = super::convert::gather_rows(phi_i, landmarks);
+    let b = super::convert::gather_rows(phi_j, images);
     let mut h = Mat::zeros(k, k);
     faer::linalg::matmul::matmul(
         &mut h,
