@@ -233,15 +233,17 @@ fn main() {
         }
         let versus = match &args.compare {
             None => "-".to_string(),
-            Some(dir) => {
-                let bytes = std::fs::read(dir.join(&file)).expect("read --compare map");
-                let other: Vec<u32> = bytes
-                    .chunks_exact(4)
-                    .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect();
-                let same = other.iter().zip(&r.map).filter(|(x, y)| x == y).count();
-                format!("{same}/{na} identical, Δerr {:+.2e}", err - error(&other))
-            }
+            Some(dir) => match std::fs::read(dir.join(&file)) {
+                Err(e) => format!("no map to compare ({}: {e})", dir.join(&file).display()),
+                Ok(bytes) => {
+                    let other: Vec<u32> = bytes
+                        .chunks_exact(4)
+                        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .collect();
+                    let same = other.iter().zip(&r.map).filter(|(x, y)| x == y).count();
+                    format!("{same}/{na} identical, Δerr {:+.2e}", err - error(&other))
+                }
+            },
         };
         let dims: Vec<String> = r
             .iterations
