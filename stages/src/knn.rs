@@ -607,9 +607,8 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                         let row = q64.row(r as usize).iter().zip(&self.mean);
                         q32.extend(row.map(|(&x, &mu)| (x.to_f64() - mu) as f32));
                     }
-                    let q_sq: Vec<f64> = q32
-                        .chunks_exact(d.max(1))
-                        .map(|x| x.iter().map(|&v| (v as f64).powi(2)).sum())
+                    let q_sq: Vec<f64> = (0..block.len())
+                        .map(|jb| q32[jb * d..][..d].iter().map(|&v| (v as f64).powi(2)).sum())
                         .collect();
                     let (stride, extra) = self.scores(q32, &q_sq, scores);
                     block
@@ -875,6 +874,7 @@ mod tests {
     fn equals_brute_force_on_random_data() {
         let mut rng = Rng(1);
         for &(m, n, d) in &[
+            (4, 6, 0),
             (1, 1, 3),
             (7, 300, 50),
             (300, 7, 50),

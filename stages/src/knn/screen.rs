@@ -7,12 +7,14 @@
 //! precision over 32 independent lanes, which vectorises. Its error is relative (every term
 //! is a square), so `v` brackets the naive loop's value:
 //!
-//! * each term `fl(fl(a − b)²)` is within `(2u + u²)` of `(a − b)²` (relative), and a sum of
-//!   `d` non-negative terms in any order within `γ_{d−1} = (d − 1)u / (1 − (d − 1)u)` of
-//!   their exact sum, so `v` is within `(d + 2)u` (relative, first order) of the real
-//!   `Σ (a − b)²`, up to an absolute `(2d + 2) · 2⁻¹⁴⁹` for gradual underflow;
+//! * each term `fl(fl(a − b)²)` (a rounded difference, then a rounded product) is within
+//!   `(1 + u)³ − 1 ≈ 3u` of `(a − b)²` (relative), and a sum of `d` non-negative terms in any
+//!   order within `γ_{d−1} = (d − 1)u / (1 − (d − 1)u)` of their exact sum, so `v` is within
+//!   `(d + 2)u` (relative, first order) of the real `Σ (a − b)²`, up to an absolute
+//!   `(2d + 2) · 2⁻¹⁴⁹` for gradual underflow (f32; far less for f64);
 //! * the naive f64 loop is within `(d + 1) · 2⁻⁵³` of the same real sum;
-//! * [`Screen`] widens both by a factor 2: `ρ = 2 (d + 4) u + 4 (d + 4) 2⁻⁵³`.
+//! * [`Screen`] widens both by a factor 2: `ρ = 2 (d + 4) u + 4 (d + 4) 2⁻⁵³`, and the
+//!   absolute term to `(2d + 2) · 2⁻¹⁴⁰`.
 //!
 //! Only candidates whose lower end `(v − abs)(1 − ρ)` is at most the smallest upper end
 //! `(v + abs)(1 + ρ)` can be the naive loop's winner; those few (typically one) get the naive
@@ -133,9 +135,7 @@ mod tests {
         let screen = Screen::new::<f32>(d);
         let (mut lower, mut keep) = (Vec::new(), Vec::new());
         for take in [1usize, 7, 33, 60] {
-            let cand: Vec<u32> = (0..take as u32).rev().step_by(1).collect::<Vec<_>>();
-            let mut cand = cand;
-            cand.sort_unstable();
+            let cand: Vec<u32> = (0..take as u32).collect();
             let got = screen
                 .nearest(&q, &t, &cand, &mut lower, &mut keep)
                 .unwrap();
