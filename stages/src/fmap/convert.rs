@@ -51,24 +51,33 @@ pub(crate) fn check_map(map: &[u32], n_source: usize, n_target: usize) -> Result
 
 /// Rows `map` of `m` (the pulled-back basis `Φ_j[T, :]`).
 pub fn gather_rows(m: MatRef<'_, f64>, map: &[u32]) -> Mat<f64> {
-    let mut out = Mat::zeros(map.len(), m.ncols());
-    // Column blocks in parallel (a 5000 × 500 gather is 20 MB; Algorithm 1 makes a dozen per
-    // edge): each task reads its columns of `m`, whose entries are contiguous.
+    by_columns(map.len(), m.ncols(), |j, mut out| {
+        let column = m.col(j);
+        for (r, &row) in map.iter().enumerate() {
+            out[r] = column[row as usize];
+        }
+    })
+}
+
+/// A `rows × cols` matrix whose column `j` is written by `column(j, …)`, in parallel blocks of
+/// columns (a 5000 × 500 gather or copy is 20 MB; Algorithm 1 makes a dozen per edge).
+fn by_columns<T: faer::traits::ComplexField + Send>(
+    rows: usize,
+    cols: usize,
+    column: impl Fn(usize, faer::ColMut<'_, T>) + Sync,
+) -> Mat<T> {
+    let mut out = Mat::zeros(rows, cols);
     out.par_col_chunks_mut(GATHER_COLUMNS)
         .enumerate()
-        .for_each(|(block, mut cols)| {
-            for jj in 0..cols.ncols() {
-                let column = m.col(block * GATHER_COLUMNS + jj);
-                let mut target = cols.as_mut().col_mut(jj);
-                for (r, &row) in map.iter().enumerate() {
-                    target[r] = column[row as usize];
-                }
+        .for_each(|(block, mut chunk)| {
+            for jj in 0..chunk.ncols() {
+                column(block * GATHER_COLUMNS + jj, chunk.as_mut().col_mut(jj));
             }
         });
     out
 }
 
-/// Columns per task of [`gather_rows`] and [`to_f32`].
+/// Columns per task of [`by_columns`].
 const GATHER_COLUMNS: usize = 16;
 
 /// `C = Φ_iᵀ A_i Φ_j[T, :]` (k_i × k_j): the A-weighted projection, exact least squares in the
@@ -319,19 +328,12 @@ impl SearchWork {
 
 /// `m` rounded to f32.
 fn to_f32(m: MatRef<'_, f64>) -> Mat<f32> {
-    let mut out = Mat::zeros(m.nrows(), m.ncols());
-    out.par_col_chunks_mut(GATHER_COLUMNS)
-        .enumerate()
-        .for_each(|(block, mut cols)| {
-            for jj in 0..cols.ncols() {
-                let column = m.col(block * GATHER_COLUMNS + jj);
-                let mut target = cols.as_mut().col_mut(jj);
-                for r in 0..column.nrows() {
-                    target[r] = column[r] as f32;
-                }
-            }
-        });
-    out
+    by_columns(m.nrows(), m.ncols(), |j, mut out| {
+        let column = m.col(j);
+        for r in 0..column.nrows() {
+            out[r] = column[r] as f32;
+        }
+    })
 }
 
 impl PointMapSearch {
