@@ -224,42 +224,36 @@ fn squared_distance<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
         .sum()
 }
 
-/// `Σ (a_k − b_k)²` in f64 (entries promoted) over 16 lanes, so that it vectorises: for the
-/// error bounds and drifts, which need it to a relative `(d + 2) 2⁻⁵³`, far inside their
-/// margins (unlike [`squared_distance`], whose order of summation defines the answer).
-fn lane_squared_difference<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
+/// `Σ term(a_k, b_k)` in f64 over 16 lanes, so that it vectorises: for the error bounds and
+/// drifts, which need their sums to a relative `(d + 2) 2⁻⁵³`, far inside their margins
+/// (unlike [`squared_distance`], whose order of summation defines the answer).
+#[inline(always)]
+fn lane_sum<S: KnnScalar>(a: &[S], b: &[S], term: impl Fn(S, S) -> f64) -> f64 {
     const W: usize = 16;
     let mut acc = [0.0f64; W];
     let (ca, cb) = (a.chunks_exact(W), b.chunks_exact(W));
     let (ra, rb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
         for l in 0..W {
-            let e = x[l].to_f64() - y[l].to_f64();
-            acc[l] += e * e;
+            acc[l] += term(x[l], y[l]);
         }
     }
-    for (l, (x, y)) in ra.iter().zip(rb).enumerate() {
-        let e = x.to_f64() - y.to_f64();
-        acc[l] += e * e;
+    for (l, (&x, &y)) in ra.iter().zip(rb).enumerate() {
+        acc[l] += term(x, y);
     }
     acc.iter().sum()
 }
 
-/// `‖a‖` for the error bounds (lane sums, see [`lane_squared_difference`]).
+/// `Σ (a_k − b_k)²` in f64 (entries promoted), by [`lane_sum`].
+fn lane_squared_difference<S: KnnScalar>(a: &[S], b: &[S]) -> f64 {
+    lane_sum(a, b, |x, y| {
+        (x.to_f64() - y.to_f64()) * (x.to_f64() - y.to_f64())
+    })
+}
+
+/// `‖a‖` for the error bounds, by [`lane_sum`].
 fn norm<S: KnnScalar>(a: &[S]) -> f64 {
-    const W: usize = 16;
-    let mut acc = [0.0f64; W];
-    let chunks = a.chunks_exact(W);
-    let rest = chunks.remainder();
-    for x in chunks {
-        for l in 0..W {
-            acc[l] += x[l].to_f64() * x[l].to_f64();
-        }
-    }
-    for (l, x) in rest.iter().enumerate() {
-        acc[l] += x.to_f64() * x.to_f64();
-    }
-    acc.iter().sum::<f64>().sqrt()
+    lane_sum(a, a, |x, _| x.to_f64() * x.to_f64()).sqrt()
 }
 
 /// The first row of `m` with a NaN or infinite entry, as an error naming `which` matrix.
@@ -446,6 +440,8 @@ pub(crate) struct Prepared<'t, S> {
     t_sq: Vec<f32>,
     t_norm_max: f64,
     t_raw_max: f64,
+    /// The exact re-check's screening constants for this dimension.
+    screen: screen::Screen,
 }
 
 /// How the candidate filter computes its dot products `q·t` (the targets centred at `mean`
@@ -530,6 +526,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
             t_sq,
             t_norm_max,
             t_raw_max,
+            screen: screen::Screen::new::<S>(d),
         }
     }
 
@@ -665,7 +662,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                         .get_or_init(|| Self::f32_copy(self.t64, &self.mean));
                     return gemm(t32, scores);
                 }
-                let queries = amx::Bf16Queries::new(q32, d, targets);
+                let queries = amx::Bf16Queries::new(q32, targets);
                 queries.scores(targets, at_least(scores, queries.scores_len(targets)));
                 // ‖t‖ ≤ t_norm_max up to the f32 rounding of ‖t‖² (relative 2⁻²⁴ at most),
                 // ‖q‖ up to the f64 sum's.
@@ -708,8 +705,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         let rest = (full..col.len()).filter(|&k| self.t_sq[k] - 2.0 * col[k] <= cut);
         cand.extend(rest.map(|k| k as u32));
         // Exact re-check in the naive loop's arithmetic, smallest index first.
-        let screen = screen::Screen::new::<S>(self.t64.d);
-        let winner = screen.nearest(qi, self.t64, cand, lower, keep);
+        let winner = self.screen.nearest(qi, self.t64, cand, lower, keep);
         let winner = winner.expect("the smallest score is always a candidate");
         Neighbor {
             index: self.ids[winner.index as usize],

@@ -241,11 +241,15 @@ pub fn refine(
         // and what the wavelet rounds need of k* alone, side by side: the map's SVD runs on
         // one thread (`dense.rs`), and the set-up's products take the other.
         let (c_dim, setup) = rayon::join(
-            || match others.is_empty() {
-                true => Ok(None),
-                false if dim == k => Ok(Some(c_landmark.clone())),
-                false => landmarks::procrustes(source, target, &chosen, &images, dim)
-                    .map(|(c, _)| Some(c)),
+            || {
+                if others.is_empty() {
+                    Ok(None)
+                } else if dim == k {
+                    Ok(Some(c_landmark.clone()))
+                } else {
+                    landmarks::procrustes(source, target, &chosen, &images, dim)
+                        .map(|(c, _)| Some(c))
+                }
             },
             || {
                 let clock = std::time::Instant::now();
@@ -270,7 +274,7 @@ pub fn refine(
         }
         lap(&mut seconds.rematch);
 
-        let wavelet_search = reuse_search(&mut search, source, target, search_dim)?;
+        let wavelet_search = search.as_mut().expect("made beside the set-up");
         let (c_wavelet, _, split) =
             setup.run(target, map, params.wavelet_iterations, wavelet_search)?;
         seconds.wavelet_fit += split.fit;

@@ -313,7 +313,8 @@ pub struct SearchWork {
     pub gemm_queries: usize,
     /// `Σ gemm queries × targets × k`.
     pub gemm_madds: f64,
-    /// `Σ exact candidate distances × k` of the queries answered from bounds.
+    /// `Σ exact candidate distances × k` of the queries answered from bounds or checked
+    /// against every target (a repeated search's few left-over queries).
     pub candidate_madds: f64,
 }
 
@@ -379,13 +380,15 @@ impl PointMapSearch {
                     "a square map no larger than the k × k this point-map search was made for",
             });
         }
-        self.c32 = Mat::from_fn(k, k, |a, b| {
-            if a < small && b < small {
-                c[(a, b)] as f32
-            } else {
-                0.0
+        for b in 0..k {
+            for a in 0..k {
+                self.c32[(a, b)] = if a < small && b < small {
+                    c[(a, b)] as f32
+                } else {
+                    0.0
+                };
             }
-        });
+        }
         faer::linalg::matmul::matmul(
             self.embedded_t.as_mut(),
             Accum::Replace,
@@ -470,23 +473,13 @@ mod tests {
     fn repeated_f32_point_maps_agree_with_the_f64_conversion() {
         let mut rng = SplitMix64::new(21);
         let (n, k) = (900, 60);
-        let source_vectors = Mat::from_fn(n, k, |_, _| rng.uniform() - 0.5);
         // The target: the source's vertices shuffled and jittered.
-        let perm: Vec<usize> = (0..n).map(|i| (i * 379 + 11) % n).collect();
-        let target_vectors = Mat::from_fn(n, k, |i, j| {
-            source_vectors[(perm[i], j)] + 0.05 * (rng.uniform() - 0.5)
-        });
-        let values: Vec<f64> = (0..k).map(|i| i as f64).collect();
-        let mass = vec![1.0; n];
-        let source = Spectrum {
-            values: &values,
-            vectors: source_vectors.as_ref(),
-            mass: &mass,
-        };
-        let target = Spectrum {
-            vectors: target_vectors.as_ref(),
-            ..source
-        };
+        let pair =
+            super::super::test_spectra::SpectrumPair::new(&mut rng, (n, k), 1.0, 0.05, |i| {
+                (i * 379 + 11) % n
+            });
+        let (source, target) = (pair.source(), pair.target());
+        let source_vectors = &pair.source_vectors;
         let mut search = PointMapSearch::new(&source, &target, k).unwrap();
         let mut c = Mat::<f64>::identity(k, k);
         for round in 0..4 {

@@ -93,8 +93,7 @@ pub fn local_mapping_distortion(
     out.par_chunks_mut(LANES)
         .enumerate()
         .for_each(|(chunk, out)| {
-            let ks: Vec<usize> = (chunk * LANES..chunk * LANES + out.len()).collect();
-            distortion_of(source, target, source_area, map, gamma, &ks, out);
+            distortion_of(source, target, source_area, map, gamma, chunk * LANES, out);
         });
     Ok(out)
 }
@@ -102,18 +101,19 @@ pub fn local_mapping_distortion(
 /// Vertices distorted side by side by [`distortion_of`].
 const LANES: usize = 2;
 
-/// The distortion of `map` at the source vertices `ks` (at most [`LANES`]) into `out`.
+/// The distortion of `map` at the source vertices `first..first + out.len()` (at most
+/// [`LANES`] of them) into `out`.
 fn distortion_of(
     source: DistanceMatrix,
     target: DistanceMatrix,
     source_area: &[f64],
     map: &[u32],
     gamma: Option<f64>,
-    ks: &[usize],
+    first: usize,
     out: &mut [f64],
 ) {
     // Unused lanes repeat the first vertex (their results are dropped).
-    let lane = |l: usize| ks[l.min(ks.len() - 1)];
+    let lane = |l: usize| first + l.min(out.len() - 1);
     let di: [&[f32]; LANES] = std::array::from_fn(|l| source.row(lane(l)));
     let dj: [&[f32]; LANES] = std::array::from_fn(|l| target.row(map[lane(l)] as usize));
     let radius = gamma.unwrap_or(f64::INFINITY);

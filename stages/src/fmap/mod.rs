@@ -27,6 +27,8 @@ pub mod fit;
 pub mod landmarks;
 pub mod lmd;
 pub mod mwp;
+#[cfg(test)]
+mod test_spectra;
 pub mod zoomout;
 
 pub use algorithm1::{refine, Algorithm1Params, RefineReport};

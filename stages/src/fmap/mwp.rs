@@ -224,21 +224,11 @@ mod tests {
     fn a_wider_search_gives_the_same_maps() {
         let mut rng = crate::synth::SplitMix64::new(8);
         let (n, k, wide) = (700, 36, 40);
-        let source_vectors = Mat::from_fn(n, wide, |_, _| rng.uniform() - 0.5);
-        let target_vectors = Mat::from_fn(n, wide, |i, j| {
-            source_vectors[((i * 211 + 5) % n, j)] + 0.1 * (rng.uniform() - 0.5)
-        });
-        let values: Vec<f64> = (0..wide).map(|i| 0.1 * i as f64).collect();
-        let mass = vec![1.0; n];
-        let source = Spectrum {
-            values: &values,
-            vectors: source_vectors.as_ref(),
-            mass: &mass,
-        };
-        let target = Spectrum {
-            vectors: target_vectors.as_ref(),
-            ..source
-        };
+        let pair =
+            super::super::test_spectra::SpectrumPair::new(&mut rng, (n, wide), 0.1, 0.1, |i| {
+                (i * 211 + 5) % n
+            });
+        let (source, target) = (pair.source(), pair.target());
         let initial: Vec<u32> = (0..n as u32).map(|i| (i * 7) % n as u32).collect();
         let mut narrow_search = PointMapSearch::new(&source, &target, k).unwrap();
         let mut wide_search = PointMapSearch::new(&source, &target, wide).unwrap();

@@ -186,12 +186,13 @@ pub(crate) struct Bf16Queries {
 }
 
 impl Bf16Queries {
-    /// `b` queries given as `b` rows of `d` f32 coordinates, row-major in `rows`, for the
-    /// targets `t` (same dimension, at least 1).
-    pub(crate) fn new(rows: &[f32], d: usize, t: &Bf16Targets) -> Self {
+    /// Queries given as rows of the targets' dimension `d ≥ 1`, row-major in `rows`, for the
+    /// targets `t`.
+    pub(crate) fn new(rows: &[f32], t: &Bf16Targets) -> Self {
+        let d = t.d;
         assert!(
-            d > 0 && d == t.d,
-            "queries and targets of the same dimension"
+            d > 0 && rows.len().is_multiple_of(d),
+            "whole rows of the targets' dimension"
         );
         let b = rows.len() / d;
         let b_pad = b.div_ceil(PANEL) * PANEL;
@@ -378,7 +379,7 @@ mod tests {
                 .map(|_| (3.0 * (rng.uniform() - 0.5)) as f32)
                 .collect();
             let targets = Bf16Targets::new(n, d, |i, out| out.copy_from_slice(&t[i * d..][..d]));
-            let queries = Bf16Queries::new(&q, d, &targets);
+            let queries = Bf16Queries::new(&q, &targets);
             let mut out = vec![f32::NAN; queries.scores_len(&targets)];
             queries.scores(&targets, &mut out);
             let t_norm_max = (0..n)

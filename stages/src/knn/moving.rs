@@ -293,22 +293,26 @@ impl<S: KnnScalar> MovingTargets<S> {
                 })
             })
             .collect();
-        if !fallback.is_empty() && fallback.len() <= DIRECT_FALLBACK {
+        // Their rows of bounds, in the order of `fallback`.
+        let mut rows: Vec<&mut [Bound]> = state
+            .bounds
+            .chunks_mut(n)
+            .zip(&pruned)
+            .filter(|(_, (nb, _))| nb.is_none())
+            .map(|(row, _)| row)
+            .collect();
+        let direct = fallback.len() <= DIRECT_FALLBACK;
+        let answered: Vec<Neighbor> = if fallback.is_empty() {
+            Vec::new()
+        } else if direct {
             let all: Vec<u32> = (0..n as u32).collect();
-            let mut rows: Vec<(u32, &mut [Bound])> = state
-                .bounds
-                .chunks_mut(n)
-                .zip(&pruned)
-                .enumerate()
-                .filter(|(_, (_, (nb, _)))| nb.is_none())
-                .map(|(x, (row, _))| (x as u32, row))
-                .collect();
-            let answered: Vec<Neighbor> = rows
-                .par_iter_mut()
+            fallback
+                .par_iter()
+                .zip(rows.par_iter_mut())
                 .map_init(
                     || (Vec::new(), Vec::new()),
-                    |(lower, keep), (x, row)| {
-                        let q = queries.row(*x as usize);
+                    |(lower, keep), (&x, row)| {
+                        let q = queries.row(x as usize);
                         let winner = screen.nearest(q, targets, &all, lower, keep);
                         for ((out, &low), &s) in row.iter_mut().zip(lower.iter()).zip(drift) {
                             *out = bound_down(store_down(low.sqrt() + s));
@@ -316,33 +320,21 @@ impl<S: KnnScalar> MovingTargets<S> {
                         winner.expect("there are targets")
                     },
                 )
-                .collect();
-            for (&x, nb) in fallback.iter().zip(answered) {
-                found[x as usize] = nb;
-            }
-        } else if !fallback.is_empty() {
-            let prepared = Prepared::new(&state.targets, (0..n as u32).collect(), self.filter);
-            let rows: Vec<&mut [Bound]> = state
-                .bounds
-                .chunks_mut(n)
-                .zip(&pruned)
-                .filter(|(_, (nb, _))| nb.is_none())
-                .map(|(row, _)| row)
-                .collect();
-            let answered = prepared.search(
-                &self.queries,
+                .collect()
+        } else {
+            Prepared::new(targets, (0..n as u32).collect(), self.filter).search(
+                queries,
                 &fallback,
                 Some(BoundRows {
                     rows,
                     drift: &drift_down,
                 }),
-            );
-            for (&x, nb) in fallback.iter().zip(answered) {
-                found[x as usize] = nb;
-            }
+            )
+        };
+        for (&x, nb) in fallback.iter().zip(answered) {
+            found[x as usize] = nb;
         }
         state.answers = found.iter().map(|nb| nb.index).collect();
-        let direct = fallback.len() <= DIRECT_FALLBACK;
         self.stats = MovingStats {
             gemm_queries: if direct { 0 } else { fallback.len() },
             pruned_queries: m - fallback.len(),
