@@ -192,7 +192,18 @@ pub fn status(
                 _ => (None, waits(&[("shot", a, shot[i]), ("shot", b, shot[j])])),
             },
             InitKind::DescriptorFit => match (eigen[i], eigen[j]) {
-                (Some(x), Some(y)) => (Some(keys::initial_fit(x, y, &c.descriptor_fit)?), vec![]),
+                (Some(x), Some(y)) => (
+                    Some(keys::initial_fit(
+                        &keys::FitDigests {
+                            source_eigen: x,
+                            target_eigen: y,
+                            source_mesh: collection.shapes[i].digest,
+                            target_mesh: collection.shapes[j].digest,
+                        },
+                        &c.descriptor_fit,
+                    )?),
+                    vec![],
+                ),
                 _ => (
                     None,
                     waits(&[("eigenbasis", a, eigen[i]), ("eigenbasis", b, eigen[j])]),

@@ -182,7 +182,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             engine.initial_map_shot(&edge, &ha, &hb)?
         }
         (None, InitArg::DescriptorFit) => {
-            engine.initial_map_fit(&edge, &ea, &eb, &config.descriptor_fit)?
+            engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
         }
     };
     let refined = match a.refiner {

@@ -1,7 +1,7 @@
 //! Per-edge stages through the cache: the initial map and the refiners.
 
 use super::artifacts::{row_major, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
-use super::{keys, Engine, EngineError};
+use super::{keys, Engine, EngineError, ShapeInput};
 use crate::pipeline::config::InitKind;
 use cycomatch_cache::{BlobRef, Store};
 use cycomatch_stages::fmap::{
@@ -88,19 +88,38 @@ impl Engine {
         Ok(MapArtifact::open(&self.store, &m)?)
     }
 
-    /// The descriptor-preserving fit (WKS + Laplacian commutativity).
+    /// The descriptor fit (WKS, Laplacian and descriptor commutativity, orientation).
     pub fn initial_map_fit(
         &self,
         edge: &EdgeName,
+        shapes: (&ShapeInput, &ShapeInput),
         source: &EigenArtifact,
         target: &EigenArtifact,
         fit: &DescriptorFitParams,
     ) -> Result<MapArtifact, EngineError> {
         let stage = <InitialMap as cycomatch_stages::Stage>::NAME;
-        let desc = keys::initial_fit(source.digest, target.digest, fit)?;
+        let desc = keys::initial_fit(
+            &keys::FitDigests {
+                source_eigen: source.digest,
+                target_eigen: target.digest,
+                source_mesh: shapes.0.digest,
+                target_mesh: shapes.1.digest,
+            },
+            fit,
+        )?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let (c, map) = fmap::descriptor_fit(&source.spectrum(), &target.spectrum(), fit)
-                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+            let (c, map) = fmap::descriptor_fit(
+                &fmap::FitShape {
+                    spectrum: source.spectrum(),
+                    mesh: &shapes.0.mesh,
+                },
+                &fmap::FitShape {
+                    spectrum: target.spectrum(),
+                    mesh: &shapes.1.mesh,
+                },
+                fit,
+            )
+            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
             map_outputs(store, &map, Some(&c))
         })?;
         Ok(MapArtifact::open(&self.store, &m)?)

@@ -8,7 +8,7 @@
 //! | geodesics | `[geodesics]` with the shape's overrides | mesh content digest |
 //! | shot | `[shot]` with the shape's overrides | mesh content digest |
 //! | initial_map (SHOT) | method | both shapes' SHOT outputs |
-//! | initial_map (fit) | method, `[descriptor_fit]` | both shapes' eigenbasis outputs |
+//! | initial_map (fit) | method, `[descriptor_fit]` | both shapes' eigenbasis outputs and mesh digests |
 //! | algorithm1 | `[refine]` | initial map, both eigenbases, both geodesic matrices |
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
 //! | consistency | `[consistency]`, `[cycles]`, the edge list | every edge's pairwise map, every eigenbasis |
@@ -59,9 +59,16 @@ pub fn initial_shot(
         .input("target_shot", target_shot))
 }
 
+/// The fit's inputs: both eigenbases, and both meshes (the orientation term needs the faces).
+pub struct FitDigests {
+    pub source_eigen: Digest,
+    pub target_eigen: Digest,
+    pub source_mesh: Digest,
+    pub target_mesh: Digest,
+}
+
 pub fn initial_fit(
-    source_eigen: Digest,
-    target_eigen: Digest,
+    d: &FitDigests,
     fit: &DescriptorFitParams,
 ) -> Result<KeyDescription, EngineError> {
     let params = InitialMapParams {
@@ -69,8 +76,10 @@ pub fn initial_fit(
         descriptor_fit: Some(fit.clone()),
     };
     Ok(describe::<InitialMap>(&params)?
-        .input("source_eigen", source_eigen)
-        .input("target_eigen", target_eigen))
+        .input("source_eigen", d.source_eigen)
+        .input("target_eigen", d.target_eigen)
+        .input("source_mesh", d.source_mesh)
+        .input("target_mesh", d.target_mesh))
 }
 
 pub struct PairDigests {

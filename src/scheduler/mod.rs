@@ -237,6 +237,7 @@ fn execute(
                 }
                 InitKind::DescriptorFit => engine.initial_map_fit(
                     &name,
+                    (&plan.shapes[i], &plan.shapes[j]),
                     get(&out.eigen[i]),
                     get(&out.eigen[j]),
                     &c.descriptor_fit,

@@ -1,40 +1,89 @@
-//! The descriptor-preserving functional map fit with Laplacian commutativity (Ovsjanikov et al.
-//! 2012; pyFM's `FunctionalMapping.fit` without its orientation term): an initial map that
-//! needs no extrinsic descriptor, for remeshed shapes where SHOT fails.
+//! The descriptor fit: an initial functional map from intrinsic descriptors, Laplacian and
+//! descriptor commutativity, and the orientation term that tells a map from its mirror image
+//! (Ovsjanikov et al. 2012; Nogneng & Ovsjanikov 2017; Ren et al. 2018 — the energy of pyFM's
+//! `FunctionalMapping.fit`). It needs no extrinsic descriptor, so it survives remeshing where
+//! SHOT nearest neighbours break down.
 //!
-//! With descriptors F on both shapes, coefficients `A_i = Φ_iᵀ M_i F_i`, `A_j = Φ_jᵀ M_j F_j`,
-//! the map satisfies `A_i ≈ C A_j` and commutes with the Laplacians, `Λ_i C ≈ C Λ_j`. The energy
-//! `‖C A_j − A_i‖² + μ ‖Λ_i C − C Λ_j‖²` separates over the rows of C, each a k × k linear
-//! system `(A_j A_jᵀ + μ D_r) c_r = A_j a_r`, `D_r = diag((λ^i_r − λ^j_b)²)` (normalised as
-//! pyFM does), solved exactly.
+//! Per shape, with the WKS descriptors `F` (every `descriptor_step`-th of `n_descriptors`
+//! energies) and the first `k` eigenfunctions Φ:
+//! * descriptor coefficients `A = Φᵀ M F`;
+//! * for every descriptor f, its multiplication operator `Φᵀ M diag(f) Φ` and its orientation
+//!   operator `Φᵀ W_f Φ` (`orientation.rs`).
+//!
+//! The energy (`fit_energy.rs`) is a convex quadratic in C and is minimised exactly.
+//!
+//! # Scale
+//!
+//! Everything is computed as if each shape had unit area (as pyFM's area-normalised meshes
+//! are): with `Φ̃ = √area Φ` the unit-area basis, eigenvalues become `λ·area`, multiplication
+//! operators scale by `√area` and orientation operators by `area^{3/2}`; descriptor
+//! coefficients are already scale free. The fitted unit-area map `C̃` is returned in the raw
+//! bases' convention, `C = √(area_i / area_j) C̃`.
+//!
+//! # Weights
+//!
+//! As in pyFM: the squared eigenvalue differences are divided by their sum, and the
+//! orientation weight is relative — it is multiplied by `E_others(I) / E_orient(I)`, the ratio
+//! of the other terms' energy to the orientation term's at the identity map, so that
+//! `orientation_weight = 1` gives the two comparable influence on any pair of shapes.
 
 use super::convert::{fmap_to_pointmap, Spectrum};
 use super::descriptors::wave_kernel_signature;
+use super::fit_energy::{FitProblem, OperatorPair};
+use super::orientation::projected_orientation_operators;
 use super::FmapError;
+use crate::mesh::Mesh;
 use crate::stage::Stage;
-use faer::{Accum, Mat, Par};
+use faer::{Accum, Mat, MatRef, Par};
 use serde::{Deserialize, Serialize};
+
+/// Which maps the orientation term favours.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Orientation {
+    /// Orientation-preserving maps (the usual case: the shapes are not mirror images).
+    #[default]
+    Preserving,
+    /// Orientation-reversing maps (matching a shape to a mirror image).
+    Reversing,
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DescriptorFitParams {
-    /// Size of the fitted map.
+    /// Size of the fitted map (eigenfunctions per shape).
     pub k: usize,
     /// Eigenpairs used to compute the descriptors.
     pub descriptor_k: usize,
-    /// Number of WKS energies.
+    /// Number of WKS energies computed.
     pub n_descriptors: usize,
+    /// Every `descriptor_step`-th descriptor is used (pyFM's `subsample_step`).
+    pub descriptor_step: usize,
+    /// Weight of descriptor preservation `‖C A_j − A_i‖²`.
+    pub descriptor_weight: f64,
     /// Weight of Laplacian commutativity.
     pub laplacian_weight: f64,
+    /// Weight of descriptor (multiplication operator) commutativity.
+    pub commutativity_weight: f64,
+    /// Relative weight of the orientation term (0 turns it off).
+    pub orientation_weight: f64,
+    pub orientation: Orientation,
 }
 
 impl Default for DescriptorFitParams {
     fn default() -> Self {
+        // pyFM's standard pipeline: preprocess(n_ev=(30, 30), n_descr=100, descr_type='WKS',
+        // subsample_step=5), fit(w_descr=1, w_lap=1e-1, w_dcomm=1, w_orient=1).
         DescriptorFitParams {
             k: 30,
-            descriptor_k: 100,
+            descriptor_k: 30,
             n_descriptors: 100,
-            laplacian_weight: 1e-2,
+            descriptor_step: 5,
+            descriptor_weight: 1.0,
+            laplacian_weight: 0.1,
+            commutativity_weight: 1.0,
+            orientation_weight: 1.0,
+            orientation: Orientation::Preserving,
         }
     }
 }
@@ -43,79 +92,219 @@ pub struct DescriptorFit;
 
 impl Stage for DescriptorFit {
     const NAME: &'static str = "descriptor_fit";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     type Params = DescriptorFitParams;
 }
 
-fn coefficients(s: &Spectrum, f: &Mat<f64>, k: usize) -> Result<Mat<f64>, FmapError> {
-    let phi = s.basis(k)?;
-    let weighted = Mat::from_fn(f.nrows(), f.ncols(), |r, c| f[(r, c)] * s.mass[r]);
-    let mut a = Mat::zeros(k, f.ncols());
-    faer::linalg::matmul::matmul(
-        &mut a,
-        Accum::Replace,
-        phi.transpose(),
-        &weighted,
-        1.0,
-        Par::rayon(0),
-    );
-    Ok(a)
+/// A shape as the fit sees it: its eigenbasis and the mesh it was computed on (the orientation
+/// operators need the faces and their winding).
+pub struct FitShape<'a> {
+    pub spectrum: Spectrum<'a>,
+    pub mesh: &'a Mesh,
 }
 
-/// Fits the `k × k` map and returns it with the point map it induces.
-pub fn descriptor_fit(
-    source: &Spectrum,
-    target: &Spectrum,
-    params: &DescriptorFitParams,
-) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
-    let k = params.k;
-    source.basis(k.max(params.descriptor_k.min(source.k())))?;
-    target.basis(k.max(params.descriptor_k.min(target.k())))?;
-    let fi = wave_kernel_signature(source, params.descriptor_k, params.n_descriptors);
-    let fj = wave_kernel_signature(target, params.descriptor_k, params.n_descriptors);
-    let ai = coefficients(source, &fi, k)?;
-    let aj = coefficients(target, &fj, k)?;
-    let mut gram = Mat::zeros(k, k);
-    faer::linalg::matmul::matmul(
-        &mut gram,
-        Accum::Replace,
-        &aj,
-        aj.transpose(),
-        1.0,
-        Par::Seq,
-    );
-    // pyFM scales the squared eigenvalue differences to unit norm, so μ is scale free.
-    let mut sq = Mat::from_fn(k, k, |r, b| (source.values[r] - target.values[b]).powi(2));
-    let norm = sq.norm_l2();
-    if norm > 0.0 {
-        sq = Mat::from_fn(k, k, |r, b| sq[(r, b)] / norm);
+/// The projected terms of one shape, in the unit-area frame.
+struct ShapeTerms {
+    descriptors: Mat<f64>,
+    multiplication: Vec<Mat<f64>>,
+    orientation: Vec<Mat<f64>>,
+    values: Vec<f64>,
+    area: f64,
+    constant_sign: f64,
+}
+
+fn product(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+    let mut out = Mat::zeros(a.nrows(), b.ncols());
+    faer::linalg::matmul::matmul(&mut out, Accum::Replace, a, b, 1.0, Par::Seq);
+    out
+}
+
+fn check(params: &DescriptorFitParams) -> Result<(), FmapError> {
+    let bad = |name, value: String, expected| {
+        Err(FmapError::Parameter {
+            name,
+            value,
+            expected,
+        })
+    };
+    if params.k < 2 {
+        return bad("descriptor_fit.k", params.k.to_string(), "at least 2");
     }
-    let mut c = Mat::zeros(k, k);
-    for r in 0..k {
-        let system = Mat::from_fn(k, k, |a, b| {
-            gram[(a, b)]
-                + if a == b {
-                    params.laplacian_weight * sq[(r, a)]
-                } else {
-                    0.0
-                }
-        });
-        let mut rhs = Mat::zeros(k, 1);
-        faer::linalg::matmul::matmul(
-            &mut rhs,
-            Accum::Replace,
-            &aj,
-            ai.subrows(r, 1).transpose(),
-            1.0,
-            Par::Seq,
+    if params.descriptor_k < 3 {
+        return bad(
+            "descriptor_fit.descriptor_k",
+            params.descriptor_k.to_string(),
+            "at least 3 (the WKS needs two non-zero eigenvalues)",
         );
-        let lu = system.partial_piv_lu();
-        use faer::linalg::solvers::Solve;
-        lu.solve_in_place(rhs.as_mut());
-        for b in 0..k {
-            c[(r, b)] = rhs[(b, 0)];
+    }
+    if params.n_descriptors == 0 || params.descriptor_step == 0 {
+        return bad(
+            "descriptor_fit.n_descriptors / descriptor_step",
+            format!("{} / {}", params.n_descriptors, params.descriptor_step),
+            "both at least 1",
+        );
+    }
+    for (name, w) in [
+        ("descriptor_fit.descriptor_weight", params.descriptor_weight),
+        ("descriptor_fit.laplacian_weight", params.laplacian_weight),
+        (
+            "descriptor_fit.commutativity_weight",
+            params.commutativity_weight,
+        ),
+        ("descriptor_fit.orientation_weight", params.orientation_weight),
+    ] {
+        if !(w.is_finite() && w >= 0.0) {
+            return bad(name, w.to_string(), "a finite number >= 0");
         }
     }
-    let map = fmap_to_pointmap(source, target, c.as_ref(), None)?;
+    if params.descriptor_weight == 0.0 {
+        return bad(
+            "descriptor_fit.descriptor_weight",
+            "0".into(),
+            "greater than 0 (without descriptors the fit has no data)",
+        );
+    }
+    Ok(())
+}
+
+fn shape_terms(
+    shape: &FitShape,
+    params: &DescriptorFitParams,
+    reversing: bool,
+) -> Result<ShapeTerms, FmapError> {
+    let s = &shape.spectrum;
+    if shape.mesh.n_vertices() != s.n_vertices() {
+        return Err(FmapError::MapLength {
+            expected: shape.mesh.n_vertices(),
+            got: s.n_vertices(),
+        });
+    }
+    let k = params.k;
+    let phi = s.basis(k)?;
+    s.basis(params.descriptor_k)?;
+    let all = wave_kernel_signature(s, params.descriptor_k, params.n_descriptors);
+    let kept: Vec<usize> = (0..all.ncols()).step_by(params.descriptor_step).collect();
+    let f = Mat::from_fn(all.nrows(), kept.len(), |r, c| all[(r, kept[c])]);
+    let area: f64 = s.mass.iter().sum();
+    let mphi = Mat::from_fn(phi.nrows(), k, |r, c| s.mass[r] * phi[(r, c)]);
+    let descriptors = product(mphi.transpose(), f.as_ref());
+    let multiplication = if params.commutativity_weight > 0.0 {
+        (0..f.ncols())
+            .map(|t| {
+                let scaled = Mat::from_fn(phi.nrows(), k, |r, c| f[(r, t)] * phi[(r, c)]);
+                product(mphi.transpose(), scaled.as_ref()) * faer::Scale(area.sqrt())
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let orientation = if params.orientation_weight > 0.0 {
+        projected_orientation_operators(shape.mesh, phi, f.as_ref(), reversing)
+            .into_iter()
+            .map(|o| o * faer::Scale(area.powf(1.5)))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let constant: f64 = (0..phi.nrows()).map(|r| s.mass[r] * phi[(r, 0)]).sum();
+    Ok(ShapeTerms {
+        descriptors,
+        multiplication,
+        orientation,
+        values: s.values[..k].iter().map(|l| l * area).collect(),
+        area,
+        constant_sign: if constant < 0.0 { -1.0 } else { 1.0 },
+    })
+}
+
+fn pairs(source: &[Mat<f64>], target: &[Mat<f64>], weight: f64) -> Vec<OperatorPair> {
+    source
+        .iter()
+        .zip(target)
+        .map(|(q, p)| OperatorPair {
+            source: q.clone(),
+            target: p.clone(),
+            weight,
+        })
+        .collect()
+}
+
+/// The fit's problem in the unit-area frame, and the factor `√(area_i / area_j)` back to the
+/// raw bases.
+fn problem(
+    source: &FitShape,
+    target: &FitShape,
+    params: &DescriptorFitParams,
+) -> Result<(FitProblem, f64), FmapError> {
+    check(params)?;
+    let (ti, tj) = rayon::join(
+        || shape_terms(source, params, false),
+        || shape_terms(target, params, params.orientation == Orientation::Reversing),
+    );
+    let (ti, tj) = (ti?, tj?);
+    let k = params.k;
+    let mut gaps = Mat::from_fn(k, k, |r, c| (ti.values[r] - tj.values[c]).powi(2));
+    let total = gaps.sum();
+    if total > 0.0 {
+        gaps = gaps * faer::Scale(1.0 / total);
+    }
+    let mut first_column = vec![0.0; k];
+    first_column[0] = ti.constant_sign * tj.constant_sign;
+    let mut p = FitProblem {
+        source_descriptors: ti.descriptors,
+        target_descriptors: tj.descriptors,
+        descriptor_weight: params.descriptor_weight,
+        eigenvalue_gaps: gaps,
+        laplacian_weight: params.laplacian_weight,
+        operators: pairs(
+            &ti.multiplication,
+            &tj.multiplication,
+            params.commutativity_weight,
+        ),
+        first_column,
+    };
+    if params.orientation_weight > 0.0 {
+        let identity = Mat::<f64>::identity(k, k);
+        let others = p.energy(identity.as_ref());
+        // ½ Σ ‖I P − Q I‖² at the identity.
+        let at_identity: f64 = ti
+            .orientation
+            .iter()
+            .zip(&tj.orientation)
+            .map(|(q, p)| 0.5 * (p - q).squared_norm_l2())
+            .sum();
+        let relative = if at_identity > 0.0 {
+            others / at_identity
+        } else {
+            1.0
+        };
+        p.operators.extend(pairs(
+            &ti.orientation,
+            &tj.orientation,
+            params.orientation_weight * relative,
+        ));
+    }
+    Ok((p, (ti.area / tj.area).sqrt()))
+}
+
+/// Fits the `k × k` map (raw bases' convention, see `fmap`) and returns it with the point map
+/// it induces (nearest neighbours in the first `k` eigenfunctions).
+pub fn descriptor_fit(
+    source: &FitShape,
+    target: &FitShape,
+    params: &DescriptorFitParams,
+) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
+    let (p, to_raw) = problem(source, target, params)?;
+    let unit = p.solve().ok_or(FmapError::Parameter {
+        name: "descriptor_fit",
+        value: format!("{params:?}"),
+        expected: "weights that make the fit's system positive definite (raise laplacian_weight)",
+    })?;
+    let c = unit * faer::Scale(to_raw);
+    let map = fmap_to_pointmap(&source.spectrum, &target.spectrum, c.as_ref(), None)?;
     Ok((c, map))
 }
+
+#[cfg(test)]
+#[path = "fit_tests.rs"]
+mod tests;

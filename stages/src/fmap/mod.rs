@@ -17,23 +17,27 @@
 //! | Algorithm 1 | `algorithm1.rs` |
 //! | SVD and Cholesky with a thread-count-independent result | `dense.rs` |
 //! | ZoomOut (Melzi et al. 2019) | `zoomout.rs` |
-//! | WKS / HKS descriptors, the descriptor-preserving fit | `descriptors.rs`, `fit.rs` |
+//! | WKS / HKS descriptors | `descriptors.rs` |
+//! | the orientation operator `g ↦ ⟨n × ∇f, ∇g⟩` on the eigenbasis | `orientation.rs` |
+//! | the descriptor fit with the orientation term; its quadratic energy, solved exactly | `fit.rs`, `fit_energy.rs` |
 
 pub mod algorithm1;
 pub mod convert;
 pub mod dense;
 pub mod descriptors;
 pub mod fit;
+pub mod fit_energy;
 pub mod landmarks;
 pub mod lmd;
 pub mod mwp;
+pub mod orientation;
 #[cfg(test)]
 mod test_spectra;
 pub mod zoomout;
 
 pub use algorithm1::{refine, Algorithm1Params, RefineReport};
 pub use convert::{fmap_to_pointmap, pointmap_to_fmap, pointmap_to_fmap_lstsq, Spectrum};
-pub use fit::{descriptor_fit, DescriptorFitParams};
+pub use fit::{descriptor_fit, DescriptorFitParams, FitShape, Orientation};
 pub use lmd::{DistanceMatrix, LmdVariant};
 pub use zoomout::{zoomout, ZoomOutParams};
 
