@@ -210,7 +210,24 @@ def parse_args():
                    help="keep pyFM's maps and timings here; a rerun reuses those present")
     p.add_argument("--csv", type=Path, default=None, help="per (pair, method) CSV (default /tmp/peer_standard_<dataset>.csv)")
     p.add_argument("--work", type=Path, default=None, help="folder for our map files (default: a temp dir)")
+    p.add_argument("--table-only", action="store_true",
+                   help="run nothing: print the table of an earlier run from its --csv (same --dataset, "
+                        "--max-pairs, --select, --ours)")
     return p.parse_args()
+
+
+def read_rows(csv_path: Path):
+    """The rows of an earlier run's CSV, with numbers and booleans back."""
+    def conv(k, v):
+        if v == "":
+            return None
+        if k in ("source", "target", "method"):
+            return v
+        if k == "pyfm_reused":
+            return v == "True"
+        return int(v) if k == "list_index" else float(v)
+    with csv_path.open() as fh:
+        return [{k: conv(k, v) for k, v in r.items()} for r in csv.DictReader(fh)]
 
 
 def fmt(x, digits=4):
@@ -235,6 +252,14 @@ def main():
     work = args.work or Path(tempfile.mkdtemp(prefix=f"peer_standard_{args.dataset}_"))
     work.mkdir(parents=True, exist_ok=True)
     idx, pairs = read_pairs(folder, args.max_pairs, args.select)
+    if args.table_only:
+        rows = read_rows(csv_path)
+        got = sorted({(r["list_index"], r["method"]) for r in rows})
+        want = sorted((i, m) for i in idx for m in ["pyfm"] + [l for l, _ in ours])
+        if got != want:
+            sys.exit(f"{csv_path} holds other pairs or methods than --max-pairs/--select/--ours ask for")
+        print_table(args, idx, pairs, ours, rows, csv_path, None)
+        return
     cy = Cycomatch(args.bin, cache, folder, [])  # no --set: ours' arguments go with each call
 
     def call(a, b, *argv):
@@ -313,9 +338,12 @@ def print_table(args, idx, pairs, ours, rows, csv_path, wall):
         if m == "pyfm":
             label, cmp = f"pyFM {pyfm_version()} standard", "1 | – | –"
             edge = mean(r["pyfm_fit_cpu"] + r["pyfm_zoomout_cpu"] for r in mr)
+            cpu = mean(r["cpu_seconds"] for r in mr)
         else:
             label = f"cycomatch `{m}`"
             edge = mean(r["edge_stage_seconds"] for r in mr)
+            # calls that were complete cache hits computed nothing: not timings
+            cpu = mean(r["cpu_seconds"] for r in mr if r["edge_stage_seconds"] is not None)
             diffs = [(r["mean_error_diameter"] - pyfm_err[(r["source"], r["target"])], r) for r in mr]
             worse = sum(d > 0.01 for d, _ in diffs)
             d, wr = max(diffs, key=lambda x: x[0])
@@ -323,7 +351,7 @@ def print_table(args, idx, pairs, ours, rows, csv_path, wall):
                    f"{wr['source']} → {wr['target']} ({d:+.4f})")
         print(f"| {label} | {fmt(mean(errs))} | {fmt(float(np.median(errs)))} | {fmt(max(errs))} | "
               f"{fmt(mean(r['mean_error_sqrt_area'] for r in mr))} | {fmt(mean(r['flip_rate'] for r in mr), 3)} | "
-              f"{cmp} | {fmt(mean(r['cpu_seconds'] for r in mr), 2)} | {fmt(edge, 2)} |")
+              f"{cmp} | {fmt(cpu, 2)} | {fmt(edge, 2)} |")
     pr = by["pyfm"]
     print(f"\nTimes. pyFM: CPU s per pair = time.process_time (all threads of this process) of the whole "
           f"pipeline from the two OFF files, as a user pays it: preprocess (load + "
@@ -337,13 +365,18 @@ def print_table(args, idx, pairs, ours, rows, csv_path, wall):
             continue
         n_edge = sum(r["edge_stage_seconds"] is not None for r in mr)
         shapes = [r["shape_stage_seconds"] for r in mr if r["shape_stage_seconds"] is not None]
-        print(f"cycomatch `{m}`: CPU s per pair = user+sys of the `cycomatch match` process, which includes "
+        edge_only = [r["cpu_seconds"] for r in mr
+                     if r["edge_stage_seconds"] is not None and r["shape_stage_seconds"] is None]
+        print(f"cycomatch `{m}`: CPU s per pair = user+sys of the `cycomatch match` process (mean over the "
+              f"calls that computed their edge), which includes "
               f"the per-shape stages (eigenbasis, geodesics, SHOT) only where a shape was not yet in the cache "
               f"(this run computed them in {len(shapes)} of {len(mr)} calls, {sum(shapes):.1f} s of stage time "
               f"in all); per-edge s = the per-edge stages' own compute seconds (initial map + refinement, elapsed "
               f"time) from `--json`, mean over the {n_edge} of {len(mr)} pairs computed in this run (the others "
-              f"were cache hits); wall {fmt(mean(r['wall_seconds'] for r in mr), 2)} s per call.  ")
-    print(f"Run wall {wall:.0f} s. Per-pair CSV: {csv_path}")
+              f"were cache hits); wall {fmt(mean(r['wall_seconds'] for r in mr), 2)} s per call. Calls that "
+              f"computed the per-edge stages only (both shapes already cached), the cost comparable with "
+              f"pyFM's fit + ZoomOut: {fmt(mean(edge_only), 2)} s CPU per pair over {len(edge_only)} calls.  ")
+    print((f"Run wall {wall:.0f} s. " if wall is not None else "") + f"Per-pair CSV: {csv_path}")
 
 
 if __name__ == "__main__":
