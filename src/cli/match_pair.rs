@@ -37,8 +37,9 @@ pub struct Args {
     /// Write the map here (0-based, one line per vertex of A).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Initial map.
-    #[arg(long, value_enum, default_value = "shot")]
+    /// Initial map: the descriptor fit with the orientation term (default), or SHOT nearest
+    /// neighbours (the paper's).
+    #[arg(long, value_enum, default_value = "descriptor-fit")]
     pub init: InitArg,
     /// Start from this point map instead (one target index per line for each vertex of A),
     /// e.g. another tool's output: with `--refiner none` this evaluates it.
@@ -88,6 +89,10 @@ struct MatchReport {
     initial_mean_error_diameter: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     flip_rate: Option<f64>,
+    /// The final map's orientation agreement (ground-truth free, in [−1, 1]: 1 keeps every
+    /// triangle's winding, −1 mirrors them all; see `fmap::orientation_agreement`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    orientation_agreement: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     map_file: Option<String>,
     /// Algorithm 1's outer iterations: threshold, landmarks kept, extracted dimension, mean LMD.
@@ -120,7 +125,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let needs_k = match a.refiner {
         RefinerArg::Algorithm1 => config.refine.k,
         RefinerArg::Zoomout => config.zoomout.k_end,
-        RefinerArg::None => config.descriptor_fit.k,
+        RefinerArg::None => config.descriptor_fit.k.max(config.descriptor_fit.upsample_to),
     };
     config.eigenbasis.k = config
         .eigenbasis
@@ -207,6 +212,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         mean_error_sqrt_area: None,
         initial_mean_error_diameter: None,
         flip_rate: None,
+        orientation_agreement: crate::stages::fmap::orientation_agreement::orientation_agreement(
+            &sa.mesh, &sb.mesh, final_map,
+        ),
         map_file: None,
         algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
         seconds: 0.0,
@@ -267,6 +275,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
         if let Some(f) = report.flip_rate {
             println!("  symmetric-flip rate: {:.1} %", 100.0 * f);
+        }
+        if let Some(o) = report.orientation_agreement {
+            println!("  orientation agreement: {o:.3} (1: every triangle keeps its winding, -1: mirrored)");
         }
         if let Some(m) = &report.map_file {
             println!("  map written to {m}");

@@ -33,6 +33,10 @@ pub struct InitialMap;
 pub struct InitialMapParams {
     pub method: InitKind,
     pub descriptor_fit: Option<DescriptorFitParams>,
+    /// The fit's own stage version (`fmap::fit::DescriptorFit::VERSION`), so that bumping it
+    /// invalidates fitted maps (absent for SHOT maps, whose keys it leaves as they were).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit_version: Option<u32>,
 }
 
 impl cycomatch_stages::Stage for InitialMap {

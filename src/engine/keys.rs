@@ -53,6 +53,7 @@ pub fn initial_shot(
     let params = InitialMapParams {
         method: InitKind::Shot,
         descriptor_fit: None,
+        fit_version: None,
     };
     Ok(describe::<InitialMap>(&params)?
         .input("source_shot", source_shot)
@@ -74,6 +75,7 @@ pub fn initial_fit(
     let params = InitialMapParams {
         method: InitKind::DescriptorFit,
         descriptor_fit: Some(fit.clone()),
+        fit_version: Some(<cycomatch_stages::fmap::fit::DescriptorFit as cycomatch_stages::Stage>::VERSION),
     };
     Ok(describe::<InitialMap>(&params)?
         .input("source_eigen", d.source_eigen)

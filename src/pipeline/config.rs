@@ -130,7 +130,7 @@ pub enum GraphKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PairwiseConfig {
-    /// The initial map: SHOT nearest neighbours (the paper) or the descriptor fit.
+    /// The initial map: the descriptor fit (default) or SHOT nearest neighbours (the paper).
     #[serde(default)]
     pub init: InitKind,
     /// The refiners to run on each edge; the first is the pipeline's pairwise result.
@@ -154,8 +154,11 @@ fn default_refiners() -> Vec<RefinerKind> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitKind {
-    #[default]
+    /// SHOT nearest neighbours (the paper's initialisation).
     Shot,
+    /// The descriptor fit with the orientation term, upsampled (`[descriptor_fit]`): the most
+    /// accurate start on remeshed shapes (README, "Accuracy").
+    #[default]
     DescriptorFit,
 }
 

@@ -22,14 +22,15 @@
 //!
 //! # Weights
 //!
-//! As in pyFM: the squared eigenvalue differences are divided by their sum, and the
-//! orientation weight is relative — it is multiplied by `E_others(I) / E_orient(I)`, the ratio
-//! of the other terms' energy to the orientation term's at the identity map, so that
-//! `orientation_weight = 1` gives the two comparable influence on any pair of shapes.
+//! Each weight is relative to its term's expected value at a random orthogonal map, and the
+//! Laplacian term uses the bounded resolvent mask by default (`fit_weights.rs`), so the
+//! weights mean the same for every pair of shapes and every `k`.
 
 use super::convert::{fmap_to_pointmap, Spectrum};
 use super::descriptors::wave_kernel_signature;
 use super::fit_energy::{FitProblem, OperatorPair};
+use super::fit_weights::{laplacian_mask, term_scales};
+pub use super::fit_weights::LaplacianMask;
 use super::orientation::projected_orientation_operators;
 use super::FmapError;
 use crate::mesh::Mesh;
@@ -53,7 +54,7 @@ pub enum Orientation {
 pub struct DescriptorFitParams {
     /// Size of the fitted map (eigenfunctions per shape).
     pub k: usize,
-    /// Eigenpairs used to compute the descriptors.
+    /// Eigenpairs used to compute the descriptors (at most the eigenbasis's size).
     pub descriptor_k: usize,
     /// Number of WKS energies computed.
     pub n_descriptors: usize,
@@ -65,18 +66,27 @@ pub struct DescriptorFitParams {
     pub laplacian_weight: f64,
     /// Weight of descriptor (multiplication operator) commutativity.
     pub commutativity_weight: f64,
-    /// Relative weight of the orientation term (0 turns it off).
+    /// Weight of the orientation term (0 turns it off).
     pub orientation_weight: f64,
     pub orientation: Orientation,
+    /// The Laplacian commutativity mask (`fit_weights.rs`).
+    pub laplacian_mask: LaplacianMask,
+    /// The resolvent mask's exponent γ in (0, 1]: larger is a stronger isometry prior.
+    pub resolvent_gamma: f64,
+    /// Spectral upsampling of the fitted map (ZoomOut from the map itself, as pyFM's
+    /// `zoomout_refine`): to this size, in steps of `upsample_step`. `k` (or less) turns it off.
+    pub upsample_to: usize,
+    pub upsample_step: usize,
 }
 
 impl Default for DescriptorFitParams {
     fn default() -> Self {
-        // pyFM's standard pipeline: preprocess(n_ev=(30, 30), n_descr=100, descr_type='WKS',
-        // subsample_step=5), fit(w_descr=1, w_lap=1e-1, w_dcomm=1, w_orient=1).
+        // pyFM's standard pipeline (pyfmaps 1.3): preprocess(n_descr=100, descr_type='WKS',
+        // subsample_step=5; WKS from 128 eigenpairs), fit(K=30, w_descr=1, w_lap=1e-1,
+        // w_dcomm=1, w_orient=1; resolvent mask, γ = 0.5).
         DescriptorFitParams {
             k: 30,
-            descriptor_k: 30,
+            descriptor_k: 128,
             n_descriptors: 100,
             descriptor_step: 5,
             descriptor_weight: 1.0,
@@ -84,6 +94,10 @@ impl Default for DescriptorFitParams {
             commutativity_weight: 1.0,
             orientation_weight: 1.0,
             orientation: Orientation::Preserving,
+            laplacian_mask: LaplacianMask::Resolvent,
+            resolvent_gamma: 0.5,
+            upsample_to: 110,
+            upsample_step: 5,
         }
     }
 }
@@ -152,10 +166,18 @@ fn check(params: &DescriptorFitParams) -> Result<(), FmapError> {
             params.commutativity_weight,
         ),
         ("descriptor_fit.orientation_weight", params.orientation_weight),
+        ("descriptor_fit.resolvent_gamma", params.resolvent_gamma),
     ] {
         if !(w.is_finite() && w >= 0.0) {
             return bad(name, w.to_string(), "a finite number >= 0");
         }
+    }
+    if params.resolvent_gamma == 0.0 || params.resolvent_gamma > 1.0 {
+        return bad(
+            "descriptor_fit.resolvent_gamma",
+            params.resolvent_gamma.to_string(),
+            "in (0, 1]",
+        );
     }
     if params.descriptor_weight == 0.0 {
         return bad(
@@ -181,7 +203,6 @@ fn shape_terms(
     }
     let k = params.k;
     let phi = s.basis(k)?;
-    s.basis(params.descriptor_k)?;
     let all = wave_kernel_signature(s, params.descriptor_k, params.n_descriptors);
     let kept: Vec<usize> = (0..all.ncols()).step_by(params.descriptor_step).collect();
     let f = Mat::from_fn(all.nrows(), kept.len(), |r, c| all[(r, kept[c])]);
@@ -243,52 +264,44 @@ fn problem(
     );
     let (ti, tj) = (ti?, tj?);
     let k = params.k;
-    let mut gaps = Mat::from_fn(k, k, |r, c| (ti.values[r] - tj.values[c]).powi(2));
-    let total = gaps.sum();
-    if total > 0.0 {
-        gaps = gaps * faer::Scale(1.0 / total);
-    }
+    let mask = laplacian_mask(&ti.values, &tj.values, params.laplacian_mask, params.resolvent_gamma);
+    let multiplication: Vec<(&Mat<f64>, &Mat<f64>)> =
+        ti.multiplication.iter().zip(&tj.multiplication).collect();
+    let orientation: Vec<(&Mat<f64>, &Mat<f64>)> =
+        ti.orientation.iter().zip(&tj.orientation).collect();
+    let scales = term_scales(
+        ti.descriptors.as_ref(),
+        tj.descriptors.as_ref(),
+        mask.as_ref(),
+        &multiplication,
+        &orientation,
+    );
     let mut first_column = vec![0.0; k];
     first_column[0] = ti.constant_sign * tj.constant_sign;
-    let mut p = FitProblem {
+    let mut operators = pairs(
+        &ti.multiplication,
+        &tj.multiplication,
+        params.commutativity_weight / scales.commutativity,
+    );
+    operators.extend(pairs(
+        &ti.orientation,
+        &tj.orientation,
+        params.orientation_weight / scales.orientation,
+    ));
+    let p = FitProblem {
         source_descriptors: ti.descriptors,
         target_descriptors: tj.descriptors,
-        descriptor_weight: params.descriptor_weight,
-        eigenvalue_gaps: gaps,
-        laplacian_weight: params.laplacian_weight,
-        operators: pairs(
-            &ti.multiplication,
-            &tj.multiplication,
-            params.commutativity_weight,
-        ),
+        descriptor_weight: params.descriptor_weight / scales.descriptors,
+        eigenvalue_gaps: mask,
+        laplacian_weight: params.laplacian_weight / scales.mask,
+        operators,
         first_column,
     };
-    if params.orientation_weight > 0.0 {
-        let identity = Mat::<f64>::identity(k, k);
-        let others = p.energy(identity.as_ref());
-        // ½ Σ ‖I P − Q I‖² at the identity.
-        let at_identity: f64 = ti
-            .orientation
-            .iter()
-            .zip(&tj.orientation)
-            .map(|(q, p)| 0.5 * (p - q).squared_norm_l2())
-            .sum();
-        let relative = if at_identity > 0.0 {
-            others / at_identity
-        } else {
-            1.0
-        };
-        p.operators.extend(pairs(
-            &ti.orientation,
-            &tj.orientation,
-            params.orientation_weight * relative,
-        ));
-    }
     Ok((p, (ti.area / tj.area).sqrt()))
 }
 
-/// Fits the `k × k` map (raw bases' convention, see `fmap`) and returns it with the point map
-/// it induces (nearest neighbours in the first `k` eigenfunctions).
+/// Fits the `k × k` map (raw bases' convention, see `fmap`), upsamples it to `upsample_to`
+/// when that is larger, and returns the map with the point map it induces.
 pub fn descriptor_fit(
     source: &FitShape,
     target: &FitShape,
@@ -301,6 +314,15 @@ pub fn descriptor_fit(
         expected: "weights that make the fit's system positive definite (raise laplacian_weight)",
     })?;
     let c = unit * faer::Scale(to_raw);
+    if params.upsample_to > params.k {
+        return super::zoomout::upsample(
+            &source.spectrum,
+            &target.spectrum,
+            c,
+            params.upsample_to,
+            params.upsample_step,
+        );
+    }
     let map = fmap_to_pointmap(&source.spectrum, &target.spectrum, c.as_ref(), None)?;
     Ok((c, map))
 }

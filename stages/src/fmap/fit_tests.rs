@@ -38,6 +38,15 @@ fn mirror_image(mesh: &Mesh) -> Mesh {
     Mesh::new(v, f).unwrap()
 }
 
+/// The defaults, with descriptors from the 30 eigenpairs the tests compute.
+fn test_params() -> DescriptorFitParams {
+    DescriptorFitParams {
+        descriptor_k: 30,
+        upsample_to: 0,
+        ..Default::default()
+    }
+}
+
 fn basis(mesh: &Mesh) -> Eigenbasis {
     eigenbasis(
         mesh,
@@ -74,7 +83,7 @@ fn fit(a: &Mesh, b: &Mesh, orientation: Orientation) -> Vec<u32> {
     let (ba, bb) = (basis(a), basis(b));
     let params = DescriptorFitParams {
         orientation,
-        ..Default::default()
+        ..test_params()
     };
     let source = FitShape {
         spectrum: spectrum(&ba),
@@ -136,7 +145,7 @@ fn the_orientation_term_tells_a_symmetric_shape_from_its_mirror_map() {
 
 /// `½ Σ ‖C P − Q C‖²` over the orientation operators alone (unit-area frame).
 fn orientation_residual(a: &FitShape, b: &FitShape, c: &Mat<f64>, reversing: bool) -> f64 {
-    let params = DescriptorFitParams::default();
+    let params = test_params();
     let (ta, tb) = (
         shape_terms(a, &params, false).unwrap(),
         shape_terms(b, &params, reversing).unwrap(),
@@ -197,7 +206,7 @@ fn without_the_orientation_term_the_fit_cannot_choose() {
     };
     let params = DescriptorFitParams {
         orientation_weight: 0.0,
-        ..Default::default()
+        ..test_params()
     };
     let (p, _) = problem(&s, &s, &params).unwrap();
     let mirror = mirror_permutation(&shape);
@@ -215,7 +224,7 @@ fn without_the_orientation_term_the_fit_cannot_choose() {
         (e_id - e_mirror).abs() <= 1e-3 * p.energy(Mat::<f64>::zeros(30, 30).as_ref()),
         "{e_id} vs {e_mirror}"
     );
-    let with = DescriptorFitParams::default();
+    let with = test_params();
     let (p, _) = problem(&s, &s, &with).unwrap();
     assert!(p.energy(c_mirror.as_ref()) > p.energy(identity.as_ref()) + 1e-6);
 }
@@ -230,13 +239,13 @@ fn bad_parameters_are_named() {
     };
     let params = DescriptorFitParams {
         orientation_weight: -1.0,
-        ..Default::default()
+        ..test_params()
     };
     let e = descriptor_fit(&s, &s, &params).unwrap_err().to_string();
     assert!(e.contains("descriptor_fit.orientation_weight"), "{e}");
     let params = DescriptorFitParams {
         k: 40,
-        ..Default::default()
+        ..test_params()
     };
     let e = descriptor_fit(&s, &s, &params).unwrap_err().to_string();
     assert!(e.contains("40"), "{e}");

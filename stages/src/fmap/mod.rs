@@ -19,7 +19,8 @@
 //! | ZoomOut (Melzi et al. 2019) | `zoomout.rs` |
 //! | WKS / HKS descriptors | `descriptors.rs` |
 //! | the orientation operator `g ↦ ⟨n × ∇f, ∇g⟩` on the eigenbasis | `orientation.rs` |
-//! | the descriptor fit with the orientation term; its quadratic energy, solved exactly | `fit.rs`, `fit_energy.rs` |
+//! | a point map's orientation agreement (does it mirror triangles?) | `orientation_agreement.rs` |
+//! | the descriptor fit with the orientation term; its quadratic energy, solved exactly; its weights | `fit.rs`, `fit_energy.rs`, `fit_weights.rs` |
 
 pub mod algorithm1;
 pub mod convert;
@@ -27,10 +28,12 @@ pub mod dense;
 pub mod descriptors;
 pub mod fit;
 pub mod fit_energy;
+pub mod fit_weights;
 pub mod landmarks;
 pub mod lmd;
 pub mod mwp;
 pub mod orientation;
+pub mod orientation_agreement;
 #[cfg(test)]
 mod test_spectra;
 pub mod zoomout;

@@ -1,8 +1,9 @@
 //! ZoomOut (Melzi, Ren, Rodolà, Sharma, Wonka, Ovsjanikov; SIGGRAPH Asia 2019): spectral
 //! upsampling. From a small map, alternate point map ← functional map and functional map ←
-//! point map while the dimension grows by `step` from `k_start` to `k_end`.
+//! point map while the dimension grows by `step` from `k_start` to `k_end`. The point maps are
+//! exact nearest neighbours among f32 embeddings (`convert::PointMapSearch`).
 
-use super::convert::{fmap_to_pointmap, pointmap_to_fmap, Spectrum};
+use super::convert::{pointmap_to_fmap, PointMapSearch, Spectrum};
 use super::FmapError;
 use crate::stage::Stage;
 use faer::Mat;
@@ -29,9 +30,10 @@ impl Default for ZoomOutParams {
 
 pub struct ZoomOut;
 
+/// Version 2: point maps from the f32 search ([`PointMapSearch`]), as Algorithm 1's.
 impl Stage for ZoomOut {
     const NAME: &'static str = "zoomout";
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     type Params = ZoomOutParams;
 }
 
@@ -52,15 +54,38 @@ pub fn zoomout(
             expected: "0 < k_start <= k_end and step >= 1",
         });
     }
-    let mut k = params.k_start;
-    let mut c = pointmap_to_fmap(source, target, initial, k, k)?;
+    let c = pointmap_to_fmap(source, target, initial, params.k_start, params.k_start)?;
+    upsample(source, target, c, params.k_end, params.step)
+}
+
+/// ZoomOut from a functional map (`k × k`) instead of a point map: the point map of `c`, then
+/// maps of growing size `k + step, …, k_end` alternating with their point maps (pyFM's
+/// `zoomout_refine`). Returns the last map and its point map.
+pub fn upsample(
+    source: &Spectrum,
+    target: &Spectrum,
+    mut c: Mat<f64>,
+    k_end: usize,
+    step: usize,
+) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
+    let mut k = c.nrows();
+    if step == 0 && k < k_end {
+        return Err(FmapError::Parameter {
+            name: "zoomout.step",
+            value: "0".into(),
+            expected: "at least 1",
+        });
+    }
+    // One f32 search of the final width for every round: smaller maps are zero-padded (same
+    // nearest targets), and its bounds carry over from round to round.
+    let mut search = PointMapSearch::new(source, target, k_end.max(k))?;
     let mut map;
     loop {
-        map = fmap_to_pointmap(source, target, c.as_ref(), None)?;
-        if k >= params.k_end {
+        map = search.point_map(c.as_ref())?;
+        if k >= k_end {
             break;
         }
-        k = (k + params.step).min(params.k_end);
+        k = (k + step).min(k_end);
         c = pointmap_to_fmap(source, target, &map, k, k)?;
     }
     Ok((c, map))
