@@ -163,7 +163,7 @@ pub fn status(
         } else {
             None
         });
-        shot.push(if c.pairwise.init == InitKind::Shot {
+        shot.push(if c.pairwise.init.uses_shot() {
             p.check(
                 "shot",
                 &s.name,
@@ -186,12 +186,14 @@ pub fn status(
     for &(i, j) in edges {
         let (a, b) = (&collection.shapes[i].name, &collection.shapes[j].name);
         let target = format!("{a}->{b}");
-        let (initial_desc, initial_waits) = match c.pairwise.init {
-            InitKind::Shot => match (shot[i], shot[j]) {
+        let shot_key = || -> Result<_, EngineError> {
+            Ok(match (shot[i], shot[j]) {
                 (Some(x), Some(y)) => (Some(keys::initial_shot(x, y)?), vec![]),
                 _ => (None, waits(&[("shot", a, shot[i]), ("shot", b, shot[j])])),
-            },
-            InitKind::DescriptorFit => match (eigen[i], eigen[j]) {
+            })
+        };
+        let (initial_desc, initial_waits) = if c.pairwise.init.uses_fit() {
+            match (eigen[i], eigen[j]) {
                 (Some(x), Some(y)) => (
                     Some(keys::initial_fit(
                         &keys::FitDigests {
@@ -208,7 +210,15 @@ pub fn status(
                     None,
                     waits(&[("eigenbasis", a, eigen[i]), ("eigenbasis", b, eigen[j])]),
                 ),
-            },
+            }
+        } else {
+            shot_key()?
+        };
+        let alternative = if c.pairwise.init == InitKind::FitAndShot {
+            let (desc, w) = shot_key()?;
+            Some(p.check("initial_map", &format!("{target} (shot)"), desc, w)?)
+        } else {
+            None
         };
         let initial = p.check("initial_map", &target, initial_desc, initial_waits)?;
         for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
@@ -217,11 +227,15 @@ pub fn status(
                 ("eigenbasis", a.as_str(), eigen[i]),
                 ("eigenbasis", b.as_str(), eigen[j]),
             ];
+            let shot_target = format!("{target} (shot)");
             if r == RefinerKind::Algorithm1 {
                 deps.extend([
                     ("geodesics", a.as_str(), geo[i]),
                     ("geodesics", b.as_str(), geo[j]),
                 ]);
+                if let Some(alt) = alternative {
+                    deps.push(("initial_map", shot_target.as_str(), alt));
+                }
             }
             let desc = match (initial, eigen[i], eigen[j]) {
                 (Some(init), Some(ei), Some(ej)) => {
@@ -231,9 +245,12 @@ pub fn status(
                         target_eigen: ej,
                     };
                     match r {
-                        RefinerKind::Algorithm1 => match (geo[i], geo[j]) {
-                            (Some(gi), Some(gj)) => {
-                                Some(keys::algorithm1(&pair, gi, gj, &c.refine)?)
+                        RefinerKind::Algorithm1 => match (geo[i], geo[j], alternative) {
+                            (Some(gi), Some(gj), None) => {
+                                Some(keys::algorithm1(&pair, None, gi, gj, &c.refine)?)
+                            }
+                            (Some(gi), Some(gj), Some(Some(alt))) => {
+                                Some(keys::algorithm1(&pair, Some(alt), gi, gj, &c.refine)?)
                             }
                             _ => None,
                         },

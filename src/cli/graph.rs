@@ -49,21 +49,29 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         if geodesics {
             node("geodesics");
         }
-        if c.pairwise.init == InitKind::Shot {
+        if c.pairwise.init.uses_shot() {
             node("shot");
         }
     }
     for &(i, j) in &edges {
         let (x, y) = (&collection.shapes[i].name, &collection.shapes[j].name);
         let init = format!("initial_map/{x}->{y}");
-        let upstream = match c.pairwise.init {
-            InitKind::Shot => "shot",
-            InitKind::DescriptorFit => "eigenbasis",
-        };
-        let _ = writeln!(
-            dot,
-            "  \"{upstream}/{x}\" -> \"{init}\";\n  \"{upstream}/{y}\" -> \"{init}\";"
-        );
+        let shot_init = format!("initial_map/{x}->{y} (shot)");
+        let mut inits = Vec::new();
+        if c.pairwise.init.uses_fit() {
+            inits.push(("eigenbasis", init.clone()));
+        }
+        if c.pairwise.init == InitKind::FitAndShot {
+            inits.push(("shot", shot_init.clone()));
+        } else if c.pairwise.init == InitKind::Shot {
+            inits.push(("shot", init.clone()));
+        }
+        for (upstream, node) in &inits {
+            let _ = writeln!(
+                dot,
+                "  \"{upstream}/{x}\" -> \"{node}\";\n  \"{upstream}/{y}\" -> \"{node}\";"
+            );
+        }
         for r in &c.pairwise.refiners {
             let node = format!("{}/{x}->{y}", r.name());
             let _ = writeln!(dot, "  \"{init}\" -> \"{node}\";\n  \"eigenbasis/{x}\" -> \"{node}\";\n  \"eigenbasis/{y}\" -> \"{node}\";");
@@ -72,6 +80,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                     dot,
                     "  \"geodesics/{x}\" -> \"{node}\";\n  \"geodesics/{y}\" -> \"{node}\";"
                 );
+                if c.pairwise.init == InitKind::FitAndShot {
+                    let _ = writeln!(dot, "  \"{shot_init}\" -> \"{node}\";");
+                }
             }
         }
     }

@@ -37,9 +37,10 @@ pub struct Args {
     /// Write the map here (0-based, one line per vertex of A).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Initial map: the descriptor fit with the orientation term (default), or SHOT nearest
-    /// neighbours (the paper's).
-    #[arg(long, value_enum, default_value = "descriptor-fit")]
+    /// Initial map: both the descriptor fit (with the orientation term) and SHOT nearest
+    /// neighbours, Algorithm 1 keeping the less distorted refinement (default); either alone;
+    /// `shot` is the paper's.
+    #[arg(long, value_enum, default_value = "fit-and-shot")]
     pub init: InitArg,
     /// Start from this point map instead (one target index per line for each vertex of A),
     /// e.g. another tool's output: with `--refiner none` this evaluates it.
@@ -66,6 +67,7 @@ pub struct Args {
 pub enum InitArg {
     Shot,
     DescriptorFit,
+    FitAndShot,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
@@ -168,6 +170,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
+    let shot_map = || -> anyhow::Result<MapArtifact> {
+        let (ha, hb) = (
+            engine.shot(&sa, &config.shot)?,
+            engine.shot(&sb, &config.shot)?,
+        );
+        Ok(engine.initial_map_shot(&edge, &ha, &hb)?)
+    };
+    let mut alternative = None;
     let initial: MapArtifact = match (&a.init_map, a.init) {
         (Some(file), _) => {
             let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
@@ -179,21 +189,28 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             )?;
             engine.given_map(&edge, &map)?
         }
-        (None, InitArg::Shot) => {
-            let (ha, hb) = (
-                engine.shot(&sa, &config.shot)?,
-                engine.shot(&sb, &config.shot)?,
-            );
-            engine.initial_map_shot(&edge, &ha, &hb)?
-        }
+        (None, InitArg::Shot) => shot_map()?,
         (None, InitArg::DescriptorFit) => {
+            engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
+        }
+        (None, InitArg::FitAndShot) => {
+            alternative = Some(shot_map()?);
             engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
         }
     };
     let refined = match a.refiner {
         RefinerArg::Algorithm1 => {
             let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
-            Some(engine.algorithm1(&edge, &initial, &ea, &eb, ga, gb, &config.refine)?)
+            Some(engine.algorithm1(
+                &edge,
+                &initial,
+                alternative.as_ref(),
+                &ea,
+                &eb,
+                ga,
+                gb,
+                &config.refine,
+            )?)
         }
         RefinerArg::Zoomout => Some(engine.zoomout(&edge, &initial, &ea, &eb, &config.zoomout)?),
         RefinerArg::None => None,

@@ -60,6 +60,14 @@ fn map_outputs(
     Ok(out)
 }
 
+/// Which start a multi-start Algorithm 1 kept (0: the initial map, 1: the alternative), and
+/// the final mean distortion of each.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct StartChoice {
+    pub chosen: usize,
+    pub mean_distortions: Vec<f64>,
+}
+
 impl Engine {
     /// SHOT nearest neighbours (each source vertex to the target vertex with the nearest descriptor).
     pub fn initial_map_shot(
@@ -129,12 +137,14 @@ impl Engine {
         Ok(MapArtifact::open(&self.store, &m)?)
     }
 
-    /// Algorithm 1 from an initial map.
+    /// Algorithm 1 from an initial map, or from it and an alternative one (the refined map
+    /// with the lower mean geodesic distortion is kept; `fmap::multistart`).
     #[allow(clippy::too_many_arguments)]
     pub fn algorithm1(
         &self,
         edge: &EdgeName,
         initial: &MapArtifact,
+        alternative: Option<&MapArtifact>,
         source: &EigenArtifact,
         target: &EigenArtifact,
         source_geo: &GeodesicArtifact,
@@ -147,19 +157,38 @@ impl Engine {
             source_eigen: source.digest,
             target_eigen: target.digest,
         };
-        let desc = keys::algorithm1(&pair, source_geo.digest, target_geo.digest, params)?;
+        let desc = keys::algorithm1(
+            &pair,
+            alternative.map(|a| a.digest),
+            source_geo.digest,
+            target_geo.digest,
+            params,
+        )?;
         let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let r = fmap::refine(
-                &source.spectrum(),
-                &target.spectrum(),
-                source_geo.matrix(),
-                target_geo.matrix(),
-                initial.map(),
-                params,
-            )
-            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+            let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
+            let (s, t) = (source.spectrum(), target.spectrum());
+            let (sd, td) = (source_geo.matrix(), target_geo.matrix());
+            let (r, choice) = match alternative {
+                None => (
+                    fmap::refine(&s, &t, sd, td, initial.map(), params).map_err(fail)?,
+                    None,
+                ),
+                Some(a) => {
+                    let starts = [initial.map(), a.map()];
+                    let m = fmap::multistart::refine_best_of(&s, &t, sd, td, &starts, params)
+                        .map_err(fail)?;
+                    let choice = StartChoice {
+                        chosen: m.chosen,
+                        mean_distortions: m.distortions,
+                    };
+                    (m.best, Some(choice))
+                }
+            };
             let mut out = map_outputs(store, &r.map, Some(&r.fmap))?;
             out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
+            if let Some(choice) = choice {
+                out.insert("start".to_string(), store.put_value(&choice)?);
+            }
             Ok(out)
         })?;
         Ok(MapArtifact::open(&self.store, &m)?)

@@ -9,7 +9,7 @@
 //! | shot | `[shot]` with the shape's overrides | mesh content digest |
 //! | initial_map (SHOT) | method | both shapes' SHOT outputs |
 //! | initial_map (fit) | method, `[descriptor_fit]` | both shapes' eigenbasis outputs and mesh digests |
-//! | algorithm1 | `[refine]` | initial map, both eigenbases, both geodesic matrices |
+//! | algorithm1 | `[refine]` | initial map (and the alternative one with `init = "fit_and_shot"`), both eigenbases, both geodesic matrices |
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
 //! | consistency | `[consistency]`, `[cycles]`, the edge list | every edge's pairwise map, every eigenbasis |
 //! | consistent_zoomout | `[consistent_zoomout]`, the edge list | every edge's pairwise map, every eigenbasis, every mesh |
@@ -90,18 +90,25 @@ pub struct PairDigests {
     pub target_eigen: Digest,
 }
 
+/// Algorithm 1 from `d.initial`, or from it and `alternative` (the least distorted result
+/// kept, `fmap::multistart`): the alternative start is one more input.
 pub fn algorithm1(
     d: &PairDigests,
+    alternative: Option<Digest>,
     source_geo: Digest,
     target_geo: Digest,
     p: &Algorithm1Params,
 ) -> Result<KeyDescription, EngineError> {
-    Ok(describe::<Algorithm1>(p)?
+    let desc = describe::<Algorithm1>(p)?
         .input("initial", d.initial)
         .input("source_eigen", d.source_eigen)
         .input("target_eigen", d.target_eigen)
         .input("source_geodesics", source_geo)
-        .input("target_geodesics", target_geo))
+        .input("target_geodesics", target_geo);
+    Ok(match alternative {
+        Some(a) => desc.input("alternative_initial", a),
+        None => desc,
+    })
 }
 
 pub fn zoomout(d: &PairDigests, p: &ZoomOutParams) -> Result<KeyDescription, EngineError> {

@@ -130,7 +130,8 @@ pub enum GraphKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PairwiseConfig {
-    /// The initial map: the descriptor fit (default) or SHOT nearest neighbours (the paper).
+    /// The initial map: both the descriptor fit and SHOT nearest neighbours (default), either
+    /// alone, or SHOT (the paper's).
     #[serde(default)]
     pub init: InitKind,
     /// The refiners to run on each edge; the first is the pipeline's pairwise result.
@@ -156,10 +157,25 @@ fn default_refiners() -> Vec<RefinerKind> {
 pub enum InitKind {
     /// SHOT nearest neighbours (the paper's initialisation).
     Shot,
-    /// The descriptor fit with the orientation term, upsampled (`[descriptor_fit]`): the most
-    /// accurate start on remeshed shapes (README, "Accuracy").
-    #[default]
+    /// The descriptor fit with the orientation term, upsampled (`[descriptor_fit]`).
     DescriptorFit,
+    /// Both: Algorithm 1 refines each and keeps the refined map that distorts geodesic
+    /// distances least (`fmap::multistart`). The most accurate on the dev pairs (README,
+    /// "Accuracy"); other refiners start from the descriptor fit.
+    #[default]
+    FitAndShot,
+}
+
+impl InitKind {
+    /// Whether the descriptor fit is computed (it needs the eigenbases and meshes).
+    pub fn uses_fit(self) -> bool {
+        matches!(self, InitKind::DescriptorFit | InitKind::FitAndShot)
+    }
+
+    /// Whether SHOT nearest neighbours are computed (they need the SHOT descriptors).
+    pub fn uses_shot(self) -> bool {
+        matches!(self, InitKind::Shot | InitKind::FitAndShot)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

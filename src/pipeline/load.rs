@@ -1,6 +1,6 @@
 //! Reading a pipeline file, applying `--set` overrides, and resolving its paths.
 
-use super::config::{InitKind, PipelineConfig, RefinerKind};
+use super::config::{PipelineConfig, RefinerKind};
 use super::overrides::toml_key;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -139,7 +139,7 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
             c.zoomout.k_end, c.eigenbasis.k
         ));
     }
-    if c.pairwise.init == InitKind::DescriptorFit {
+    if c.pairwise.init.uses_fit() {
         let f = &c.descriptor_fit;
         for (key, need) in [
             ("descriptor_fit.k", f.k),
@@ -218,7 +218,7 @@ fn check_overrides(
                 c.zoomout.k_end,
             ),
             (
-                c.pairwise.init == InitKind::DescriptorFit,
+                c.pairwise.init.uses_fit(),
                 "initial_map (descriptor fit)",
                 "descriptor_fit.k / upsample_to",
                 c.descriptor_fit.k.max(c.descriptor_fit.upsample_to),
@@ -240,7 +240,7 @@ fn check_overrides(
         // The fit's WKS descriptors use min(descriptor_k, k) eigenpairs of each shape: with
         // different counts on the two sides of an edge they would not describe the same thing.
         let used = |k: usize| c.descriptor_fit.descriptor_k.min(k);
-        if c.pairwise.init == InitKind::DescriptorFit && used(k) != used(c.eigenbasis.k) {
+        if c.pairwise.init.uses_fit() && used(k) != used(c.eigenbasis.k) {
             let override_key = super::overrides::key_path(shape, "eigenbasis", "k");
             return Err(at(
                 &override_key,

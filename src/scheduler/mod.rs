@@ -67,6 +67,8 @@ pub struct Outputs {
     pub geodesics: Vec<OnceLock<Arc<GeodesicArtifact>>>,
     pub shot: Vec<OnceLock<Arc<ShotArtifact>>>,
     pub initial: Vec<OnceLock<Arc<MapArtifact>>>,
+    /// The second initial map with `init = "fit_and_shot"` (SHOT's; `initial` holds the fit's).
+    pub alternative_initial: Vec<OnceLock<Arc<MapArtifact>>>,
     /// Per refiner in the order of `pairwise.refiners`, per edge.
     pub refined: Vec<(RefinerKind, Vec<OnceLock<Arc<MapArtifact>>>)>,
     /// The consistency-refined maps, per edge (when the collection stage runs).
@@ -100,7 +102,7 @@ impl Plan<'_> {
             if self.geodesics {
                 t.push(Task::Geodesics(i));
             }
-            if init == InitKind::Shot {
+            if init.uses_shot() {
                 t.push(Task::Shot(i));
             }
         }
@@ -124,10 +126,15 @@ impl Plan<'_> {
             Task::Eigenbasis(_) | Task::Geodesics(_) | Task::Shot(_) => vec![],
             Task::Initial(e) => {
                 let (i, j) = self.edges[e];
-                match self.config.pairwise.init {
-                    InitKind::Shot => vec![Task::Shot(i), Task::Shot(j)],
-                    InitKind::DescriptorFit => vec![Task::Eigenbasis(i), Task::Eigenbasis(j)],
+                let init = self.config.pairwise.init;
+                let mut d = Vec::new();
+                if init.uses_shot() {
+                    d.extend([Task::Shot(i), Task::Shot(j)]);
                 }
+                if init.uses_fit() {
+                    d.extend([Task::Eigenbasis(i), Task::Eigenbasis(j)]);
+                }
+                d
             }
             Task::Consistency | Task::ConsistentZoomOut => {
                 let first = self.config.pairwise.refiners[0];
@@ -231,18 +238,22 @@ fn execute(
         Task::Initial(e) => {
             let (i, j) = plan.edges[e];
             let name = plan.edge_name(e);
-            let m = match c.pairwise.init {
-                InitKind::Shot => {
-                    engine.initial_map_shot(&name, get(&out.shot[i]), get(&out.shot[j]))?
-                }
-                InitKind::DescriptorFit => engine.initial_map_fit(
+            let init = c.pairwise.init;
+            let shot = || engine.initial_map_shot(&name, get(&out.shot[i]), get(&out.shot[j]));
+            let m = if init.uses_fit() {
+                engine.initial_map_fit(
                     &name,
                     (&plan.shapes[i], &plan.shapes[j]),
                     get(&out.eigen[i]),
                     get(&out.eigen[j]),
                     &c.descriptor_fit,
-                )?,
+                )?
+            } else {
+                shot()?
             };
+            if init == InitKind::FitAndShot {
+                let _ = out.alternative_initial[e].set(Arc::new(shot()?));
+            }
             let _ = out.initial[e].set(Arc::new(m));
         }
         Task::Refine(e, r) => {
@@ -254,6 +265,7 @@ fn execute(
                 RefinerKind::Algorithm1 => engine.algorithm1(
                     &name,
                     initial,
+                    out.alternative_initial[e].get().map(|a| a.as_ref()),
                     ei,
                     ej,
                     get(&out.geodesics[i]),
@@ -351,6 +363,7 @@ pub fn run(
         geodesics: slots(plan.shapes.len()),
         shot: slots(plan.shapes.len()),
         initial: slots(plan.edges.len()),
+        alternative_initial: slots(plan.edges.len()),
         refined: plan
             .config
             .pairwise

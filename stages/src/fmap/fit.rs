@@ -203,9 +203,12 @@ fn shape_terms(
     }
     let k = params.k;
     let phi = s.basis(k)?;
-    let all = wave_kernel_signature(s, params.descriptor_k, params.n_descriptors);
-    let kept: Vec<usize> = (0..all.ncols()).step_by(params.descriptor_step).collect();
-    let f = Mat::from_fn(all.nrows(), kept.len(), |r, c| all[(r, kept[c])]);
+    let f = wave_kernel_signature(
+        s,
+        params.descriptor_k,
+        params.n_descriptors,
+        params.descriptor_step,
+    );
     let area: f64 = s.mass.iter().sum();
     let mphi = Mat::from_fn(phi.nrows(), k, |r, c| s.mass[r] * phi[(r, c)]);
     let descriptors = product(mphi.transpose(), f.as_ref());

@@ -15,6 +15,7 @@
 //! | landmark Procrustes map, dimension extraction | `landmarks.rs` |
 //! | Meyer filter bank, wavelet (MWP) reconstruction | `mwp.rs` |
 //! | Algorithm 1 | `algorithm1.rs` |
+//! | Algorithm 1 from several initial maps, the least distorted result kept | `multistart.rs` |
 //! | SVD and Cholesky with a thread-count-independent result | `dense.rs` |
 //! | ZoomOut (Melzi et al. 2019) | `zoomout.rs` |
 //! | WKS / HKS descriptors | `descriptors.rs` |
@@ -31,6 +32,7 @@ pub mod fit_energy;
 pub mod fit_weights;
 pub mod landmarks;
 pub mod lmd;
+pub mod multistart;
 pub mod mwp;
 pub mod orientation;
 pub mod orientation_agreement;
