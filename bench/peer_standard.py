@@ -331,7 +331,7 @@ def print_table(args, idx, pairs, ours, rows, csv_path, wall):
             "--gt-vts A.vts B.vts --gt-sym-vts B.sym.vts --json` (error = mean geodesic error / B's "
             "geodesic diameter over the ground-truth points).\n")
     print("| method | mean err | median err | max err | mean err / √area | flip rate | mean / pyFM mean | "
-          "pairs > 0.01 worse than pyFM | worst pair vs pyFM (difference) | CPU s / pair | per-edge s / pair |")
+          "pairs > 0.01 worse than pyFM | worst pair vs pyFM (difference) | CPU s / pair | per-edge s / pair (pyFM: CPU; ours: stage elapsed) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for m, mr in by.items():
         errs = [r["mean_error_diameter"] for r in mr]
