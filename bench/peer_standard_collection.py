@@ -215,7 +215,7 @@ def main():
     pyfm_pw_cpu = pyfm_times["load_eig_cpu"] + pyfm_times["pairwise_cpu"]
     pyfm_pw_wall = pyfm_times["load_eig_wall"] + pyfm_times["pairwise_wall"]
     rows = [
-        ("initial", "cycomatch SHOT initial map", None, None),
+        ("initial", "cycomatch initial map (the pipeline's [pairwise] init)", None, None),
         ("pairwise", "cycomatch Algorithm 1 (pairwise)", None, None),
         ("refined", "cycomatch consistency refinement (`cycomatch run`)", run_cpu, run_wall),
         ("consistent_zoomout", "cycomatch Consistent ZoomOut", None, None),
