@@ -48,7 +48,7 @@ fn match_pair(
     };
     let init = engine.initial_map_shot(&edge, &ha, &hb).unwrap();
     let refined = engine
-        .algorithm1(&edge, &init, &ea, &eb, &ga, &gb, &refine)
+        .algorithm1(&edge, &init, None, &ea, &eb, &ga, &gb, &refine)
         .unwrap();
     let err = eval::geodesic_error(
         refined.map(),

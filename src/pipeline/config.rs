@@ -130,8 +130,8 @@ pub enum GraphKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PairwiseConfig {
-    /// The initial map: both the descriptor fit and SHOT nearest neighbours (default), either
-    /// alone, or SHOT (the paper's).
+    /// The initial map: SHOT nearest neighbours (the paper's; the default here), the
+    /// descriptor fit, or both (`fit_and_shot`, what the shipped pipelines use).
     #[serde(default)]
     pub init: InitKind,
     /// The refiners to run on each edge; the first is the pipeline's pairwise result.
@@ -155,14 +155,16 @@ fn default_refiners() -> Vec<RefinerKind> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitKind {
-    /// SHOT nearest neighbours (the paper's initialisation).
+    /// SHOT nearest neighbours (the paper's initialisation). The default of a pipeline file
+    /// that does not name one (the shipped real-data pipelines and `cycomatch match` use
+    /// `fit_and_shot`).
+    #[default]
     Shot,
     /// The descriptor fit with the orientation term, upsampled (`[descriptor_fit]`).
     DescriptorFit,
     /// Both: Algorithm 1 refines each and keeps the refined map that distorts geodesic
     /// distances least (`fmap::multistart`). The most accurate on the dev pairs (README,
     /// "Accuracy"); other refiners start from the descriptor fit.
-    #[default]
     FitAndShot,
 }
 

@@ -139,20 +139,6 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
             c.zoomout.k_end, c.eigenbasis.k
         ));
     }
-    if c.pairwise.init.uses_fit() {
-        let f = &c.descriptor_fit;
-        for (key, need) in [
-            ("descriptor_fit.k", f.k),
-            ("descriptor_fit.upsample_to", f.upsample_to),
-        ] {
-            if need > c.eigenbasis.k {
-                return invalid(format!(
-                    "{key} = {need} needs at least that many eigenpairs, but eigenbasis.k = {}",
-                    c.eigenbasis.k
-                ));
-            }
-        }
-    }
     if c.run.max_concurrent_geodesics == 0 {
         return invalid("run.max_concurrent_geodesics must be at least 1".into());
     }
@@ -216,12 +202,6 @@ fn check_overrides(
                 "zoomout",
                 "zoomout.k_end",
                 c.zoomout.k_end,
-            ),
-            (
-                c.pairwise.init.uses_fit(),
-                "initial_map (descriptor fit)",
-                "descriptor_fit.k / upsample_to",
-                c.descriptor_fit.k.max(c.descriptor_fit.upsample_to),
             ),
         ];
         if let Some((_, stage, key, need)) = needs.iter().find(|(on, _, _, need)| *on && k < *need)

@@ -52,7 +52,9 @@ pub enum Orientation {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DescriptorFitParams {
-    /// Size of the fitted map (eigenfunctions per shape).
+    /// Size of the fitted map (eigenfunctions per shape; at most the eigenbasis's size, like
+    /// `descriptor_k` and `upsample_to`, so that a small eigenbasis gives a smaller fit rather
+    /// than an error).
     pub k: usize,
     /// Eigenpairs used to compute the descriptors (at most the eigenbasis's size).
     pub descriptor_k: usize,
@@ -261,6 +263,12 @@ fn problem(
     params: &DescriptorFitParams,
 ) -> Result<(FitProblem, f64), FmapError> {
     check(params)?;
+    let available = source.spectrum.k().min(target.spectrum.k());
+    let clipped = DescriptorFitParams {
+        k: params.k.min(available),
+        ..params.clone()
+    };
+    let params = &clipped;
     let (ti, tj) = rayon::join(
         || shape_terms(source, params, false),
         || shape_terms(target, params, params.orientation == Orientation::Reversing),
@@ -311,18 +319,22 @@ pub fn descriptor_fit(
     params: &DescriptorFitParams,
 ) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
     let (p, to_raw) = problem(source, target, params)?;
+    let upsample_to = params
+        .upsample_to
+        .min(source.spectrum.k())
+        .min(target.spectrum.k());
     let unit = p.solve().ok_or(FmapError::Parameter {
         name: "descriptor_fit",
         value: format!("{params:?}"),
         expected: "weights that make the fit's system positive definite (raise laplacian_weight)",
     })?;
     let c = unit * faer::Scale(to_raw);
-    if params.upsample_to > params.k {
+    if upsample_to > c.nrows() {
         return super::zoomout::upsample(
             &source.spectrum,
             &target.spectrum,
             c,
-            params.upsample_to,
+            upsample_to,
             params.upsample_step,
         );
     }

@@ -244,9 +244,23 @@ fn bad_parameters_are_named() {
     let e = descriptor_fit(&s, &s, &params).unwrap_err().to_string();
     assert!(e.contains("descriptor_fit.orientation_weight"), "{e}");
     let params = DescriptorFitParams {
-        k: 40,
+        resolvent_gamma: 1.5,
         ..test_params()
     };
     let e = descriptor_fit(&s, &s, &params).unwrap_err().to_string();
-    assert!(e.contains("40"), "{e}");
+    assert!(e.contains("descriptor_fit.resolvent_gamma"), "{e}");
+}
+
+#[test]
+fn a_fit_larger_than_the_eigenbasis_is_capped_at_it() {
+    let shape = asymmetric();
+    let b = basis(&shape);
+    let s = FitShape {
+        spectrum: spectrum(&b),
+        mesh: &shape,
+    };
+    let capped = descriptor_fit(&s, &s, &DescriptorFitParams { k: 40, ..test_params() }).unwrap();
+    let exact = descriptor_fit(&s, &s, &test_params()).unwrap();
+    assert_eq!(capped.0.nrows(), 30);
+    assert_eq!(capped.1, exact.1);
 }
