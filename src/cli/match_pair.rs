@@ -127,7 +127,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let needs_k = match a.refiner {
         RefinerArg::Algorithm1 => config.refine.k,
         RefinerArg::Zoomout => config.zoomout.k_end,
-        RefinerArg::None => config.descriptor_fit.k.max(config.descriptor_fit.upsample_to),
+        RefinerArg::None => config
+            .descriptor_fit
+            .k
+            .max(config.descriptor_fit.upsample_to),
     };
     config.eigenbasis.k = config
         .eigenbasis

@@ -75,7 +75,9 @@ pub fn initial_fit(
     let params = InitialMapParams {
         method: InitKind::DescriptorFit,
         descriptor_fit: Some(fit.clone()),
-        fit_version: Some(<cycomatch_stages::fmap::fit::DescriptorFit as cycomatch_stages::Stage>::VERSION),
+        fit_version: Some(
+            <cycomatch_stages::fmap::fit::DescriptorFit as cycomatch_stages::Stage>::VERSION,
+        ),
     };
     Ok(describe::<InitialMap>(&params)?
         .input("source_eigen", d.source_eigen)

@@ -33,7 +33,11 @@ pub fn wave_kernel_signature(
         .collect();
     let weights = Mat::from_fn(log_l.len(), energies.len(), |m, t| {
         let w = |l: f64| (-(energies[t] - l).powi(2) / (2.0 * sigma * sigma)).exp();
-        let total: f64 = log_l.iter().map(|&l| w(l)).sum::<f64>().max(f64::MIN_POSITIVE);
+        let total: f64 = log_l
+            .iter()
+            .map(|&l| w(l))
+            .sum::<f64>()
+            .max(f64::MIN_POSITIVE);
         w(log_l[m]) / total
     });
     let phi = spectrum.vectors;
@@ -106,8 +110,19 @@ mod tests {
         let mesh = icosphere(3)
             .map_vertices(|[x, y, z]| [x * 1.3, y, z * (1.0 + 0.2 * x)])
             .unwrap();
-        let b = eigenbasis(&mesh, &EigenParams { k: 20, ..Default::default() }).unwrap();
-        let s = Spectrum { values: &b.values, vectors: b.vectors.as_ref(), mass: &b.mass };
+        let b = eigenbasis(
+            &mesh,
+            &EigenParams {
+                k: 20,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let s = Spectrum {
+            values: &b.values,
+            vectors: b.vectors.as_ref(),
+            mass: &b.mass,
+        };
         let all = wave_kernel_signature(&s, 20, 10, 1);
         let every_third = wave_kernel_signature(&s, 20, 10, 3);
         assert_eq!(every_third.ncols(), 4);
@@ -118,7 +133,9 @@ mod tests {
         }
         // Each column has unit area-weighted norm and is positive.
         for c in 0..all.ncols() {
-            let n: f64 = (0..mesh.n_vertices()).map(|x| b.mass[x] * all[(x, c)].powi(2)).sum();
+            let n: f64 = (0..mesh.n_vertices())
+                .map(|x| b.mass[x] * all[(x, c)].powi(2))
+                .sum();
             assert!((n - 1.0).abs() < 1e-10);
             assert!((0..mesh.n_vertices()).all(|x| all[(x, c)] > 0.0));
         }
@@ -129,10 +146,16 @@ mod tests {
         let e0 = log_l[0] + 2.0 * sigma;
         let raw = |x: usize| -> f64 {
             (0..19)
-                .map(|m| (-(e0 - log_l[m]).powi(2) / (2.0 * sigma * sigma)).exp() * b.vectors[(x, m + 1)].powi(2))
+                .map(|m| {
+                    (-(e0 - log_l[m]).powi(2) / (2.0 * sigma * sigma)).exp()
+                        * b.vectors[(x, m + 1)].powi(2)
+                })
                 .sum()
         };
         let (r_direct, r_wks) = (raw(3) / raw(100), all[(3, 0)] / all[(100, 0)]);
-        assert!((r_direct / r_wks - 1.0).abs() < 1e-10, "{r_direct} vs {r_wks}");
+        assert!(
+            (r_direct / r_wks - 1.0).abs() < 1e-10,
+            "{r_direct} vs {r_wks}"
+        );
     }
 }

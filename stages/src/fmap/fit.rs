@@ -29,8 +29,8 @@
 use super::convert::{fmap_to_pointmap, Spectrum};
 use super::descriptors::wave_kernel_signature;
 use super::fit_energy::{FitProblem, OperatorPair};
-use super::fit_weights::{laplacian_mask, term_scales};
 pub use super::fit_weights::LaplacianMask;
+use super::fit_weights::{laplacian_mask, term_scales};
 use super::orientation::projected_orientation_operators;
 use super::FmapError;
 use crate::mesh::Mesh;
@@ -167,7 +167,10 @@ fn check(params: &DescriptorFitParams) -> Result<(), FmapError> {
             "descriptor_fit.commutativity_weight",
             params.commutativity_weight,
         ),
-        ("descriptor_fit.orientation_weight", params.orientation_weight),
+        (
+            "descriptor_fit.orientation_weight",
+            params.orientation_weight,
+        ),
         ("descriptor_fit.resolvent_gamma", params.resolvent_gamma),
     ] {
         if !(w.is_finite() && w >= 0.0) {
@@ -275,7 +278,12 @@ fn problem(
     );
     let (ti, tj) = (ti?, tj?);
     let k = params.k;
-    let mask = laplacian_mask(&ti.values, &tj.values, params.laplacian_mask, params.resolvent_gamma);
+    let mask = laplacian_mask(
+        &ti.values,
+        &tj.values,
+        params.laplacian_mask,
+        params.resolvent_gamma,
+    );
     let multiplication: Vec<(&Mat<f64>, &Mat<f64>)> =
         ti.multiplication.iter().zip(&tj.multiplication).collect();
     let orientation: Vec<(&Mat<f64>, &Mat<f64>)> =

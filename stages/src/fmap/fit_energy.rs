@@ -83,8 +83,7 @@ impl FitProblem {
             * faer::Scale(self.descriptor_weight);
         for col in 0..c.ncols() {
             for r in 0..c.nrows() {
-                g[(r, col)] +=
-                    self.laplacian_weight * self.eigenvalue_gaps[(r, col)] * c[(r, col)];
+                g[(r, col)] += self.laplacian_weight * self.eigenvalue_gaps[(r, col)] * c[(r, col)];
             }
         }
         for op in &self.operators {

@@ -33,7 +33,11 @@ fn asymmetric() -> Mesh {
 /// The mirror image x → −x with the winding reversed, so normals still point outwards (as a
 /// scan of the mirrored object would have them): vertex i of the result is vertex i of `mesh`.
 fn mirror_image(mesh: &Mesh) -> Mesh {
-    let v = mesh.vertices().iter().map(|&[x, y, z]| [-x, y, z]).collect();
+    let v = mesh
+        .vertices()
+        .iter()
+        .map(|&[x, y, z]| [-x, y, z])
+        .collect();
     let f = mesh.faces().iter().map(|&[a, b, c]| [a, c, b]).collect();
     Mesh::new(v, f).unwrap()
 }
@@ -103,9 +107,7 @@ fn mirror_permutation(mesh: &Mesh) -> Vec<u32> {
         .map(|&[x, y, z]| {
             (0..v.len())
                 .min_by(|&a, &b| {
-                    let d = |i: usize| {
-                        crate::mesh::norm(crate::mesh::sub(v[i], [-x, y, z]))
-                    };
+                    let d = |i: usize| crate::mesh::norm(crate::mesh::sub(v[i], [-x, y, z]));
                     d(a).total_cmp(&d(b))
                 })
                 .unwrap() as u32
@@ -182,13 +184,16 @@ fn a_mirror_image_satisfies_the_reversing_term_only() {
             mesh: &image,
         },
     );
-    let c = super::super::convert::pointmap_to_fmap(&a.spectrum, &b.spectrum, &truth, 30, 30)
-        .unwrap();
+    let c =
+        super::super::convert::pointmap_to_fmap(&a.spectrum, &b.spectrum, &truth, 30, 30).unwrap();
     let (rev, pres) = (
         orientation_residual(&a, &b, &c, true),
         orientation_residual(&a, &b, &c, false),
     );
-    assert!(pres > 20.0 * rev, "residual of the true map: reversing {rev}, preserving {pres}");
+    assert!(
+        pres > 20.0 * rev,
+        "residual of the true map: reversing {rev}, preserving {pres}"
+    );
     let reversing = error(&fit(&shape, &image, Orientation::Reversing), &truth, &image);
     assert!(reversing < 0.02, "reversing fit error {reversing}");
 }
@@ -259,7 +264,15 @@ fn a_fit_larger_than_the_eigenbasis_is_capped_at_it() {
         spectrum: spectrum(&b),
         mesh: &shape,
     };
-    let capped = descriptor_fit(&s, &s, &DescriptorFitParams { k: 40, ..test_params() }).unwrap();
+    let capped = descriptor_fit(
+        &s,
+        &s,
+        &DescriptorFitParams {
+            k: 40,
+            ..test_params()
+        },
+    )
+    .unwrap();
     let exact = descriptor_fit(&s, &s, &test_params()).unwrap();
     assert_eq!(capped.0.nrows(), 30);
     assert_eq!(capped.1, exact.1);

@@ -166,7 +166,11 @@ mod tests {
             let c = random_orthogonal(&mut rng, k);
             let ca = &c * &a_j;
             desc += (0..4)
-                .map(|t| (1..k).map(|r| (ca[(r, t)] - a_i[(r, t)]).powi(2)).sum::<f64>())
+                .map(|t| {
+                    (1..k)
+                        .map(|r| (ca[(r, t)] - a_i[(r, t)]).powi(2))
+                        .sum::<f64>()
+                })
                 .sum::<f64>();
             lap += (0..k)
                 .flat_map(|r| (0..k).map(move |cc| (r, cc)))
@@ -178,7 +182,12 @@ mod tests {
         // Monte Carlo: a few per cent. The descriptor expectation over rows 1.. of C A_j is
         // not exactly ‖A_j[1..]‖² (C mixes the constant row in), so compare loosely.
         assert!(((desc / n) / p_eff / s.descriptors - 1.0).abs() < 0.2);
-        assert!(((lap / n) / s.mask - 1.0).abs() < 0.03, "{} vs {}", lap / n, s.mask);
+        assert!(
+            ((lap / n) / s.mask - 1.0).abs() < 0.03,
+            "{} vs {}",
+            lap / n,
+            s.mask
+        );
         assert!(((op / n) / p_eff / s.commutativity - 1.0).abs() < 0.03);
     }
 

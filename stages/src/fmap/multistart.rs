@@ -122,29 +122,50 @@ mod tests {
         let k = 40;
         let bases: Vec<_> = shapes
             .iter()
-            .map(|s| eigenbasis(&s.mesh, &EigenParams { k, ..Default::default() }).unwrap())
+            .map(|s| {
+                eigenbasis(
+                    &s.mesh,
+                    &EigenParams {
+                        k,
+                        ..Default::default()
+                    },
+                )
+                .unwrap()
+            })
             .collect();
-        let distances: Vec<_> = shapes.iter().map(|s| distance_matrix(&s.mesh).unwrap()).collect();
+        let distances: Vec<_> = shapes
+            .iter()
+            .map(|s| distance_matrix(&s.mesh).unwrap())
+            .collect();
         let n = shapes[0].mesh.n_vertices();
         let mut good = vec![0u32; n];
         for (point, &v) in shapes[0].template.iter().enumerate() {
             good[v as usize] = shapes[1].template[point];
         }
         // A start far from the truth: every vertex sent half-way round the index order.
-        let bad: Vec<u32> = good.iter().map(|&t| (t + n as u32 / 2) % n as u32).collect();
+        let bad: Vec<u32> = good
+            .iter()
+            .map(|&t| (t + n as u32 / 2) % n as u32)
+            .collect();
         let (s, t) = (spectrum(&bases[0]), spectrum(&bases[1]));
         let (ds, dt) = (
             DistanceMatrix::new(n, &distances[0]).unwrap(),
             DistanceMatrix::new(n, &distances[1]).unwrap(),
         );
-        let params = Algorithm1Params { k, ..Default::default() };
+        let params = Algorithm1Params {
+            k,
+            ..Default::default()
+        };
         let forward = refine_best_of(&s, &t, ds, dt, &[&bad, &good], &params).unwrap();
         let backward = refine_best_of(&s, &t, ds, dt, &[&good, &bad], &params).unwrap();
         assert_eq!(forward.chosen, 1, "{:?}", forward.distortions);
         assert_eq!(backward.chosen, 0, "{:?}", backward.distortions);
         assert_eq!(forward.best.map, backward.best.map);
         let alone = refine(&s, &t, ds, dt, &good, &params).unwrap();
-        assert_eq!(alone.map, forward.best.map, "the winner is that start's own refinement");
+        assert_eq!(
+            alone.map, forward.best.map,
+            "the winner is that start's own refinement"
+        );
         let right = alone.map.iter().zip(&good).filter(|(a, b)| a == b).count();
         assert!(right > n / 2, "{right} of {n}");
         assert!(refine_best_of(&s, &t, ds, dt, &[], &params).is_err());

@@ -114,7 +114,9 @@ pub fn projected_orientation_operators(
     let sign = if reversing { -1.0 } else { 1.0 };
     (0..functions.ncols())
         .map(|col| {
-            let f: Vec<f64> = (0..functions.nrows()).map(|r| functions[(r, col)]).collect();
+            let f: Vec<f64> = (0..functions.nrows())
+                .map(|r| functions[(r, col)])
+                .collect();
             let s: Vec<[f64; 3]> = faces
                 .iter()
                 .map(|face| {
@@ -249,6 +251,9 @@ mod tests {
         }
         let mirrored = projected_orientation_operators(&mesh, basis, f.as_ref(), true);
         assert!((&mirrored[0] + &ops[0]).norm_max() == 0.0);
-        assert!(ops[0].norm_max() > 1e-3, "the operator is not trivially zero");
+        assert!(
+            ops[0].norm_max() > 1e-3,
+            "the operator is not trivially zero"
+        );
     }
 }

@@ -17,7 +17,11 @@ use crate::mesh::{add, cross, dot, sub, Mesh};
 /// when no face has a non-degenerate image. `map` must be a valid map from `source` into
 /// `target` (one target vertex per source vertex, each in range).
 pub fn orientation_agreement(source: &Mesh, target: &Mesh, map: &[u32]) -> Option<f64> {
-    assert_eq!(map.len(), source.n_vertices(), "one image per source vertex");
+    assert_eq!(
+        map.len(),
+        source.n_vertices(),
+        "one image per source vertex"
+    );
     let normals = target.vertex_normals();
     let q = target.vertices();
     let (mut signed, mut total) = (0.0, 0.0);
