@@ -66,8 +66,8 @@ fn face_frames(mesh: &Mesh) -> Vec<FaceFrame> {
 fn rotated_gradient(face: &FaceFrame, f: &[f64]) -> [f64; 3] {
     let mut g = [0.0; 3];
     for (t, &v) in face.corners.iter().enumerate() {
-        for d in 0..3 {
-            g[d] += f[v as usize] * face.j[t][d];
+        for (gd, jd) in g.iter_mut().zip(face.j[t]) {
+            *gd += f[v as usize] * jd;
         }
     }
     cross(face.normal, scale(g, 1.0 / face.area))
