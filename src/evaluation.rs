@@ -11,6 +11,9 @@ use serde::Serialize;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, OnceLock};
 
+/// The method the others are compared with edge by edge ([`EdgeComparison`]).
+pub const PAIRWISE: &str = "pairwise";
+
 /// One method's point maps, one per edge in the edge order.
 pub struct MethodMaps {
     pub name: String,
@@ -45,6 +48,58 @@ pub struct MethodEvaluation {
     /// complete these are the cycles that exist, of any length.
     pub basis_cycle_error: Option<f64>,
     pub basis_cycle_errors: Vec<BasisCycleEvaluation>,
+    /// Edge by edge against the `pairwise` method (None for `pairwise` itself, when the run has
+    /// no pairwise method, or without ground truth).
+    pub versus_pairwise: Option<EdgeComparison>,
+}
+
+/// How many edges a method made better or worse than the pairwise maps it started from.
+///
+/// A collection stage should repair the edges that need it and leave good ones alone; the
+/// mean error alone hides a method that improves bad edges while spending accuracy on good
+/// ones, so the counts are reported beside it.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct EdgeComparison {
+    /// Mean error lower than the pairwise map's by more than [`EdgeComparison::TOLERANCE`].
+    pub better: usize,
+    /// Mean error higher than the pairwise map's by more than the tolerance.
+    pub worse: usize,
+    /// Within the tolerance (identical maps included).
+    pub same: usize,
+    /// The largest increase over pairwise on one edge (0 when none got worse).
+    pub worst_increase: f64,
+}
+
+impl EdgeComparison {
+    /// Differences below this (diameter-normalised mean error) count as unchanged: a few
+    /// vertices moving to an equally good neighbour.
+    pub const TOLERANCE: f64 = 1e-5;
+
+    /// Compares `method`'s per-edge errors with `pairwise`'s (same edge order); None when no
+    /// edge has an error in both.
+    pub fn of(method: &[EdgeEvaluation], pairwise: &[EdgeEvaluation]) -> Option<EdgeComparison> {
+        let mut c = EdgeComparison {
+            better: 0,
+            worse: 0,
+            same: 0,
+            worst_increase: 0.0,
+        };
+        for (m, p) in method.iter().zip(pairwise) {
+            let (Some(m), Some(p)) = (m.mean_error_diameter, p.mean_error_diameter) else {
+                continue;
+            };
+            let d = m - p;
+            if d > Self::TOLERANCE {
+                c.worse += 1;
+                c.worst_increase = c.worst_increase.max(d);
+            } else if d < -Self::TOLERANCE {
+                c.better += 1;
+            } else {
+                c.same += 1;
+            }
+        }
+        (c.better + c.worse + c.same > 0).then_some(c)
+    }
 }
 
 /// The composite map around one cycle of the basis.
@@ -207,8 +262,16 @@ pub fn evaluate(
                 cycle_errors,
                 basis_cycle_error: mean(basis_cycle_errors.iter().map(|c| c.error)),
                 basis_cycle_errors,
+                versus_pairwise: None,
             },
         );
+    }
+    if let Some(pairwise) = out.get(PAIRWISE).map(|p| p.edges.clone()) {
+        for (name, m) in out.iter_mut() {
+            if name != PAIRWISE {
+                m.versus_pairwise = EdgeComparison::of(&m.edges, &pairwise);
+            }
+        }
     }
     Ok(RunEvaluation {
         cqc_thresholds: thresholds,

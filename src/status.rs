@@ -287,6 +287,7 @@ pub fn status(
             let eg: Vec<Digest> = eigen.iter().map(|d| d.expect("fresh")).collect();
             (pw, eg)
         });
+        let meshes: Vec<Digest> = collection.shapes.iter().map(|s| s.digest).collect();
         if c.consistency.enabled {
             let desc = match &digests {
                 Some((pw, eg)) => Some(keys::consistency_from_digests(
@@ -294,6 +295,7 @@ pub fn status(
                     &names,
                     pw,
                     eg,
+                    &meshes,
                     &c.cycles,
                     &c.consistency.params(),
                 )?),
@@ -302,7 +304,6 @@ pub fn status(
             p.check("consistency", "collection", desc, waiting.clone())?;
         }
         if c.consistent_zoomout.enabled {
-            let meshes: Vec<Digest> = collection.shapes.iter().map(|s| s.digest).collect();
             let desc = match &digests {
                 Some((pw, eg)) => Some(keys::consistent_zoomout_from_digests(
                     edges,

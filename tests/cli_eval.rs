@@ -97,6 +97,39 @@ fn eval_reports_every_method_and_writes_csv_and_json() {
         .collect();
     let mean = per_edge.iter().sum::<f64>() / per_edge.len() as f64;
     assert!((mean - e("pairwise")).abs() < 1e-12);
+    // Edge by edge against pairwise: the counts are those of the per-edge errors.
+    assert!(methods["pairwise"]["versus_pairwise"].is_null());
+    for name in ["initial", "zoomout", "refined"] {
+        let v = &methods[name]["versus_pairwise"];
+        let errs: Vec<f64> = methods[name]["edges"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x["mean_error_diameter"].as_f64().unwrap())
+            .collect();
+        let d: Vec<f64> = errs.iter().zip(&per_edge).map(|(m, p)| m - p).collect();
+        let count = |f: &dyn Fn(f64) -> bool| d.iter().filter(|&&x| f(x)).count() as u64;
+        assert_eq!(
+            v["better"].as_u64().unwrap(),
+            count(&|x| x < -1e-5),
+            "{name}"
+        );
+        assert_eq!(v["worse"].as_u64().unwrap(), count(&|x| x > 1e-5), "{name}");
+        assert_eq!(
+            v["same"].as_u64().unwrap(),
+            count(&|x| x.abs() <= 1e-5),
+            "{name}"
+        );
+        let worst = d.iter().cloned().fold(0.0, f64::max);
+        assert!((v["worst_increase"].as_f64().unwrap() - worst).abs() < 1e-12);
+    }
+    // The SHOT initial maps are worse than their refinements on most edges.
+    assert!(
+        methods["initial"]["versus_pairwise"]["worse"]
+            .as_u64()
+            .unwrap()
+            > 6
+    );
 
     // The files: a header plus one row per method / edge / cycle / radius.
     let lines = |f: &str| {

@@ -100,6 +100,10 @@ struct MatchReport {
     /// Algorithm 1's outer iterations: threshold, landmarks kept, extracted dimension, mean LMD.
     #[serde(skip_serializing_if = "Option::is_none")]
     algorithm1_rounds: Option<Vec<crate::stages::fmap::algorithm1::IterationReport>>,
+    /// With two initial maps: which refined map was kept (0: the fit, 1: SHOT), and each one's
+    /// coverage and mean distortion (`fmap::multistart`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    start_choice: Option<crate::engine::edge_stages::StartChoice>,
     seconds: f64,
     stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
 }
@@ -237,6 +241,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         ),
         map_file: None,
         algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
+        start_choice: refined.as_ref().and_then(|r| r.start.clone()),
         seconds: 0.0,
         stages: Default::default(),
     };

@@ -53,7 +53,7 @@ fn methods_table(e: &RunEvaluation) -> Table {
     Table {
         id: "methods".into(),
         caption: "Mean over edges; errors are geodesic, normalised by the target's diameter and by √area; cycle error over every directed 3-cycle".into(),
-        head: ["method", "error / diameter", "error / √area", "flip rate", "cycle error", "3-cycles", "edges"]
+        head: ["method", "error / diameter", "error / √area", "flip rate", "cycle error", "3-cycles", "edges", "edges better / worse than pairwise"]
             .map(String::from)
             .to_vec(),
         rows: e
@@ -68,6 +68,9 @@ fn methods_table(e: &RunEvaluation) -> Table {
                     num(m.cycle_error),
                     m.cycles.to_string(),
                     m.edges.len().to_string(),
+                    m.versus_pairwise
+                        .as_ref()
+                        .map_or(String::new(), |c| format!("{} / {}", c.better, c.worse)),
                 ]
             })
             .collect(),

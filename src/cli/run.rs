@@ -172,7 +172,7 @@ pub fn execute(
     }];
     for (k, (r, slots)) in outputs.refined.iter().enumerate() {
         let name = if k == 0 {
-            "pairwise".to_string()
+            crate::evaluation::PAIRWISE.to_string()
         } else {
             r.name().to_string()
         };

@@ -12,19 +12,24 @@ pub fn methods_table(e: &RunEvaluation) -> String {
     let mut t = String::new();
     let _ = writeln!(
         t,
-        "  {:<20} {:>12} {:>12} {:>10} {:>12} {:>7}",
-        "method", "err/diam", "err/sqrtA", "flips", "cycle err", "edges"
+        "  {:<20} {:>12} {:>12} {:>10} {:>12} {:>7} {:>16}",
+        "method", "err/diam", "err/sqrtA", "flips", "cycle err", "edges", "vs pairwise +/-"
     );
     for (name, m) in &e.methods {
+        let versus = m
+            .versus_pairwise
+            .as_ref()
+            .map_or(String::new(), |c| format!("{}/{}", c.better, c.worse));
         let _ = writeln!(
             t,
-            "  {:<20} {:>12} {:>12} {:>10} {:>12} {:>7}",
+            "  {:<20} {:>12} {:>12} {:>10} {:>12} {:>7} {:>16}",
             name,
             cell(m.mean_error_diameter),
             cell(m.mean_error_sqrt_area),
             cell(m.flip_rate),
             cell(m.cycle_error),
-            m.edges.len()
+            m.edges.len(),
+            versus
         );
     }
     t
@@ -44,15 +49,20 @@ fn num(v: Option<f64>) -> String {
 }
 
 /// `method,mean_error_diameter,mean_error_sqrt_area,flip_rate,cycle_error,cycles,
-/// basis_cycle_error,basis_cycles,edges`.
+/// basis_cycle_error,basis_cycles,edges,edges_better,edges_worse,edges_same,worst_increase`
+/// (the last four against `pairwise`, empty for it).
 pub fn methods_csv(e: &RunEvaluation) -> String {
     let mut t = String::from(
-        "method,mean_error_diameter,mean_error_sqrt_area,flip_rate,cycle_error,cycles,basis_cycle_error,basis_cycles,edges\n",
+        "method,mean_error_diameter,mean_error_sqrt_area,flip_rate,cycle_error,cycles,basis_cycle_error,basis_cycles,edges,edges_better,edges_worse,edges_same,worst_increase\n",
     );
     for (name, m) in &e.methods {
+        let v = m.versus_pairwise.as_ref();
+        let count = |f: fn(&crate::evaluation::EdgeComparison) -> usize| {
+            v.map_or(String::new(), |c| f(c).to_string())
+        };
         let _ = writeln!(
             t,
-            "{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             field(name),
             num(m.mean_error_diameter),
             num(m.mean_error_sqrt_area),
@@ -61,7 +71,11 @@ pub fn methods_csv(e: &RunEvaluation) -> String {
             m.cycles,
             num(m.basis_cycle_error),
             m.basis_cycle_errors.len(),
-            m.edges.len()
+            m.edges.len(),
+            count(|c| c.better),
+            count(|c| c.worse),
+            count(|c| c.same),
+            num(v.map(|c| c.worst_increase))
         );
     }
     t

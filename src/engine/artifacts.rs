@@ -199,6 +199,8 @@ pub struct MapArtifact {
     fmap: Option<ArrayBlob<f64>>,
     /// What each outer iteration of Algorithm 1 did (landmarks, dimension), when it made this map.
     pub rounds: Option<Vec<cycomatch_stages::fmap::algorithm1::IterationReport>>,
+    /// Which start Algorithm 1 kept, when it refined two.
+    pub start: Option<super::edge_stages::StartChoice>,
 }
 
 impl MapArtifact {
@@ -214,11 +216,16 @@ impl MapArtifact {
             Some(r) => Some(store.get_value(r)?),
             None => None,
         };
+        let start = match m.outputs.get("start") {
+            Some(r) => Some(store.get_value(r)?),
+            None => None,
+        };
         Ok(MapArtifact {
             digest: outputs_digest(m),
             map,
             fmap,
             rounds,
+            start,
         })
     }
 
@@ -244,6 +251,7 @@ impl MapArtifact {
             map,
             fmap,
             rounds: None,
+            start: None,
         })
     }
 

@@ -39,6 +39,10 @@ pub struct ConsistencySummary {
     pub weight_spread: f64,
     /// `[k, m]` of the latent bases the point maps came through (None: pairwise extraction).
     pub latent: Option<[usize; 2]>,
+    /// Per edge, the fraction of vertices whose pairwise image was replaced by the consistent
+    /// one (`cycles::repair`; None: pairwise extraction).
+    #[serde(default)]
+    pub repaired_fraction: Option<Vec<f64>>,
 }
 
 /// What Consistent ZoomOut did, stored beside its maps.
@@ -52,7 +56,7 @@ impl Engine {
     /// Refines the pairwise maps of all `edges` (shape indices) jointly.
     pub fn consistency(
         &self,
-        names: &[String],
+        shapes: &[super::ShapeInput],
         edges: &[(usize, usize)],
         pairwise: &[Arc<MapArtifact>],
         eigen: &[Arc<EigenArtifact>],
@@ -60,7 +64,17 @@ impl Engine {
         params: &ConsistencyParams,
     ) -> Result<Vec<MapArtifact>, EngineError> {
         let stage = "consistency";
-        let desc = keys::consistency(edges, names, pairwise, eigen, cycle_params, params)?;
+        let names: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
+        let meshes: Vec<_> = shapes.iter().map(|s| s.digest).collect();
+        let desc = keys::consistency(
+            edges,
+            &names,
+            pairwise,
+            eigen,
+            &meshes,
+            cycle_params,
+            params,
+        )?;
         let m = self.cached(stage, "consistency/collection", &desc, |store| {
             let fail = |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
             let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;
@@ -71,6 +85,7 @@ impl Engine {
                 .map(|(e, p)| p.fmap().map(|c| c.to_owned()).ok_or_else(|| fail(&format!("edge {e} has no functional map: use a refiner (algorithm1 or zoomout) before the consistency stage"))))
                 .collect::<Result<_, _>>()?;
             let report = cycles::refine_consistency(&graph, &maps, &set.cycles, params).map_err(|e| fail(&e))?;
+            let mut repaired = None;
             let (point_maps, latent) = match params.point_maps {
                 PointMapExtraction::Pairwise => (
                     edges
@@ -87,7 +102,21 @@ impl Engine {
                     let m = ((params.latent_ratio * k as f64).floor() as usize).max(1);
                     let refs: Vec<_> = report.maps.iter().map(|c| c.as_ref()).collect();
                     let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
-                    let t = cycles::consistent_pointmaps(&graph, &refs, &spectra, k, m).map_err(|e| fail(&e))?;
+                    let consistent = cycles::consistent_pointmaps(&graph, &refs, &spectra, k, m).map_err(|e| fail(&e))?;
+                    let areas: Vec<f64> = shapes.iter().map(|s| s.mesh.total_area()).collect();
+                    let inputs: Vec<cycles::EdgeMaps> = edges
+                        .iter()
+                        .zip(pairwise)
+                        .zip(&consistent)
+                        .map(|((&(_, j), p), c)| cycles::EdgeMaps {
+                            pairwise: p.map(),
+                            consistent: c,
+                            target_vertices: shapes[j].mesh.vertices(),
+                            target_area: areas[j],
+                        })
+                        .collect();
+                    let (t, r) = cycles::repair_pointmaps(&inputs, params.repair_threshold).map_err(|e| fail(&e))?;
+                    repaired = Some(r.repaired_fraction);
                     (t, Some((k, m)))
                 }
             };
@@ -102,6 +131,7 @@ impl Engine {
                 final_cycle_residual: report.final_cycle_residual,
                 weight_spread: set.weights.spread,
                 latent: latent.map(|(k, m)| [k, m]),
+                repaired_fraction: repaired,
             };
             out.insert("summary".to_string(), store.put_value(&summary)?);
             Ok(out)

@@ -66,6 +66,9 @@ fn map_outputs(
 pub struct StartChoice {
     pub chosen: usize,
     pub mean_distortions: Vec<f64>,
+    /// Each start's coverage of the target (`fmap::multistart::coverage`).
+    #[serde(default)]
+    pub coverages: Vec<f64>,
 }
 
 impl Engine {
@@ -175,11 +178,20 @@ impl Engine {
                 ),
                 Some(a) => {
                     let starts = [initial.map(), a.map()];
-                    let m = fmap::multistart::refine_best_of(&s, &t, sd, td, &starts, params)
-                        .map_err(fail)?;
+                    let m = fmap::multistart::refine_best_of(
+                        &s,
+                        &t,
+                        sd,
+                        td,
+                        &starts,
+                        params,
+                        keys::START_SELECTION,
+                    )
+                    .map_err(fail)?;
                     let choice = StartChoice {
                         chosen: m.chosen,
                         mean_distortions: m.distortions,
+                        coverages: m.coverages,
                     };
                     (m.best, Some(choice))
                 }

@@ -108,10 +108,27 @@ pub fn algorithm1(
         .input("source_geodesics", source_geo)
         .input("target_geodesics", target_geo);
     Ok(match alternative {
-        Some(a) => desc.input("alternative_initial", a),
+        Some(a) => {
+            // Two starts: the selection between them enters the key (by a second description
+            // whose digest is an input, so one-start keys stay as they were).
+            let selection = KeyDescription::from_serialize(
+                "algorithm1_start_selection",
+                START_SELECTION_VERSION,
+                &START_SELECTION,
+            )
+            .map_err(|e| EngineError::stage("algorithm1", "start selection", e))?;
+            desc.input("alternative_initial", a)
+                .input("start_selection", Digest(selection.key().0))
+        }
         None => desc,
     })
 }
+
+/// How Algorithm 1 chooses between two starts (`fmap::multistart`). Version 1: coverage
+/// (multi-start entries of earlier binaries, by distortion, carry no selection input).
+pub const START_SELECTION: cycomatch_stages::fmap::multistart::StartSelection =
+    cycomatch_stages::fmap::multistart::StartSelection::Coverage;
+const START_SELECTION_VERSION: u32 = 1;
 
 pub fn zoomout(d: &PairDigests, p: &ZoomOutParams) -> Result<KeyDescription, EngineError> {
     Ok(describe::<ZoomOut>(p)?
@@ -121,12 +138,15 @@ pub fn zoomout(d: &PairDigests, p: &ZoomOutParams) -> Result<KeyDescription, Eng
 }
 
 /// The collection stage: parameters include the graph (shape names and edge list), inputs
-/// every edge's pairwise output and every shape's eigenbasis.
+/// every edge's pairwise output, every shape's eigenbasis and every mesh (the repair step
+/// measures disagreements on the target's vertices).
+#[allow(clippy::too_many_arguments)]
 pub fn consistency(
     edges: &[(usize, usize)],
     names: &[String],
     pairwise: &[std::sync::Arc<super::MapArtifact>],
     eigen: &[std::sync::Arc<super::EigenArtifact>],
+    meshes: &[Digest],
     cycles: &cycomatch_stages::cycles::CycleBasisParams,
     p: &cycomatch_stages::cycles::ConsistencyParams,
 ) -> Result<KeyDescription, EngineError> {
@@ -135,6 +155,7 @@ pub fn consistency(
         names,
         &pairwise.iter().map(|m| m.digest).collect::<Vec<_>>(),
         &eigen.iter().map(|e| e.digest).collect::<Vec<_>>(),
+        meshes,
         cycles,
         p,
     )
@@ -145,6 +166,7 @@ pub fn consistency_from_digests(
     names: &[String],
     pairwise: &[Digest],
     eigen: &[Digest],
+    meshes: &[Digest],
     cycles: &cycomatch_stages::cycles::CycleBasisParams,
     p: &cycomatch_stages::cycles::ConsistencyParams,
 ) -> Result<KeyDescription, EngineError> {
@@ -175,6 +197,9 @@ pub fn consistency_from_digests(
     }
     for (i, digest) in eigen.iter().enumerate() {
         d = d.input(&format!("eigenbasis/{}", names[i]), *digest);
+    }
+    for (i, digest) in meshes.iter().enumerate() {
+        d = d.input(&format!("mesh/{}", names[i]), *digest);
     }
     Ok(d)
 }

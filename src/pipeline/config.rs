@@ -283,6 +283,14 @@ pub struct ConsistencyConfig {
     /// Latent functions as a fraction of `latent_k`.
     #[serde(default = "default_latent_ratio")]
     pub latent_ratio: f64,
+    /// Keep an edge's own point map where the consistent one is within this fraction of the
+    /// target's √area of it (0: the consistent maps everywhere; `cycles::repair`).
+    #[serde(default = "default_repair_threshold")]
+    pub repair_threshold: f64,
+}
+
+fn default_repair_threshold() -> f64 {
+    crate::stages::cycles::ConsistencyParams::default().repair_threshold
 }
 
 fn default_point_maps() -> crate::stages::cycles::PointMapExtraction {
@@ -321,6 +329,7 @@ impl Default for ConsistencyConfig {
             point_maps: d.point_maps,
             latent_k: d.latent_k,
             latent_ratio: d.latent_ratio,
+            repair_threshold: d.repair_threshold,
         }
     }
 }
@@ -337,6 +346,7 @@ impl ConsistencyConfig {
             point_maps: self.point_maps,
             latent_k: self.latent_k,
             latent_ratio: self.latent_ratio,
+            repair_threshold: self.repair_threshold,
             ..Default::default()
         }
     }

@@ -285,9 +285,8 @@ fn execute(
             let pairwise: Vec<Arc<MapArtifact>> =
                 out.refined[0].1.iter().map(|s| get(s).clone()).collect();
             let eigen: Vec<Arc<EigenArtifact>> = out.eigen.iter().map(|s| get(s).clone()).collect();
-            let names: Vec<String> = plan.shapes.iter().map(|s| s.name.clone()).collect();
             let maps = engine.consistency(
-                &names,
+                plan.shapes,
                 plan.edges,
                 &pairwise,
                 &eigen,

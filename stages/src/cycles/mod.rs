@@ -27,6 +27,7 @@ pub mod consistent_zoomout;
 pub mod graph;
 pub mod latent;
 pub mod refine;
+pub mod repair;
 pub mod residual;
 pub mod sampling;
 pub mod weights;
@@ -47,6 +48,7 @@ pub use latent::{
     LatentBases,
 };
 pub use refine::{refine_consistency, ConsistencyParams, ConsistencyReport, PointMapExtraction};
+pub use repair::{repair_pointmaps, EdgeMaps, RepairReport};
 pub use residual::cycle_residuals;
 pub use sampling::{sample, SampledCycles, SamplingParams};
 pub use weights::{cycle_weights, WeightParams, Weights};
@@ -178,7 +180,9 @@ impl crate::Stage for CycleBasisStage {
 pub struct ConsistencyStage;
 impl crate::Stage for ConsistencyStage {
     const NAME: &'static str = "consistency";
-    // 2: point maps through the latent bases of the refined maps (`point_maps`, `latent_*`).
-    const VERSION: u32 = 2;
+    // 3: latent point maps repaired edge by edge (`repair_threshold`, `repair.rs`), so the
+    // stage reads the meshes. 2: point maps through the latent bases of the refined maps
+    // (`point_maps`, `latent_*`).
+    const VERSION: u32 = 3;
     type Params = ConsistencyParams;
 }

@@ -62,6 +62,11 @@ pub struct ConsistencyParams {
     pub latent_k: usize,
     /// For [`PointMapExtraction::Latent`]: latent functions as a fraction of `latent_k`.
     pub latent_ratio: f64,
+    /// For [`PointMapExtraction::Latent`]: τ of `repair.rs`, as a fraction of the target's
+    /// √area. A vertex keeps its pairwise image where the consistent one lies within τ √area of
+    /// it, so the stage changes an edge only where the collection disagrees with it; 0 takes the
+    /// consistent point maps everywhere.
+    pub repair_threshold: f64,
 }
 
 /// Point maps from the refined functional maps.
@@ -91,6 +96,7 @@ impl Default for ConsistencyParams {
             point_maps: PointMapExtraction::Latent,
             latent_k: 200,
             latent_ratio: 1.0,
+            repair_threshold: 0.05,
         }
     }
 }
