@@ -30,11 +30,11 @@
 //! Every bound is rounded *down* and every drift *up* (margins far above the f64 rounding), so
 //! the pruning is certified, never heuristic.
 
-use super::{
-    bound_down, bound_value, check_finite, lane_mask, lane_squared_difference, norm,
-    screen::Screen, set_lanes, store_down, Bound, BoundRows, FilterKind, KnnError, KnnScalar,
-    Neighbor, Prepared, RowMajor, LANES,
-};
+use super::lanes::{lane_mask, lane_squared_difference, norm, set_lanes, LANES};
+use super::prepared::{BoundRows, FilterKind, Prepared};
+use super::quantise::{bound_down, bound_value, store_down, Bound};
+use super::screen::Screen;
+use super::{check_finite, KnnError, KnnScalar, Neighbor, RowMajor};
 use faer::MatRef;
 use rayon::prelude::*;
 

@@ -1,6 +1,6 @@
 //! The exact nearest of a few candidate targets, screened in the data's own precision.
 //!
-//! The naive loop's distance (`knn::squared_distance`: f64, index order) is one serial chain
+//! The naive loop's distance (`knn::brute::squared_distance`: f64, index order) is one serial chain
 //! of additions per target, which the exact re-checks of both searches paid for every
 //! candidate (20–40 per query in Algorithm 1's repeated searches, 500 coordinates each).
 //! Here every candidate first gets a *screening* value `v`: the same sum in the scalar's own
@@ -23,7 +23,8 @@
 //! repeated search refreshes its bounds with them). A non-finite `v` (overflow) keeps its
 //! candidate with no bound.
 
-use super::{squared_distance, KnnScalar, Neighbor, RowMajor};
+use super::brute::squared_distance;
+use super::{KnnScalar, Neighbor, RowMajor};
 
 /// Screening constants for one dimension.
 #[derive(Debug, Clone, Copy)]
