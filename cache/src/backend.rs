@@ -10,15 +10,19 @@
 //!   an atomic replace.
 //! * no global lock: two processes may call anything at once.
 //! * leases: what this process leased stays visible to `leases()` of every process until released.
+//!
+//! Which backend a store uses is decided in one place, [`BackendConfig`] (`Store::open` goes
+//! through it), so adding a backend is one file implementing this trait plus one match arm there.
 
 use std::io;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use memmap2::Mmap;
 use serde::Serialize;
 
 use crate::digest::{ActionKey, Digest};
 use crate::error::Result;
+use crate::local::LocalBackend;
 
 /// The kinds of small metadata records.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -131,4 +135,151 @@ pub trait Backend: Send + Sync {
     fn delete_temp(&self, name: &str) -> Result<()>;
     /// (number of files, bytes) in quarantine.
     fn quarantine_usage(&self) -> Result<(u64, u64)>;
+}
+
+/// Which backend serves a store, and where: the one place that names backends, so that a new one
+/// is its own file implementing [`Backend`] plus one variant and one match arm here.
+/// `Store::open` goes through it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum BackendConfig {
+    /// A directory on a local (or shared POSIX) file system: [`LocalBackend`].
+    Local { root: PathBuf },
+}
+
+impl BackendConfig {
+    /// The backend for a store location as the CLI, the pipeline files and `CYCOMATCH_CACHE`
+    /// give it (see `resolve_store_dir`). Every location is a directory today; a remote backend
+    /// would be told apart here (by a URL scheme, say) without its callers changing.
+    pub fn for_location(location: &Path) -> BackendConfig {
+        BackendConfig::Local {
+            root: location.to_path_buf(),
+        }
+    }
+
+    /// Open (creating if needed) the configured backend.
+    pub fn open(&self) -> Result<Box<dyn Backend>> {
+        match self {
+            BackendConfig::Local { root } => Ok(Box::new(LocalBackend::open(root)?)),
+        }
+    }
+}
+
+/// A boxed backend is a backend: what [`BackendConfig::open`] returns serves a `Store` as
+/// it is (each call forwards to the box's contents).
+impl<B: Backend + ?Sized> Backend for Box<B> {
+    fn put_blob(
+        &self,
+        write: &mut dyn FnMut(&mut dyn io::Write) -> io::Result<()>,
+    ) -> Result<(Digest, u64)> {
+        (**self).put_blob(write)
+    }
+    fn open_blob(&self, digest: &Digest) -> Result<Option<BlobFile>> {
+        (**self).open_blob(digest)
+    }
+    fn blob_size(&self, digest: &Digest) -> Result<Option<u64>> {
+        (**self).blob_size(digest)
+    }
+    fn hash_blob(&self, digest: &Digest) -> Result<Option<Digest>> {
+        (**self).hash_blob(digest)
+    }
+    fn quarantine_blob(&self, digest: &Digest, reason: &str) -> Result<()> {
+        (**self).quarantine_blob(digest, reason)
+    }
+    fn delete_blob(&self, digest: &Digest) -> Result<()> {
+        (**self).delete_blob(digest)
+    }
+    fn list_blobs(&self) -> Result<Vec<ObjectInfo>> {
+        (**self).list_blobs()
+    }
+    fn blob_location(&self, digest: &Digest) -> PathBuf {
+        (**self).blob_location(digest)
+    }
+    fn get_record(&self, ns: Namespace, name: &str) -> Result<Option<Vec<u8>>> {
+        (**self).get_record(ns, name)
+    }
+    fn put_record(&self, ns: Namespace, name: &str, bytes: &[u8], overwrite: bool) -> Result<bool> {
+        (**self).put_record(ns, name, bytes, overwrite)
+    }
+    fn delete_record(&self, ns: Namespace, name: &str) -> Result<()> {
+        (**self).delete_record(ns, name)
+    }
+    fn quarantine_record(&self, ns: Namespace, name: &str, reason: &str) -> Result<()> {
+        (**self).quarantine_record(ns, name, reason)
+    }
+    fn list_records(&self, ns: Namespace) -> Result<Vec<ObjectInfo>> {
+        (**self).list_records(ns)
+    }
+    fn touch_record(&self, ns: Namespace, name: &str) -> Result<()> {
+        (**self).touch_record(ns, name)
+    }
+    fn record_location(&self, ns: Namespace, name: &str) -> PathBuf {
+        (**self).record_location(ns, name)
+    }
+    fn lease(&self, keys: &[ActionKey], blobs: &[Digest]) -> Result<()> {
+        (**self).lease(keys, blobs)
+    }
+    fn release_leases(&self) -> Result<()> {
+        (**self).release_leases()
+    }
+    fn leases(&self) -> Result<Vec<LeaseInfo>> {
+        (**self).leases()
+    }
+    fn delete_lease(&self, id: &str) -> Result<()> {
+        (**self).delete_lease(id)
+    }
+    fn temp_files(&self) -> Result<Vec<TempInfo>> {
+        (**self).temp_files()
+    }
+    fn delete_temp(&self, name: &str) -> Result<()> {
+        (**self).delete_temp(name)
+    }
+    fn quarantine_usage(&self) -> Result<(u64, u64)> {
+        (**self).quarantine_usage()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use super::*;
+    use crate::key::KeyDescription;
+    use crate::store::{Lookup, Store, StoreOptions};
+
+    /// The factory opens the same local layout the local backend writes directly: an entry
+    /// written through one is a hit, at the same path, through the other.
+    #[test]
+    fn the_factory_opens_the_local_store_written_directly() {
+        let dir = tempfile::tempdir().unwrap();
+        let config = BackendConfig::for_location(dir.path());
+        assert_eq!(
+            config,
+            BackendConfig::Local {
+                root: dir.path().to_path_buf()
+            }
+        );
+        let desc = KeyDescription::from_serialize("stage", 1, &()).unwrap();
+        let (r, path) = {
+            let direct = Store::from_backend(
+                LocalBackend::open(dir.path()).unwrap(),
+                StoreOptions::default(),
+            );
+            let r = direct.put_bytes(b"output").unwrap();
+            let outputs = BTreeMap::from([("x".to_string(), r.clone())]);
+            direct.put_action(&desc, "stage/one", outputs).unwrap();
+            (r.clone(), direct.backend().blob_location(&r.digest))
+        };
+        let via = Store::open_config(&config, StoreOptions::default()).unwrap();
+        let Lookup::Hit(m) = via.lookup(&desc.key()).unwrap() else {
+            panic!("an entry written by the local backend is not a hit through the factory")
+        };
+        assert_eq!(m.outputs["x"], r);
+        assert_eq!(via.backend().blob_location(&r.digest), path);
+        assert_eq!(via.open_bytes(&r).unwrap().bytes(), b"output");
+        assert_eq!(via.backend().list_blobs().unwrap().len(), 1);
+        drop(via);
+        let reopened = Store::open(dir.path()).unwrap();
+        assert!(reopened.lookup(&desc.key()).unwrap().hit().is_some());
+    }
 }

@@ -13,7 +13,7 @@
 //! Every entry is also recorded under a caller's label (`eigenbasis/tr_reg_000`), so `Store::why`
 //! can say what changed since last time. gc keeps what the latest run of each pipeline, the pins,
 //! and the leases of live processes reach. Writes are atomic and first-writer-wins with no global
-//! lock (local.rs), corrupt things are quarantined and become misses (verify.rs), and the storage
+//! lock (local/), corrupt things are quarantined and become misses (verify.rs), and the storage
 //! itself sits behind the `Backend` trait (backend.rs) so an object store can be added later.
 //!
 //! ```no_run
@@ -53,7 +53,7 @@ mod why;
 
 use std::path::{Path, PathBuf};
 
-pub use backend::{Backend, BlobFile, LeaseInfo, Namespace, ObjectInfo, TempInfo};
+pub use backend::{Backend, BackendConfig, BlobFile, LeaseInfo, Namespace, ObjectInfo, TempInfo};
 pub use blob::{ArrayBlob, BlobKind, BlobRef, BytesBlob, DType, Element, HEADER_LEN};
 pub use digest::{ActionKey, Digest};
 pub use error::{CacheError, Result};

@@ -8,12 +8,12 @@ use std::time::SystemTime;
 
 use serde::{de::DeserializeOwned, Serialize};
 
-use crate::backend::{Backend, Namespace};
+use crate::backend::{Backend, BackendConfig, Namespace};
 use crate::blob::{encode_header, parse_header, ArrayBlob, BlobKind, BlobRef, BytesBlob, Element};
 use crate::digest::{ActionKey, Digest};
 use crate::error::{CacheError, Result};
 use crate::key::KeyDescription;
-use crate::local::{secs, LocalBackend};
+use crate::local::secs;
 use crate::record::{seal, unseal, LabelRecord, Manifest, PinRecord, RunRecord};
 use crate::why::{diff, DirtyReason};
 
@@ -59,8 +59,9 @@ impl Lookup {
     }
 }
 
-/// The content-addressed store over a backend (the local file system by default).
-pub struct Store<B: Backend = LocalBackend> {
+/// The content-addressed store over a backend: by default the one [`BackendConfig`] picks for
+/// the location given to [`Store::open`] (today always the local file system).
+pub struct Store<B: Backend = Box<dyn Backend>> {
     backend: B,
     options: StoreOptions,
 }
@@ -80,15 +81,20 @@ fn encode_err(what: &str) -> impl FnOnce(String) -> CacheError + '_ {
     }
 }
 
-impl Store<LocalBackend> {
-    /// Open (creating if needed) a local store at `dir`. See `resolve_store_dir` for the default.
-    pub fn open(dir: &Path) -> Result<Store<LocalBackend>> {
+impl Store {
+    /// Open (creating if needed) the store at `dir`. See `resolve_store_dir` for the default.
+    pub fn open(dir: &Path) -> Result<Store> {
         Self::open_with(dir, StoreOptions::default())
     }
 
-    pub fn open_with(dir: &Path, options: StoreOptions) -> Result<Store<LocalBackend>> {
+    pub fn open_with(dir: &Path, options: StoreOptions) -> Result<Store> {
+        Self::open_config(&BackendConfig::for_location(dir), options)
+    }
+
+    /// Open the store served by the backend `config` names.
+    pub fn open_config(config: &BackendConfig, options: StoreOptions) -> Result<Store> {
         Ok(Store {
-            backend: LocalBackend::open(dir)?,
+            backend: config.open()?,
             options,
         })
     }
