@@ -1,5 +1,5 @@
 //! Evaluation: geodesic error of a map against ground truth, cycle error of a composition of
-//! maps, and CQC curves (ALGORITHM.md, Evaluation).
+//! maps, and CQC curves (docs/algorithm.md, Evaluation).
 
 use crate::fmap::DistanceMatrix;
 use serde::{Deserialize, Serialize};

@@ -13,6 +13,6 @@ pub trait Stage {
     const NAME: &'static str;
     /// Bumped whenever the same inputs and parameters may give different outputs.
     const VERSION: u32;
-    /// The stage's parameters, with the defaults of ALGORITHM.md as `Default`.
+    /// The stage's parameters, with the defaults of docs/algorithm.md as `Default`.
     type Params: Serialize + DeserializeOwned + Default + Clone + PartialEq + std::fmt::Debug;
 }

@@ -1,4 +1,4 @@
-//! The cycle-consistency basis of Guibas, Huang & Liang (NeurIPS 2019), ALGORITHM.md §12.
+//! The cycle-consistency basis of Guibas, Huang & Liang (NeurIPS 2019), docs/algorithm.md §12.
 //!
 //! On the undirected graph: a BFS tree from every root (neighbours visited in ascending order,
 //! so the trees are deterministic); every non-tree edge `(a, b)` closes one cycle with the tree

@@ -1,4 +1,4 @@
-//! The directed shape graph (ALGORITHM.md §11): which ordered pairs of shapes get a map.
+//! The directed shape graph (docs/algorithm.md §11): which ordered pairs of shapes get a map.
 //!
 //! The reference matches every ordered pair (the complete directed graph, n(n−1) maps). Large
 //! collections need sparser graphs; [`ShapeGraph::k_nearest`] links each shape to its k most

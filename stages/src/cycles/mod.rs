@@ -1,4 +1,4 @@
-//! The collection stages (ALGORITHM.md §11–15): the shape graph, the cycle-consistency basis,
+//! The collection stages (docs/algorithm.md §11–15): the shape graph, the cycle-consistency basis,
 //! the cycle weights, importance sampling and the consistency refinement of Eq. 12.
 //!
 //! # Convention

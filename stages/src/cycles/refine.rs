@@ -1,8 +1,8 @@
-//! The consistency refinement of Eq. 12 (ALGORITHM.md §15), by L-BFGS with an Armijo line search.
+//! The consistency refinement of Eq. 12 (docs/algorithm.md §15), by L-BFGS with an Armijo line search.
 //!
 //! `F(C) = (1/|E|) Σ_e ‖C_e − C⁰_e‖² + β Σ_e ‖C_eᵀ C_e − I‖² + μ Σ_c w_c ‖C_{c1} ⋯ C_{cm} − I‖²`.
 //!
-//! The reference solves it by an ADMM that, as released, barely moves the maps (ALGORITHM.md
+//! The reference solves it by an ADMM that, as released, barely moves the maps (docs/algorithm.md
 //! §15). This solver minimises F itself: every accepted step satisfies the Armijo condition
 //! `F(x + αd) ≤ F(x) + c₁ α ∇F·d` along a descent direction (`∇F·d < 0`; the L-BFGS direction
 //! falls back to steepest descent when it is not one), so the logged objective strictly

@@ -1,4 +1,4 @@
-//! Importance sampling of the cycles (ALGORITHM.md §14, paper Eqs. 10–11).
+//! Importance sampling of the cycles (docs/algorithm.md §14, paper Eqs. 10–11).
 //!
 //! `C_min` is always kept with its weights. Each other cycle `c ∈ C_orig = C_sup ∖ C_min` is
 //! kept independently with probability `p_c = min(1, M w_c^η / Σ_{C_orig} w^η)` and its

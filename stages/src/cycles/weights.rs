@@ -1,4 +1,4 @@
-//! Cycle weights (ALGORITHM.md §13, Eq. 9 as the reference codes it).
+//! Cycle weights (docs/algorithm.md §13, Eq. 9 as the reference codes it).
 //!
 //! With `J` the signed `|E_u| × |C|` edge–cycle incidence of the undirected graph (entry ±1
 //! where the cycle traverses the edge along / against its canonical orientation `a < b`),
@@ -9,7 +9,7 @@
 //! s.t. `Σ w = 1`, `w ≥ 0`, `w_c ≥ δ = 1/(4d)` for `c ∈ C_min`.
 //!
 //! The spread is convex in `w` but not smooth. Rather than a semidefinite program (which
-//! scales as ~d^4.3, NUMERICS.md), it is solved by accelerated projected gradient (FISTA with
+//! scales as ~d^4.3, docs/numerics.md §7), it is solved by accelerated projected gradient (FISTA with
 //! backtracking and adaptive restart) on the log-sum-exp smoothing
 //! `f_t(w) = t⁻¹ log Σ e^{t λ_i} + t⁻¹ log Σ e^{−t λ_i}`, which over-estimates the spread by at
 //! most `2 log(d)/t`, with continuation in `t`. Each evaluation is one `d × d` symmetric

@@ -54,7 +54,7 @@ impl Cholesky {
 
     /// Solves K X = B in place for every column of `rhs`.
     ///
-    /// Sequential supernodal solves are 2–3× faster than parallel ones (NUMERICS.md), so the
+    /// Sequential supernodal solves are 2–3× faster than parallel ones (docs/numerics.md §2), so the
     /// columns are split across rayon tasks and each task solves sequentially. Each column's
     /// result does not depend on the split, so the output is deterministic.
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>) {

@@ -3,7 +3,7 @@
 //! for the first spectrum slice, indefinite for the interior ones).
 //!
 //! Why not faer's `partial_self_adjoint_eigen`: it reorthogonalises vector by vector (over
-//! 80 % of its time, NUMERICS.md) and, being a single-vector method, can miss copies of a
+//! 80 % of its time, docs/numerics.md §3) and, being a single-vector method, can miss copies of a
 //! repeated eigenvalue. Here every block of `b` new vectors is orthogonalised against the whole
 //! basis by two passes of classical Gram–Schmidt written as matrix products (CGS2), which run at
 //! GEMM speed, and blocks find eigenvalues of multiplicity up to `b` directly; a new block is

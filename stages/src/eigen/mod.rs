@@ -1,4 +1,4 @@
-//! The Laplace–Beltrami eigenbasis (ALGORITHM.md §1): the k smallest pairs of W φ = λ A φ.
+//! The Laplace–Beltrami eigenbasis (docs/algorithm.md §1): the k smallest pairs of W φ = λ A φ.
 //!
 //! Route: cotangent stiffness W and Meyer mass A (`laplacian`), restricted to vertices with
 //! positive mass (`problem`); the spectrum is cut into slices of ≈ 100 pairs (`slices`); the
@@ -44,7 +44,7 @@ use thiserror::Error;
 
 pub use factor::negative_inertia;
 
-/// Parameters of the eigenbasis stage (defaults: ALGORITHM.md §1).
+/// Parameters of the eigenbasis stage (defaults: docs/algorithm.md §1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EigenParams {

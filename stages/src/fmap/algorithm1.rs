@@ -1,4 +1,4 @@
-//! Algorithm 1 of the paper: pairwise refinement through landmarks (ALGORITHM.md §5–10).
+//! Algorithm 1 of the paper: pairwise refinement through landmarks (docs/algorithm.md §5–10).
 //!
 //! Each outer iteration: the local mapping distortion of the current map picks landmarks
 //! (distortion below ε); their orthogonal Procrustes map `C^l` (all k functions) and its

@@ -107,7 +107,7 @@ pub fn pointmap_to_fmap(
     Ok(c)
 }
 
-/// `C = argmin ‖Φ_i[:, :k] C − Φ_j[T, :k]‖_F` by Householder QR (ALGORITHM.md §9's `lstsq`).
+/// `C = argmin ‖Φ_i[:, :k] C − Φ_j[T, :k]‖_F` by Householder QR (docs/algorithm.md §9's `lstsq`).
 pub fn pointmap_to_fmap_lstsq(
     source: &Spectrum,
     target: &Spectrum,

@@ -1,5 +1,5 @@
 //! Landmark selection, the landmark map `C^l` (orthogonal Procrustes, paper Eq. 3) and the
-//! dimension of the landmark functional space (ALGORITHM.md §6–8).
+//! dimension of the landmark functional space (docs/algorithm.md §6–8).
 
 use super::convert::Spectrum;
 use super::FmapError;
@@ -57,7 +57,7 @@ pub fn procrustes(
     Ok((c, svd.s))
 }
 
-/// ALGORITHM.md §8: `d_t = σ_t / mean(σ_1..σ_100)`; the dimension is the first t whose window
+/// docs/algorithm.md §8: `d_t = σ_t / mean(σ_1..σ_100)`; the dimension is the first t whose window
 /// `Σ_{s=t}^{t+10} d_s` falls below `threshold` (0.1), else all `k`; never below `min_dim`.
 pub fn extract_dimension(sigma: &[f64], threshold: f64, min_dim: usize) -> usize {
     let k = sigma.len();
@@ -68,7 +68,7 @@ pub fn extract_dimension(sigma: &[f64], threshold: f64, min_dim: usize) -> usize
     }
     let d: Vec<f64> = sigma.iter().map(|s| s / mean).collect();
     // Windows of 11 values (s = t..t+10), complete windows only. With t 1-based as in
-    // ALGORITHM.md, the dimension is t itself: the functions up to the first one whose window
+    // docs/algorithm.md, the dimension is t itself: the functions up to the first one whose window
     // has died out.
     const WINDOW: usize = 11;
     for t0 in 0..k.saturating_sub(WINDOW - 1) {

@@ -1,7 +1,7 @@
 //! Functional maps: conversions, Algorithm 1 (landmarks, dimension, wavelet reconstruction)
 //! and ZoomOut.
 //!
-//! # Convention (ALGORITHM.md, the ZoomOut convention)
+//! # Convention (docs/algorithm.md, the ZoomOut convention)
 //!
 //! For a directed edge i → j with a point map `T` (one vertex of S_j per vertex of S_i), the
 //! functional map `C_ij` is `k_i × k_j` with `Φ_i C_ij ≈ Φ_j[T, :]`: it pulls S_j's spectral

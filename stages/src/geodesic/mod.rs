@@ -1,4 +1,4 @@
-//! Geodesic distances on triangle meshes (ALGORITHM.md §2).
+//! Geodesic distances on triangle meshes (docs/algorithm.md §2).
 //!
 //! The reference computes, for every shape, the dense matrix of geodesic distances by
 //! first-order fast marching (Kimmel & Sethian, "Computing geodesic paths on manifolds",

@@ -1,5 +1,5 @@
 //! SHOT descriptors (Signature of Histograms of OrienTations; Tombari, Salti & Di Stefano,
-//! ECCV 2010) at every vertex: the input of the initial point maps (ALGORITHM.md §3–4).
+//! ECCV 2010) at every vertex: the input of the initial point maps (docs/algorithm.md §3–4).
 //!
 //! # Pipeline
 //!
