@@ -4,6 +4,7 @@
 
 use crate::collection::Collection;
 use crate::engine::artifacts::outputs_digest;
+use crate::engine::edge_stages::ALTERNATIVE_SUFFIX;
 use crate::engine::{keys, EngineError};
 use crate::pipeline::config::{InitKind, RefinerKind};
 use crate::pipeline::overrides::toml_key;
@@ -222,58 +223,90 @@ pub fn status(
         };
         let initial = p.check("initial_map", &target, initial_desc, initial_waits)?;
         for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
-            let mut deps = vec![
-                ("initial_map", target.as_str(), initial),
-                ("eigenbasis", a.as_str(), eigen[i]),
-                ("eigenbasis", b.as_str(), eigen[j]),
-            ];
-            let shot_target = format!("{target} (shot)");
-            if r == RefinerKind::Algorithm1 {
-                deps.extend([
-                    ("geodesics", a.as_str(), geo[i]),
-                    ("geodesics", b.as_str(), geo[j]),
-                ]);
-                if let Some(alt) = alternative {
-                    deps.push(("initial_map", shot_target.as_str(), alt));
+            // One refinement from `start` (an initial map's digest, None while it is stale).
+            let mut refine = |instance: &str, start_stage: &str, start: Option<Digest>| {
+                let mut deps = vec![
+                    ("initial_map", start_stage, start),
+                    ("eigenbasis", a.as_str(), eigen[i]),
+                    ("eigenbasis", b.as_str(), eigen[j]),
+                ];
+                if r == RefinerKind::Algorithm1 {
+                    deps.extend([
+                        ("geodesics", a.as_str(), geo[i]),
+                        ("geodesics", b.as_str(), geo[j]),
+                    ]);
                 }
-            }
-            let desc = match (initial, eigen[i], eigen[j]) {
-                (Some(init), Some(ei), Some(ej)) => {
-                    let pair = keys::PairDigests {
-                        initial: init,
-                        source_eigen: ei,
-                        target_eigen: ej,
-                    };
-                    match r {
-                        RefinerKind::Algorithm1 => match (geo[i], geo[j], alternative) {
-                            (Some(gi), Some(gj), None) => {
-                                Some(keys::algorithm1(&pair, None, gi, gj, &c.refine)?)
-                            }
-                            (Some(gi), Some(gj), Some(Some(alt))) => {
-                                Some(keys::algorithm1(&pair, Some(alt), gi, gj, &c.refine)?)
-                            }
-                            _ => None,
-                        },
-                        RefinerKind::Zoomout => Some(keys::zoomout(&pair, &c.zoomout)?),
+                let desc = match (start, eigen[i], eigen[j]) {
+                    (Some(init), Some(ei), Some(ej)) => {
+                        let pair = keys::PairDigests {
+                            initial: init,
+                            source_eigen: ei,
+                            target_eigen: ej,
+                        };
+                        match r {
+                            RefinerKind::Algorithm1 => match (geo[i], geo[j]) {
+                                (Some(gi), Some(gj)) => {
+                                    Some(keys::algorithm1(&pair, gi, gj, &c.refine)?)
+                                }
+                                _ => None,
+                            },
+                            RefinerKind::Zoomout => Some(keys::zoomout(&pair, &c.zoomout)?),
+                        }
                     }
-                }
-                _ => None,
+                    _ => None,
+                };
+                p.check(r.name(), instance, desc, waits(&deps))
             };
-            let w = waits(&deps);
-            let d = p.check(r.name(), &target, desc, w)?;
+            let d = refine(&target, &target, initial)?;
+            let (stage, d) = match (r, alternative) {
+                (RefinerKind::Algorithm1, Some(alt)) => {
+                    let shot_target = format!("{target}{ALTERNATIVE_SUFFIX}");
+                    let second = refine(&shot_target, &shot_target, alt)?;
+                    let inputs = (eigen[i], eigen[j], geo[i], geo[j], shot[i], shot[j]);
+                    let desc = match (d, second, inputs) {
+                        (
+                            Some(x),
+                            Some(y),
+                            (Some(ei), Some(ej), Some(gi), Some(gj), Some(si), Some(sj)),
+                        ) => Some(keys::start_selection_from_digests(
+                            x,
+                            y,
+                            &keys::SelectionDigests {
+                                source_eigen: ei,
+                                target_eigen: ej,
+                                source_geodesics: gi,
+                                target_geodesics: gj,
+                                source_shot: si,
+                                target_shot: sj,
+                            },
+                            c.refine.lmd,
+                            c.pairwise.start_selection,
+                        )?),
+                        _ => None,
+                    };
+                    let w = waits(&[
+                        ("algorithm1", target.as_str(), d),
+                        ("algorithm1", shot_target.as_str(), second),
+                    ]);
+                    (
+                        "start_selection",
+                        p.check("start_selection", &target, desc, w)?,
+                    )
+                }
+                _ => (r.name(), d),
+            };
             if ri == 0 {
-                pairwise.push((target.clone(), d));
+                pairwise.push((format!("{stage}/{target}"), d));
             }
         }
     }
     let collection_stage = edges.len() >= 3 && collection.shapes.len() >= 3;
     if collection_stage && (c.consistency.enabled || c.consistent_zoomout.enabled) {
         let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
-        let first = c.pairwise.refiners[0].name();
         let mut waiting: Vec<String> = pairwise
             .iter()
             .filter(|(_, d)| d.is_none())
-            .map(|(t, _)| format!("waits on {first}/{t}"))
+            .map(|(label, _)| format!("waits on {label}"))
             .collect();
         waiting.extend(
             names

@@ -1,6 +1,7 @@
 //! `cycomatch graph PIPELINE`: the DAG of stage instances as Graphviz DOT.
 
 use crate::collection::load_collection;
+use crate::engine::edge_stages::ALTERNATIVE_SUFFIX;
 use crate::pipeline::config::{InitKind, RefinerKind};
 use crate::pipeline::Pipeline;
 use std::fmt::Write as _;
@@ -74,21 +75,36 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
         for r in &c.pairwise.refiners {
             let node = format!("{}/{x}->{y}", r.name());
-            let _ = writeln!(dot, "  \"{init}\" -> \"{node}\";\n  \"eigenbasis/{x}\" -> \"{node}\";\n  \"eigenbasis/{y}\" -> \"{node}\";");
-            if *r == RefinerKind::Algorithm1 {
-                let _ = writeln!(
-                    dot,
-                    "  \"geodesics/{x}\" -> \"{node}\";\n  \"geodesics/{y}\" -> \"{node}\";"
-                );
-                if c.pairwise.init == InitKind::FitAndShot {
-                    let _ = writeln!(dot, "  \"{shot_init}\" -> \"{node}\";");
+            let two_starts =
+                *r == RefinerKind::Algorithm1 && c.pairwise.init == InitKind::FitAndShot;
+            let mut refinements = vec![(init.clone(), node.clone())];
+            if two_starts {
+                refinements.push((shot_init.clone(), format!("{node}{ALTERNATIVE_SUFFIX}")));
+            }
+            for (start, node) in &refinements {
+                let _ = writeln!(dot, "  \"{start}\" -> \"{node}\";\n  \"eigenbasis/{x}\" -> \"{node}\";\n  \"eigenbasis/{y}\" -> \"{node}\";");
+                if *r == RefinerKind::Algorithm1 {
+                    let _ = writeln!(
+                        dot,
+                        "  \"geodesics/{x}\" -> \"{node}\";\n  \"geodesics/{y}\" -> \"{node}\";"
+                    );
                 }
+            }
+            if two_starts {
+                let select = format!("start_selection/{x}->{y}");
+                for (_, node) in &refinements {
+                    let _ = writeln!(dot, "  \"{node}\" -> \"{select}\";");
+                }
+                let _ = writeln!(dot, "  \"eigenbasis/{y}\" -> \"{select}\";");
             }
         }
     }
     // The collection stages: every edge's first-refiner map and every eigenbasis feed each.
     let collection_stage = edges.len() >= 3 && collection.shapes.len() >= 3;
-    let first = c.pairwise.refiners[0].name();
+    let first = match (c.pairwise.refiners[0], c.pairwise.init) {
+        (RefinerKind::Algorithm1, InitKind::FitAndShot) => "start_selection",
+        (r, _) => r.name(),
+    };
     for (enabled, node) in [
         (c.consistency.enabled, "consistency/collection"),
         (

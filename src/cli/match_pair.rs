@@ -1,5 +1,6 @@
 //! `cycomatch match A B`: one pair end to end, through the cache.
 
+use crate::engine::artifacts::ShotArtifact;
 use crate::engine::edge_stages::EdgeName;
 use crate::engine::{Engine, MapArtifact, ShapeInput};
 use crate::io;
@@ -177,12 +178,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let shot_map = || -> anyhow::Result<MapArtifact> {
+    let shot_map = || -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
         let (ha, hb) = (
             engine.shot(&sa, &config.shot)?,
             engine.shot(&sb, &config.shot)?,
         );
-        Ok(engine.initial_map_shot(&edge, &ha, &hb)?)
+        Ok((engine.initial_map_shot(&edge, &ha, &hb)?, ha, hb))
     };
     let mut alternative = None;
     let initial: MapArtifact = match (&a.init_map, a.init) {
@@ -196,7 +197,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             )?;
             engine.given_map(&edge, &map)?
         }
-        (None, InitArg::Shot) => shot_map()?,
+        (None, InitArg::Shot) => shot_map()?.0,
         (None, InitArg::DescriptorFit) => {
             engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
         }
@@ -208,10 +209,17 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let refined = match a.refiner {
         RefinerArg::Algorithm1 => {
             let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
+            let selection = alternative.as_ref().map(|(m, ha, hb)| {
+                let s = crate::engine::edge_stages::Selection {
+                    criterion: config.pairwise.start_selection,
+                    shot: (ha, hb),
+                };
+                (m, s)
+            });
             Some(engine.algorithm1(
                 &edge,
                 &initial,
-                alternative.as_ref(),
+                selection.as_ref().map(|(m, s)| (*m, s)),
                 &ea,
                 &eb,
                 ga,

@@ -5,11 +5,14 @@ use super::{keys, Engine, EngineError, ShapeInput};
 use crate::pipeline::config::InitKind;
 use cycomatch_cache::{BlobRef, Store};
 use cycomatch_stages::fmap::{
-    self, algorithm1::Algorithm1, zoomout::ZoomOut, Algorithm1Params, DescriptorFitParams,
-    ZoomOutParams,
+    self,
+    algorithm1::Algorithm1,
+    lmd::{local_mapping_distortion, LmdVariant},
+    multistart::{StartSelection, StartSelectionStage},
+    zoomout::ZoomOut,
+    Algorithm1Params, DescriptorFitParams, ZoomOutParams,
 };
 use cycomatch_stages::knn;
-use faer::Mat;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -48,28 +51,65 @@ impl cycomatch_stages::Stage for InitialMap {
 fn map_outputs(
     store: &Store,
     map: &[u32],
-    fmap: Option<&Mat<f64>>,
+    fmap: Option<faer::MatRef<'_, f64>>,
 ) -> Result<BTreeMap<String, BlobRef>, EngineError> {
     let mut out = BTreeMap::from([("map".to_string(), store.put_array(map, &[map.len()])?)]);
     if let Some(c) = fmap {
         out.insert(
             "fmap".to_string(),
-            store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?,
+            store.put_array(&row_major(c), &[c.nrows(), c.ncols()])?,
         );
     }
     Ok(out)
 }
 
-/// Which start a multi-start Algorithm 1 kept (0: the initial map, 1: the alternative), and
-/// the final mean distortion of each.
+/// Which refined map `start_selection` kept (0: the one from the initial map, 1: from the
+/// alternative), by which criterion, each one's score by it (lower is better) and each one's
+/// coverage of the target (`fmap::multistart::coverage`).
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct StartChoice {
     pub chosen: usize,
-    pub mean_distortions: Vec<f64>,
-    /// Each start's coverage of the target (`fmap::multistart::coverage`).
-    #[serde(default)]
+    pub criterion: StartSelection,
+    pub scores: Vec<f64>,
     pub coverages: Vec<f64>,
 }
+
+/// How an edge with two initial maps chooses between their refinements: the criterion and
+/// the SHOT descriptors of both shapes (computed for the SHOT initial map anyway).
+pub struct Selection<'a> {
+    pub criterion: StartSelection,
+    pub shot: (&'a ShotArtifact, &'a ShotArtifact),
+}
+
+/// Everything a selection criterion may read; the key names only what its criterion uses.
+pub struct SelectionInputs<'a> {
+    pub source: &'a EigenArtifact,
+    pub target: &'a EigenArtifact,
+    pub source_geo: &'a GeodesicArtifact,
+    pub target_geo: &'a GeodesicArtifact,
+    pub source_shot: &'a ShotArtifact,
+    pub target_shot: &'a ShotArtifact,
+    pub lmd: LmdVariant,
+}
+
+/// Mass-weighted mean of the finite values (infinite when none is).
+fn area_mean(mass: &[f64], values: &[f64]) -> f64 {
+    let (mut sum, mut weight) = (0.0, 0.0);
+    for (m, v) in mass.iter().zip(values) {
+        if v.is_finite() {
+            sum += m * v;
+            weight += m;
+        }
+    }
+    if weight > 0.0 {
+        sum / weight
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Label suffix of the instances that start from the alternative (SHOT) initial map.
+pub const ALTERNATIVE_SUFFIX: &str = " (shot)";
 
 impl Engine {
     /// SHOT nearest neighbours (each source vertex to the target vertex with the nearest descriptor).
@@ -135,19 +175,55 @@ impl Engine {
                 fit,
             )
             .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, Some(&c))
+            map_outputs(store, &map, Some(c.as_ref()))
         })?;
         Ok(MapArtifact::open(&self.store, &m)?)
     }
 
-    /// Algorithm 1 from an initial map, or from it and an alternative one (the refined map
-    /// with the lower mean geodesic distortion is kept; `fmap::multistart`).
+    /// Algorithm 1 from an initial map; with an alternative one too, Algorithm 1 from each (two
+    /// cache entries, `algorithm1/{edge}` and `algorithm1/{edge} (shot)`) and the
+    /// `start_selection` stage keeping one of the two refined maps (`fmap::multistart`).
     #[allow(clippy::too_many_arguments)]
     pub fn algorithm1(
         &self,
         edge: &EdgeName,
         initial: &MapArtifact,
-        alternative: Option<&MapArtifact>,
+        alternative: Option<(&MapArtifact, &Selection)>,
+        source: &EigenArtifact,
+        target: &EigenArtifact,
+        source_geo: &GeodesicArtifact,
+        target_geo: &GeodesicArtifact,
+        params: &Algorithm1Params,
+    ) -> Result<MapArtifact, EngineError> {
+        let refine = |start: &MapArtifact, suffix: &str| {
+            self.algorithm1_from(
+                edge, suffix, start, source, target, source_geo, target_geo, params,
+            )
+        };
+        let first = refine(initial, "")?;
+        let Some((alternative, selection)) = alternative else {
+            return Ok(first);
+        };
+        let second = refine(alternative, ALTERNATIVE_SUFFIX)?;
+        let inputs = SelectionInputs {
+            source,
+            target,
+            source_geo,
+            target_geo,
+            source_shot: selection.shot.0,
+            target_shot: selection.shot.1,
+            lmd: params.lmd,
+        };
+        self.start_selection(edge, &first, &second, &inputs, selection.criterion)
+    }
+
+    /// One Algorithm 1 run, labelled `algorithm1/{edge}{suffix}`.
+    #[allow(clippy::too_many_arguments)]
+    fn algorithm1_from(
+        &self,
+        edge: &EdgeName,
+        suffix: &str,
+        initial: &MapArtifact,
         source: &EigenArtifact,
         target: &EigenArtifact,
         source_geo: &GeodesicArtifact,
@@ -160,47 +236,88 @@ impl Engine {
             source_eigen: source.digest,
             target_eigen: target.digest,
         };
-        let desc = keys::algorithm1(
-            &pair,
-            alternative.map(|a| a.digest),
-            source_geo.digest,
-            target_geo.digest,
-            params,
-        )?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
+        let desc = keys::algorithm1(&pair, source_geo.digest, target_geo.digest, params)?;
+        let m = self.cached(stage, &format!("{stage}/{edge}{suffix}"), &desc, |store| {
             let (s, t) = (source.spectrum(), target.spectrum());
             let (sd, td) = (source_geo.matrix(), target_geo.matrix());
-            let (r, choice) = match alternative {
-                None => (
-                    fmap::refine(&s, &t, sd, td, initial.map(), params).map_err(fail)?,
-                    None,
-                ),
-                Some(a) => {
-                    let starts = [initial.map(), a.map()];
-                    let m = fmap::multistart::refine_best_of(
-                        &s,
-                        &t,
-                        sd,
-                        td,
-                        &starts,
-                        params,
-                        keys::START_SELECTION,
-                    )
-                    .map_err(fail)?;
-                    let choice = StartChoice {
-                        chosen: m.chosen,
-                        mean_distortions: m.distortions,
-                        coverages: m.coverages,
-                    };
-                    (m.best, Some(choice))
+            let r = fmap::refine(&s, &t, sd, td, initial.map(), params)
+                .map_err(|e| EngineError::stage(stage, &format!("{edge}{suffix}"), e))?;
+            let mut out = map_outputs(store, &r.map, Some(r.fmap.as_ref()))?;
+            out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
+            Ok(out)
+        })?;
+        Ok(MapArtifact::open(&self.store, &m)?)
+    }
+
+    /// The refined map with the best score by `criterion` (`fmap::multistart`); its entry
+    /// holds that map's outputs and the choice.
+    pub fn start_selection(
+        &self,
+        edge: &EdgeName,
+        first: &MapArtifact,
+        second: &MapArtifact,
+        inputs: &SelectionInputs,
+        criterion: StartSelection,
+    ) -> Result<MapArtifact, EngineError> {
+        let stage = <StartSelectionStage as cycomatch_stages::Stage>::NAME;
+        let desc = keys::start_selection(first.digest, second.digest, inputs, criterion)?;
+        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
+            let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
+            let (s, t) = (inputs.source.spectrum(), inputs.target.spectrum());
+            let maps = [first, second];
+            let coverages: Vec<f64> = maps
+                .iter()
+                .map(|m| fmap::multistart::coverage(m.map(), t.mass.len()))
+                .collect();
+            let distortions = || -> Result<Vec<f64>, EngineError> {
+                maps.iter()
+                    .map(|m| {
+                        let d = local_mapping_distortion(
+                            inputs.source_geo.matrix(),
+                            inputs.target_geo.matrix(),
+                            s.mass,
+                            m.map(),
+                            inputs.lmd,
+                        )?;
+                        Ok(area_mean(s.mass, &d))
+                    })
+                    .collect::<Result<_, fmap::FmapError>>()
+                    .map_err(fail)
+            };
+            let shot = || -> Result<Vec<f64>, EngineError> {
+                maps.iter()
+                    .map(|m| {
+                        fmap::multistart::shot_distance(
+                            inputs.source_shot.matrix(),
+                            inputs.target_shot.matrix(),
+                            s.mass,
+                            m.map(),
+                        )
+                    })
+                    .collect::<Result<_, _>>()
+                    .map_err(fail)
+            };
+            let scores: Vec<f64> = match criterion {
+                StartSelection::Coverage => coverages.iter().map(|c| -c).collect(),
+                StartSelection::Distortion => distortions()?,
+                StartSelection::ShotAgreement => shot()?,
+                StartSelection::Combined => {
+                    fmap::multistart::combined_scores(&distortions()?, &shot()?, &coverages)
                 }
             };
-            let mut out = map_outputs(store, &r.map, Some(&r.fmap))?;
-            out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
-            if let Some(choice) = choice {
-                out.insert("start".to_string(), store.put_value(&choice)?);
+            let chosen = fmap::multistart::choose_start(&scores).map_err(fail)?;
+            let kept = maps[chosen];
+            let mut out = map_outputs(store, kept.map(), kept.fmap())?;
+            if let Some(r) = &kept.rounds {
+                out.insert("iterations".to_string(), store.put_value(r)?);
             }
+            let choice = StartChoice {
+                chosen,
+                criterion,
+                scores,
+                coverages,
+            };
+            out.insert("start".to_string(), store.put_value(&choice)?);
             Ok(out)
         })?;
         Ok(MapArtifact::open(&self.store, &m)?)
@@ -230,7 +347,7 @@ impl Engine {
                 params,
             )
             .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, Some(&c))
+            map_outputs(store, &map, Some(c.as_ref()))
         })?;
         Ok(MapArtifact::open(&self.store, &m)?)
     }

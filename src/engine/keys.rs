@@ -20,12 +20,15 @@
 //! Inputs are digests of the upstream *outputs*, never of upstream keys: a recomputation
 //! that reproduces the same bytes leaves everything downstream valid.
 
+use super::edge_stages::SelectionInputs;
 use super::edge_stages::{InitialMap, InitialMapParams};
 use super::{describe, EngineError};
 use crate::pipeline::config::InitKind;
 use cycomatch_cache::{Digest, KeyDescription};
 use cycomatch_stages::eigen::EigenbasisStage;
 use cycomatch_stages::fmap::algorithm1::Algorithm1;
+use cycomatch_stages::fmap::lmd::LmdVariant;
+use cycomatch_stages::fmap::multistart::{StartSelection, StartSelectionStage};
 use cycomatch_stages::fmap::zoomout::ZoomOut;
 use cycomatch_stages::fmap::{Algorithm1Params, DescriptorFitParams, ZoomOutParams};
 use cycomatch_stages::geodesic::{GeodesicParams, Geodesics};
@@ -92,43 +95,103 @@ pub struct PairDigests {
     pub target_eigen: Digest,
 }
 
-/// Algorithm 1 from `d.initial`, or from it and `alternative` (the least distorted result
-/// kept, `fmap::multistart`): the alternative start is one more input.
+/// Algorithm 1 from `d.initial` (each start of a two-start edge is one such instance).
 pub fn algorithm1(
     d: &PairDigests,
-    alternative: Option<Digest>,
     source_geo: Digest,
     target_geo: Digest,
     p: &Algorithm1Params,
 ) -> Result<KeyDescription, EngineError> {
-    let desc = describe::<Algorithm1>(p)?
+    Ok(describe::<Algorithm1>(p)?
         .input("initial", d.initial)
         .input("source_eigen", d.source_eigen)
         .input("target_eigen", d.target_eigen)
         .input("source_geodesics", source_geo)
-        .input("target_geodesics", target_geo);
-    Ok(match alternative {
-        Some(a) => {
-            // Two starts: the selection between them enters the key (by a second description
-            // whose digest is an input, so one-start keys stay as they were).
-            let selection = KeyDescription::from_serialize(
-                "algorithm1_start_selection",
-                START_SELECTION_VERSION,
-                &START_SELECTION,
-            )
-            .map_err(|e| EngineError::stage("algorithm1", "start selection", e))?;
-            desc.input("alternative_initial", a)
-                .input("start_selection", Digest(selection.key().0))
-        }
-        None => desc,
-    })
+        .input("target_geodesics", target_geo))
 }
 
-/// How Algorithm 1 chooses between two starts (`fmap::multistart`). Version 1: coverage
-/// (multi-start entries of earlier binaries, by distortion, carry no selection input).
-pub const START_SELECTION: cycomatch_stages::fmap::multistart::StartSelection =
-    cycomatch_stages::fmap::multistart::StartSelection::Coverage;
-const START_SELECTION_VERSION: u32 = 1;
+/// The choice between two refined maps: both maps' outputs are inputs, and what the criterion
+/// reads (coverage: the target's eigenbasis, for its vertex count; distortion: both eigenbases
+/// and geodesic matrices, and the LMD variant; SHOT agreement: the source eigenbasis, for its
+/// vertex areas, and both shapes' SHOT descriptors).
+pub fn start_selection(
+    first: Digest,
+    second: Digest,
+    inputs: &SelectionInputs,
+    criterion: StartSelection,
+) -> Result<KeyDescription, EngineError> {
+    start_selection_from_digests(
+        first,
+        second,
+        &SelectionDigests {
+            source_eigen: inputs.source.digest,
+            target_eigen: inputs.target.digest,
+            source_geodesics: inputs.source_geo.digest,
+            target_geodesics: inputs.target_geo.digest,
+            source_shot: inputs.source_shot.digest,
+            target_shot: inputs.target_shot.digest,
+        },
+        inputs.lmd,
+        criterion,
+    )
+}
+
+/// The digests [`start_selection`] may name (what `status` knows before anything is opened).
+pub struct SelectionDigests {
+    pub source_eigen: Digest,
+    pub target_eigen: Digest,
+    pub source_geodesics: Digest,
+    pub target_geodesics: Digest,
+    pub source_shot: Digest,
+    pub target_shot: Digest,
+}
+
+pub fn start_selection_from_digests(
+    first: Digest,
+    second: Digest,
+    d: &SelectionDigests,
+    lmd: LmdVariant,
+    criterion: StartSelection,
+) -> Result<KeyDescription, EngineError> {
+    #[derive(serde::Serialize)]
+    struct Params {
+        criterion: StartSelection,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        lmd: Option<LmdVariant>,
+    }
+    let uses_distortion = matches!(
+        criterion,
+        StartSelection::Distortion | StartSelection::Combined
+    );
+    let lmd = uses_distortion.then_some(lmd);
+    let desc = KeyDescription::from_serialize(
+        <StartSelectionStage as cycomatch_stages::Stage>::NAME,
+        <StartSelectionStage as cycomatch_stages::Stage>::VERSION,
+        &Params { criterion, lmd },
+    )
+    .map_err(|e| EngineError::stage("start_selection", "parameters", e))?
+    .input("first", first)
+    .input("second", second);
+    Ok(match criterion {
+        StartSelection::Coverage => desc.input("target_eigen", d.target_eigen),
+        StartSelection::Distortion => desc
+            .input("source_eigen", d.source_eigen)
+            .input("target_eigen", d.target_eigen)
+            .input("source_geodesics", d.source_geodesics)
+            .input("target_geodesics", d.target_geodesics),
+        StartSelection::ShotAgreement => desc
+            .input("source_eigen", d.source_eigen)
+            .input("source_shot", d.source_shot)
+            .input("target_shot", d.target_shot),
+        StartSelection::Combined => desc
+            .input("source_eigen", d.source_eigen)
+            .input("target_eigen", d.target_eigen)
+            .input("source_geodesics", d.source_geodesics)
+            .input("target_geodesics", d.target_geodesics)
+            .input("source_shot", d.source_shot)
+            .input("target_shot", d.target_shot),
+    })
+}
 
 pub fn zoomout(d: &PairDigests, p: &ZoomOutParams) -> Result<KeyDescription, EngineError> {
     Ok(describe::<ZoomOut>(p)?

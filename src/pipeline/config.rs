@@ -137,6 +137,11 @@ pub struct PairwiseConfig {
     /// The refiners to run on each edge; the first is the pipeline's pairwise result.
     #[serde(default = "default_refiners")]
     pub refiners: Vec<RefinerKind>,
+    /// With `fit_and_shot` and Algorithm 1: how one of the two refined maps is kept:
+    /// "combined" (the default: all three below), "shot_agreement", "distortion" or
+    /// "coverage" (`fmap::multistart`).
+    #[serde(default)]
+    pub start_selection: crate::stages::fmap::multistart::StartSelection,
 }
 
 impl Default for PairwiseConfig {
@@ -144,6 +149,7 @@ impl Default for PairwiseConfig {
         PairwiseConfig {
             init: InitKind::default(),
             refiners: default_refiners(),
+            start_selection: Default::default(),
         }
     }
 }

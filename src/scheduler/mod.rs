@@ -261,11 +261,19 @@ fn execute(
             let name = plan.edge_name(e);
             let initial = get(&out.initial[e]);
             let (ei, ej) = (get(&out.eigen[i]), get(&out.eigen[j]));
+            let selection = out.alternative_initial[e].get().map(|a| {
+                let shot = (get(&out.shot[i]).as_ref(), get(&out.shot[j]).as_ref());
+                let s = crate::engine::edge_stages::Selection {
+                    criterion: c.pairwise.start_selection,
+                    shot,
+                };
+                (a.as_ref(), s)
+            });
             let m = match r {
                 RefinerKind::Algorithm1 => engine.algorithm1(
                     &name,
                     initial,
-                    out.alternative_initial[e].get().map(|a| a.as_ref()),
+                    selection.as_ref().map(|(a, s)| (*a, s)),
                     ei,
                     ej,
                     get(&out.geodesics[i]),

@@ -2,24 +2,34 @@
 //! measure.
 //!
 //! Different initial maps fail on different pairs: the descriptor fit is intrinsic, so it can
-//! confuse front and back of a body where both are nearly isometric (the orientation term sees
-//! left/right mirrors, not that), while SHOT is extrinsic and noisy on remeshed scans but not
-//! fooled that way. Refining each and keeping one of the refined maps needs a measure of a map's
-//! quality without ground truth ([`StartSelection`]):
+//! confuse front and back of a near-symmetric body (a bijective, orientation-preserving,
+//! near-isometric map: the orientation term sees left/right mirrors, not that), while SHOT is
+//! extrinsic and noisy on remeshed scans, and flips limbs, but is not fooled that way.
+//! Refining each and keeping one of the refined maps needs a measure of a map's quality without
+//! ground truth ([`StartSelection`]):
 //!
-//! * **coverage** (the default): the fraction of target vertices that are the image of some
-//!   source vertex. Between near-isometric shapes sampled alike a right map is close to a
-//!   bijection; a flipped limb, a front/back confusion or a collapsed region maps two parts of
-//!   the source onto one part of the target and leaves another part unreached. Measured on the
-//!   dev pairs (BENCHMARKS.md, "Accuracy against pyFM's standard pipeline") it picks the better
-//!   start far more often than the distortion does.
-//! * **distortion**: the lowest mean local mapping distortion (paper Eq. 2, the variant of the
-//!   refinement's parameters). A wrong map bends geodesic distances, but Algorithm 1 itself
-//!   minimises this quantity, so both refined maps score well on it and the differences left
-//!   are small and often misleading.
+//! * **SHOT agreement**: the mean distance between each source vertex's
+//!   SHOT descriptor and its image's ([`shot_distance`]). The descriptors describe the extrinsic
+//!   neighbourhood of a point, so a map that sends the chest to the back disagrees with them
+//!   everywhere, while the small disagreements of a right map (remeshing noise) average out over
+//!   the surface. The refined maps come from spectral refinement, not from the descriptors, so the
+//!   SHOT start holds no lasting advantage on this score.
+//! * **distortion**: the lowest mean local mapping distortion (paper Eq. 2). Algorithm 1 itself
+//!   drives it down, so both refined maps score well and a global confusion of front and back,
+//!   near-isometric, scores as well as the truth.
+//! * **coverage**: the fraction of target vertices reached. A right map is close to a bijection,
+//!   but so is a global symmetry confusion.
 //!
-//! Neither sees a global left/right mirror of a symmetric body (a bijective isometry); that case
-//! is the orientation term's, inside the fit.
+//! * **combined** (the pipeline's default): all three by the product of their ratios between the
+//!   maps ([`combined_scores`]), so that each measure's blind spot is covered by another.
+//!
+//! Measured on the dev pairs (BENCHMARKS.md, "Accuracy against pyFM's standard pipeline").
+//! None of the three sees a global left/right mirror of a symmetric body (SHOT's local frames are
+//! mirrored with it); that case is the orientation term's, inside the fit.
+//!
+//! The pipeline runs the two refinements as separate cache entries and the choice as a stage
+//! of its own ([`StartSelectionStage`]), so a refinement is shared with a one-start run of the
+//! same initial map and a change of criterion reruns only the choice.
 //!
 //! Ties keep the earlier start, so the order of `initials` is a preference.
 
@@ -27,17 +37,114 @@ use super::algorithm1::{refine, Algorithm1Params, RefineReport};
 use super::convert::Spectrum;
 use super::lmd::{local_mapping_distortion, DistanceMatrix};
 use super::FmapError;
+use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
-/// How the refined map of one start is chosen (see the module docs).
+/// How the refined map of one start is chosen (see the module docs); each criterion gives a
+/// score per refined map, lower is better.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StartSelection {
-    /// The highest [`coverage`] of the target.
+    /// All three at once ([`combined_scores`]): the lowest sum of the logarithms of the
+    /// distortion, the SHOT distance and the inverse coverage.
     #[default]
-    Coverage,
-    /// The lowest [`mean_distortion`].
+    Combined,
+    /// The lowest [`shot_distance`] (needs both shapes' SHOT descriptors).
+    ShotAgreement,
+    /// The lowest [`mean_distortion`] (needs both geodesic matrices).
     Distortion,
+    /// The highest [`coverage`] of the target (score: its negative).
+    Coverage,
+}
+
+/// Stage marker: the choice between refined maps ([`choose_start`]).
+pub struct StartSelectionStage;
+impl crate::Stage for StartSelectionStage {
+    const NAME: &'static str = "start_selection";
+    const VERSION: u32 = 1;
+    type Params = StartSelection;
+}
+
+/// The index of the lowest of `scores` (one per refined map), the earliest among equals; an
+/// error when there is none or one is NaN.
+pub fn choose_start(scores: &[f64]) -> Result<usize, FmapError> {
+    if scores.is_empty() {
+        return Err(FmapError::Parameter {
+            name: "initial maps",
+            value: "none".into(),
+            expected: "at least one initial map",
+        });
+    }
+    if let Some(s) = scores.iter().find(|s| s.is_nan()) {
+        return Err(FmapError::Parameter {
+            name: "start score",
+            value: s.to_string(),
+            expected: "a number (a map scored NaN)",
+        });
+    }
+    let mut best = 0;
+    for (i, &s) in scores.iter().enumerate() {
+        if s < scores[best] {
+            best = i;
+        }
+    }
+    Ok(best)
+}
+
+/// One score per map from the three measures: `ln d + ln s − ln c` (distortion, SHOT distance,
+/// coverage). Each measure enters by its logarithm, so only ratios between the maps count and
+/// no measure's unit or typical size weighs more than another's: with two maps, the first is
+/// kept when the product of its three ratios to the second (`d₁/d₂ · s₁/s₂ · c₂/c₁`) is below 1.
+/// Each measure has a failure the others see: distortion and coverage cannot tell the front of a
+/// body from its back, SHOT descriptors are noisy on remeshed scans. A non-positive value
+/// (a measure that is exactly 0) gives −∞, which wins; NaN gives NaN, which
+/// [`choose_start`] refuses.
+pub fn combined_scores(distortion: &[f64], shot: &[f64], coverage: &[f64]) -> Vec<f64> {
+    distortion
+        .iter()
+        .zip(shot)
+        .zip(coverage)
+        .map(|((&d, &s), &c)| d.ln() + s.ln() - c.ln())
+        .collect()
+}
+
+/// Area-weighted mean, over the source vertices, of the distance between a vertex's SHOT
+/// descriptor and its image's: low where the map sends points to points that look alike in
+/// their extrinsic neighbourhood. Unlike intrinsic measures it tells the front of a body from
+/// its back. `source` and `target` are the descriptor matrices (one row per vertex, the same
+/// columns); `map` must be in range.
+pub fn shot_distance(
+    source: MatRef<'_, f32>,
+    target: MatRef<'_, f32>,
+    source_mass: &[f64],
+    map: &[u32],
+) -> Result<f64, FmapError> {
+    super::convert::check_map(map, source.nrows(), target.nrows())?;
+    if source.ncols() != target.ncols() || source_mass.len() != map.len() {
+        return Err(FmapError::Parameter {
+            name: "SHOT descriptors",
+            value: format!(
+                "{} and {} columns, {} masses for {} vertices",
+                source.ncols(),
+                target.ncols(),
+                source_mass.len(),
+                map.len()
+            ),
+            expected: "descriptors of one length and one mass per source vertex",
+        });
+    }
+    let (mut sum, mut weight) = (0.0, 0.0);
+    for (x, &t) in map.iter().enumerate() {
+        let d2: f64 = (0..source.ncols())
+            .map(|c| {
+                let d = f64::from(source[(x, c)]) - f64::from(target[(t as usize, c)]);
+                d * d
+            })
+            .sum();
+        sum += source_mass[x] * d2.sqrt();
+        weight += source_mass[x];
+    }
+    Ok(if weight > 0.0 { sum / weight } else { 0.0 })
 }
 
 /// The chosen refinement, which start it came from, and every start's final distortion and
@@ -93,7 +200,7 @@ pub fn mean_distortion(
 }
 
 /// [`refine`] from each of `initials` (at least one); the result whose final map is best by
-/// `selection`: the highest [`coverage`] or the lowest [`mean_distortion`].
+/// `selection` (distortion or coverage), with every start's distortion and coverage.
 pub fn refine_best_of(
     source: &Spectrum,
     target: &Spectrum,
@@ -110,11 +217,9 @@ pub fn refine_best_of(
             expected: "at least one initial map",
         });
     }
-    let mut best: Option<(RefineReport, usize)> = None;
+    let mut refined = Vec::with_capacity(initials.len());
     let mut distortions = Vec::with_capacity(initials.len());
-    let mut coverages = Vec::with_capacity(initials.len());
-    let n_target = target.mass.len();
-    for (start, initial) in initials.iter().enumerate() {
+    for initial in initials {
         let r = refine(
             source,
             target,
@@ -123,21 +228,31 @@ pub fn refine_best_of(
             initial,
             params,
         )?;
-        let d = mean_distortion(source, source_distances, target_distances, &r.map, params)?;
-        let c = coverage(&r.map, n_target);
-        let better = match selection {
-            StartSelection::Distortion => distortions.iter().all(|&e: &f64| d < e),
-            StartSelection::Coverage => coverages.iter().all(|&e: &f64| c > e),
-        };
-        distortions.push(d);
-        coverages.push(c);
-        if better {
-            best = Some((r, start));
-        }
+        distortions.push(mean_distortion(
+            source,
+            source_distances,
+            target_distances,
+            &r.map,
+            params,
+        )?);
+        refined.push(r);
     }
-    let (best, chosen) = best.expect("at least one start");
+    let n_target = target.mass.len();
+    let coverages: Vec<f64> = refined.iter().map(|r| coverage(&r.map, n_target)).collect();
+    let scores: Vec<f64> = match selection {
+        StartSelection::Distortion => distortions.clone(),
+        StartSelection::Coverage => coverages.iter().map(|c| -c).collect(),
+        StartSelection::ShotAgreement | StartSelection::Combined => {
+            return Err(FmapError::Parameter {
+                name: "start selection",
+                value: format!("{selection:?}"),
+                expected: "distortion or coverage (refine_best_of has no descriptors)",
+            })
+        }
+    };
+    let chosen = choose_start(&scores)?;
     Ok(MultiStartReport {
-        best,
+        best: refined.swap_remove(chosen),
         chosen,
         distortions,
         coverages,
@@ -147,6 +262,43 @@ pub fn refine_best_of(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shot_distance_is_the_mean_descriptor_distance_along_the_map() {
+        // Three source vertices, two target vertices, 2-d descriptors.
+        let src = faer::Mat::from_fn(3, 2, |i, j| [[0.0f32, 0.0], [1.0, 0.0], [0.0, 2.0]][i][j]);
+        let tgt = faer::Mat::from_fn(2, 2, |i, j| [[0.0f32, 0.0], [1.0, 0.0]][i][j]);
+        let mass = [1.0, 1.0, 2.0];
+        // Identity-like map: distances 0, 0 and |(0,2)-(0,0)| = 2, weighted (0 + 0 + 4) / 4.
+        let d = shot_distance(src.as_ref(), tgt.as_ref(), &mass, &[0, 1, 0]).unwrap();
+        assert!((d - 1.0).abs() < 1e-12, "{d}");
+        // Swapping the first two images: distances 1, 1, 2 -> (1 + 1 + 4) / 4.
+        let swapped = shot_distance(src.as_ref(), tgt.as_ref(), &mass, &[1, 0, 0]).unwrap();
+        assert!((swapped - 1.5).abs() < 1e-12, "{swapped}");
+        assert!(choose_start(&[d, swapped]).unwrap() == 0);
+        assert!(choose_start(&[swapped, d]).unwrap() == 1);
+        assert_eq!(
+            choose_start(&[1.0, 1.0]).unwrap(),
+            0,
+            "ties keep the earlier"
+        );
+        assert!(choose_start(&[]).is_err() && choose_start(&[f64::NAN]).is_err());
+        // Combined: the product of the ratios decides. Map 0 is 2× as distorted but 3× closer
+        // in SHOT, same coverage: 2 · (1/3) < 1, map 0 wins; with 4× the distortion it loses.
+        let c = combined_scores(&[0.2, 0.1], &[1.0, 3.0], &[0.7, 0.7]);
+        assert_eq!(choose_start(&c).unwrap(), 0, "{c:?}");
+        let c = combined_scores(&[0.4, 0.1], &[1.0, 3.0], &[0.7, 0.7]);
+        assert_eq!(choose_start(&c).unwrap(), 1, "{c:?}");
+        // Coverage counts inversely: the same ratios with map 1 covering 2× more: 2 · (1/3) · 2 > 1.
+        let c = combined_scores(&[0.2, 0.1], &[1.0, 3.0], &[0.35, 0.7]);
+        assert_eq!(choose_start(&c).unwrap(), 1, "{c:?}");
+        // Scale-free: multiplying one measure by a constant changes nothing.
+        let a = combined_scores(&[0.2, 0.1], &[1.0, 3.0], &[0.7, 0.6]);
+        let b = combined_scores(&[20.0, 10.0], &[1.0, 3.0], &[0.7, 0.6]);
+        assert_eq!(choose_start(&a).unwrap(), choose_start(&b).unwrap());
+        assert!(shot_distance(src.as_ref(), tgt.as_ref(), &mass, &[0, 2, 0]).is_err());
+        assert!(shot_distance(src.as_ref(), tgt.as_ref(), &mass[..2], &[0, 1, 0]).is_err());
+    }
 
     #[test]
     fn coverage_counts_the_target_vertices_reached() {

@@ -3,7 +3,7 @@
 //!
 //! # Method
 //!
-//! k-d trees lose to brute force above ~30 dimensions (NUMERICS.md), so this is brute force
+//! k-d trees lose to brute force above ~30 dimensions (docs/numerics.md §5), so this is brute force
 //! organised as a matrix product: `‖q − t‖² = ‖q‖² − 2 q·t + ‖t‖²`, and `‖q‖²` is constant per
 //! query, so the nearest target minimises `s(t) = ‖t‖² − 2 q·t`. The dot products of a block of
 //! queries with all targets are one f32 GEMM (faer, sequential inside); the blocks run in
