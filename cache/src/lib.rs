@@ -63,7 +63,7 @@ pub use key::{KeyDescription, KEY_CONTEXT};
 pub use local::LocalBackend;
 pub use params::{canonical_f64_bits, params_from, ParamValue, Params, ParamsError};
 pub use record::{LabelRecord, Manifest, PinRecord, RunRecord};
-pub use store::{Lookup, MissReason, Store, StoreOptions};
+pub use store::{Lookup, MissReason, ReadVerification, Store, StoreOptions};
 pub use verify::{VerifyIssue, VerifyReport};
 pub use why::{diff, DirtyReason};
 

@@ -2,9 +2,11 @@
 //! first-writer-wins; lookups that are hits only when every output passes the cheap check;
 //! labels, runs and pins for `why` and gc.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
-use std::time::SystemTime;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::{Instant, SystemTime};
 
 use serde::{de::DeserializeOwned, Serialize};
 
@@ -20,8 +22,36 @@ use crate::why::{diff, DirtyReason};
 /// Reading options.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StoreOptions {
-    /// Check the full blake3 of every blob when it is opened (not only its size and header).
+    /// Check the full blake3 of every blob before its bytes are first used in this process (not
+    /// only its size and header): when a lookup checks an entry's outputs, or when a blob is
+    /// opened. The mapped bytes are hashed in place (in parallel for large blobs); a blob that
+    /// passed is remembered for the life of the `Store` (in memory, never on disk), and so is
+    /// every blob this `Store` wrote, so each is hashed at most once per process.
     pub verify_on_read: bool,
+}
+
+/// What full verification (`verify_on_read`) has done so far in this `Store`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ReadVerification {
+    /// Blobs hashed (each at most once).
+    pub blobs: u64,
+    /// Their bytes.
+    pub bytes: u64,
+    /// Wall time spent hashing, summed over threads.
+    pub seconds: f64,
+    /// Blobs that did not hash to their name (quarantined).
+    pub corrupt: u64,
+}
+
+/// The per-process memory of full verification.
+#[derive(Default)]
+struct Verified {
+    /// Digests known good: hashed here, or written by this store.
+    good: Mutex<HashSet<Digest>>,
+    blobs: AtomicU64,
+    bytes: AtomicU64,
+    nanos: AtomicU64,
+    corrupt: AtomicU64,
 }
 
 /// The result of looking up an action key.
@@ -64,6 +94,7 @@ impl Lookup {
 pub struct Store<B: Backend = Box<dyn Backend>> {
     backend: B,
     options: StoreOptions,
+    verified: Verified,
 }
 
 pub(crate) fn now_secs() -> u64 {
@@ -93,16 +124,68 @@ impl Store {
 
     /// Open the store served by the backend `config` names.
     pub fn open_config(config: &BackendConfig, options: StoreOptions) -> Result<Store> {
-        Ok(Store {
-            backend: config.open()?,
-            options,
-        })
+        Ok(Store::from_backend(config.open()?, options))
     }
 }
 
 impl<B: Backend> Store<B> {
     pub fn from_backend(backend: B, options: StoreOptions) -> Store<B> {
-        Store { backend, options }
+        Store {
+            backend,
+            options,
+            verified: Verified::default(),
+        }
+    }
+
+    pub fn options(&self) -> StoreOptions {
+        self.options
+    }
+
+    /// What full verification has hashed so far (all zero without `verify_on_read`).
+    pub fn read_verification(&self) -> ReadVerification {
+        let v = &self.verified;
+        ReadVerification {
+            blobs: v.blobs.load(Ordering::Relaxed),
+            bytes: v.bytes.load(Ordering::Relaxed),
+            seconds: v.nanos.load(Ordering::Relaxed) as f64 * 1e-9,
+            corrupt: v.corrupt.load(Ordering::Relaxed),
+        }
+    }
+
+    fn known_good(&self, digest: &Digest) -> bool {
+        self.verified
+            .good
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .contains(digest)
+    }
+
+    fn remember_good(&self, digest: Digest) {
+        self.verified
+            .good
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(digest);
+    }
+
+    /// Full check of mapped bytes against their name, once per digest per process.
+    fn verify_bytes(&self, r: &BlobRef, bytes: &[u8]) -> std::result::Result<(), String> {
+        if self.known_good(&r.digest) {
+            return Ok(());
+        }
+        let started = Instant::now();
+        let actual = Digest::of_bytes(bytes);
+        let v = &self.verified;
+        v.nanos
+            .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        v.blobs.fetch_add(1, Ordering::Relaxed);
+        v.bytes.fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        if actual != r.digest {
+            v.corrupt.fetch_add(1, Ordering::Relaxed);
+            return Err(format!("content hashes to {actual}, not to its name"));
+        }
+        self.remember_good(r.digest);
+        Ok(())
     }
 
     pub fn backend(&self) -> &B {
@@ -119,6 +202,8 @@ impl<B: Backend> Store<B> {
             w.write_all(&header)?;
             w.write_all(bytes)
         })?;
+        // Hashed while written and renamed into place: this process knows these bytes.
+        self.remember_good(digest);
         Ok(BlobRef {
             digest,
             size,
@@ -132,6 +217,7 @@ impl<B: Backend> Store<B> {
     /// Store opaque bytes.
     pub fn put_bytes(&self, bytes: &[u8]) -> Result<BlobRef> {
         let (digest, size) = self.backend.put_blob(&mut |w| w.write_all(bytes))?;
+        self.remember_good(digest);
         Ok(BlobRef {
             digest,
             size,
@@ -156,7 +242,8 @@ impl<B: Backend> Store<B> {
     }
 
     /// Open a blob after the cheap check (size, and header for arrays) and, with `verify_on_read`,
-    /// the full hash. A blob that fails is quarantined and the error returned (recompute it).
+    /// the full hash (once per process). A blob that fails is quarantined and the error returned
+    /// (recompute it).
     fn open_checked(&self, r: &BlobRef) -> Result<crate::backend::BlobFile> {
         let file = self
             .backend
@@ -189,8 +276,10 @@ impl<B: Backend> Store<B> {
                 Err(detail) => return Err(self.corrupt(r, detail)),
             }
         }
-        if self.options.verify_on_read && Digest::of_bytes(bytes) != r.digest {
-            return Err(self.corrupt(r, "content does not hash to its name".into()));
+        if self.options.verify_on_read {
+            if let Err(detail) = self.verify_bytes(r, bytes) {
+                return Err(self.corrupt(r, detail));
+            }
         }
         Ok(file)
     }
@@ -261,16 +350,18 @@ impl<B: Backend> Store<B> {
         Ok(Some(checked))
     }
 
-    /// Cheap check of every output of `m`. Corrupt blobs are quarantined.
+    /// Cheap check of every output of `m` (with `verify_on_read`, the full hash too, so no
+    /// entry with a corrupt output is a hit). Corrupt blobs are quarantined.
     fn check_outputs(&self, m: &Manifest) -> Result<Option<MissReason>> {
         for (output, r) in &m.outputs {
-            let bad = match &r.kind {
-                BlobKind::Bytes => match self.backend.blob_size(&r.digest)? {
+            let cheap_only = matches!(r.kind, BlobKind::Bytes) && !self.options.verify_on_read;
+            let bad = match cheap_only {
+                true => match self.backend.blob_size(&r.digest)? {
                     None => None,
                     Some(s) if s == r.size => continue,
                     Some(s) => Some(format!("size {s} bytes, manifest says {}", r.size)),
                 },
-                BlobKind::Array { .. } => match self.open_checked(r) {
+                false => match self.open_checked(r) {
                     Ok(_) => continue,
                     Err(CacheError::MissingBlob { .. }) => None,
                     Err(CacheError::CorruptBlob { detail, .. }) => Some(detail),
