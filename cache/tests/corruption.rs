@@ -205,3 +205,108 @@ fn corrupt_manifests_are_misses_not_panics() {
     assert_eq!(get_or_compute(&store, &mut computed).key, m.key);
     assert!(store.verify(false).unwrap().is_clean());
 }
+
+fn strict(dir: &std::path::Path) -> Store {
+    Store::open_with(
+        dir,
+        StoreOptions {
+            verify_on_read: true,
+        },
+    )
+    .unwrap()
+}
+
+/// With `verify_on_read`, a data flip that the cheap check cannot see makes the lookup a miss
+/// (array and opaque outputs alike): the blob is quarantined, the stage recomputes and rewrites
+/// it, and each blob is hashed at most once per `Store`.
+#[test]
+fn verify_on_read_makes_a_flipped_data_byte_a_miss_and_hashes_each_blob_once() {
+    let dir = common::scratch();
+    let key = desc().key();
+    let filled = {
+        let store = Store::open(dir.path()).unwrap();
+        let d = data();
+        let array = store.put_array(&d, &[50, 100]).unwrap();
+        let bytes = store.put_value(&("a summary", 42u32)).unwrap();
+        store
+            .put_action(
+                &desc(),
+                "eigenbasis/s0",
+                BTreeMap::from([("evecs".to_string(), array), ("summary".to_string(), bytes)]),
+            )
+            .unwrap()
+    };
+    let damages: [(&str, usize); 2] = [("evecs", HEADER_LEN + 1234), ("summary", 3)];
+    for (output, at) in damages {
+        let r = &filled.outputs[output];
+        let path = Store::open(dir.path())
+            .unwrap()
+            .backend()
+            .blob_location(&r.digest);
+        common::tamper(&path, |b| b[at] ^= 0x01);
+        // The cheap check alone still serves it: this is what verify_on_read is for.
+        assert!(
+            Store::open(dir.path())
+                .unwrap()
+                .lookup(&key)
+                .unwrap()
+                .hit()
+                .is_some(),
+            "{output}: the cheap check saw a data flip"
+        );
+        let store = strict(dir.path());
+        match store.lookup(&key).unwrap() {
+            Lookup::Miss(MissReason::OutputCorrupt {
+                output: o,
+                digest,
+                detail,
+            }) => {
+                assert_eq!((o.as_str(), digest), (output, r.digest));
+                assert!(detail.contains("hashes to"), "{detail}");
+            }
+            other => panic!("{output}: expected OutputCorrupt, got {other:?}"),
+        }
+        assert!(!path.exists(), "{output}: not quarantined");
+        assert_eq!(store.read_verification().corrupt, 1);
+        // The stage recomputes the same bytes; the entry is a hit again and serves them.
+        let d = data();
+        let outputs = BTreeMap::from([
+            (
+                "evecs".to_string(),
+                store.put_array(&d, &[50, 100]).unwrap(),
+            ),
+            (
+                "summary".to_string(),
+                store.put_value(&("a summary", 42u32)).unwrap(),
+            ),
+        ]);
+        assert_eq!(outputs, filled.outputs);
+        store.put_action(&desc(), "eigenbasis/s0", outputs).unwrap();
+        assert!(path.exists());
+        let m = store.lookup(&key).unwrap().hit().unwrap();
+        assert_eq!(
+            &store.open_array::<f64>(&m.outputs["evecs"]).unwrap()[..],
+            &d[..]
+        );
+        let v: (String, u32) = store.get_value(&m.outputs["summary"]).unwrap();
+        assert_eq!(v, ("a summary".to_string(), 42));
+    }
+
+    // A fresh process over a clean store hashes each blob once, however often it is used.
+    let store = strict(dir.path());
+    for _ in 0..3 {
+        let m = store.lookup(&key).unwrap().hit().unwrap();
+        store.open_array::<f64>(&m.outputs["evecs"]).unwrap();
+    }
+    let v = store.read_verification();
+    assert_eq!((v.blobs, v.corrupt), (2, 0), "{v:?}");
+    assert_eq!(
+        v.bytes,
+        filled.outputs.values().map(|r| r.size).sum::<u64>(),
+        "{v:?}"
+    );
+    // Without the option nothing is hashed.
+    let cheap = Store::open(dir.path()).unwrap();
+    cheap.lookup(&key).unwrap().hit().unwrap();
+    assert_eq!(cheap.read_verification().blobs, 0);
+}
