@@ -86,7 +86,11 @@ fn external_method(
                 source: s.name.clone(),
                 target: t.name.clone(),
             };
-            Ok(Arc::new(x.engine.given_map(&edge, &map)?))
+            Ok(Arc::new(x.engine.given_map(
+                &edge,
+                &map,
+                t.mesh.n_vertices(),
+            )?))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     Ok(MethodMaps {
@@ -105,6 +109,8 @@ pub struct EvalDocument<'a> {
     pub output: String,
     /// Per stage kind, how many instances this invocation computed and took from the cache.
     pub stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
+    /// Entries found damaged, quarantined and recomputed by this invocation.
+    pub repaired: Vec<crate::engine::Repair>,
     #[serde(flatten)]
     pub evaluation: &'a RunEvaluation,
 }
@@ -204,6 +210,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         edges: x.edges.len(),
         output: out.display().to_string(),
         stages: x.engine.counts.snapshot(),
+        repaired: x.engine.repairs.snapshot(),
         evaluation: &evaluation,
     };
     let written = write_files(&out, &doc)?;

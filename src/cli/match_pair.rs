@@ -106,6 +106,8 @@ struct MatchReport {
     start_choice: Option<crate::engine::edge_stages::StartChoice>,
     seconds: f64,
     stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
+    /// Entries found damaged, quarantined and recomputed.
+    repaired: Vec<crate::engine::Repair>,
 }
 
 /// Stage settings from defaults and `--set`, checked like a pipeline file.
@@ -155,7 +157,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         a.cache.as_deref().unwrap_or(Path::new(".cycomatch-cache")),
     );
     let engine = Engine::new(
-        cycomatch_cache::Store::open(&store_dir)
+        crate::engine::open_store(&store_dir)
             .with_context(|| format!("opening the cache at {}", store_dir.display()))?,
     );
     let edge = EdgeName {
@@ -194,7 +196,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 Some(sa.mesh.n_vertices()),
                 Some(sb.mesh.n_vertices()),
             )?;
-            engine.given_map(&edge, &map)?
+            engine.given_map(&edge, &map, sb.mesh.n_vertices())?
         }
         (None, InitArg::Shot) => shot_map()?,
         (None, InitArg::DescriptorFit) => {
@@ -244,6 +246,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         start_choice: refined.as_ref().and_then(|r| r.start.clone()),
         seconds: 0.0,
         stages: Default::default(),
+        repaired: Vec::new(),
     };
     if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
         let area = sb.mesh.total_area();
@@ -284,6 +287,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     }
     report.seconds = started.elapsed().as_secs_f64();
     report.stages = engine.counts.snapshot();
+    report.repaired = engine.repairs.snapshot();
+    super::run::print_repairs(&engine);
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -48,6 +48,31 @@ struct RunSummary {
     stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
     #[serde(skip_serializing_if = "Option::is_none")]
     evaluation: Option<RunEvaluation>,
+    /// Entries found damaged (a blob that failed its hash, size, header or range check, a
+    /// corrupt manifest, a missing blob), quarantined and recomputed by this run.
+    repaired: Vec<crate::engine::Repair>,
+    /// What full verification of blobs hashed (`CYCOMATCH_VERIFY_BLOBS=0` turns it off).
+    verified: cycomatch_cache::ReadVerification,
+}
+
+/// Says on stderr which entries this process found damaged and recomputed (nothing when none).
+pub fn print_repairs(engine: &Engine) {
+    let repairs = engine.repairs.snapshot();
+    if repairs.is_empty() {
+        return;
+    }
+    eprintln!(
+        "warning: {} damaged cache {} found and recomputed:",
+        repairs.len(),
+        if repairs.len() == 1 {
+            "entry"
+        } else {
+            "entries"
+        }
+    );
+    for r in &repairs {
+        eprintln!("  repaired {r}");
+    }
 }
 
 /// The directed edges of the pipeline's graph. `kind = "knn"` reads every shape's eigenvalues
@@ -58,7 +83,7 @@ pub fn graph_edges(p: &Pipeline, c: &Collection) -> anyhow::Result<Vec<(usize, u
     match p.config.graph.kind {
         GraphKind::Knn => {
             let store_dir = p.store_dir();
-            let store = cycomatch_cache::Store::open(&store_dir)
+            let store = crate::engine::open_store(&store_dir)
                 .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
             let mut values = Vec::with_capacity(n);
             for s in &c.shapes {
@@ -134,7 +159,7 @@ pub fn execute(
     let pipeline = Pipeline::load(pipeline, set)?;
     let collection = load_collection(&pipeline)?;
     let store_dir = pipeline.store_dir();
-    let store = cycomatch_cache::Store::open(&store_dir)
+    let store = crate::engine::open_store(&store_dir)
         .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
     let engine = Engine::new(store);
     let config = &pipeline.config;
@@ -159,7 +184,9 @@ pub fn execute(
         .workers
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
     let progress = Progress::new(show_progress);
-    let outputs = scheduler::run(&plan, &engine, workers, &progress)?;
+    let outputs = scheduler::run(&plan, &engine, workers, &progress);
+    print_repairs(&engine);
+    let outputs = outputs?;
     let finished = |slots: &[std::sync::OnceLock<Arc<MapArtifact>>]| -> Vec<Arc<MapArtifact>> {
         slots
             .iter()
@@ -256,6 +283,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         seconds: started.elapsed().as_secs_f64(),
         stages: engine.counts.snapshot(),
         evaluation,
+        repaired: engine.repairs.snapshot(),
+        verified: engine.store.read_verification(),
     };
     io::write_atomically(
         &out_dir.join("summary.json"),

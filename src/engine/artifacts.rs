@@ -6,6 +6,11 @@
 //! * geodesics: `distances` f32 [n, n]; `diameter` f64 [1].
 //! * shot: `descriptors` f32 [n, 352].
 //! * maps: `map` u32 [n_source] (one target vertex per source vertex); `fmap` f64 [k_i, k_j].
+//!
+//! Point maps are index arrays: every map is range-checked when it is opened (its length is the
+//! source's vertex count, every entry below the target's), so a corrupt value is an
+//! [`ArtifactError::Corrupt`] — which `Engine::cached` turns into a quarantine and a recompute —
+//! and never an out-of-bounds panic in a stage, the evaluation or an export.
 
 use cycomatch_cache::{ArrayBlob, Digest, Manifest, Store};
 use cycomatch_stages::fmap::{DistanceMatrix, Spectrum};
@@ -21,6 +26,14 @@ pub enum ArtifactError {
         key: String,
         stage: String,
         output: String,
+    },
+    /// An output whose values cannot be what its stage wrote (an index out of range).
+    #[error("cache entry {key}: output {output:?} (blob {digest}) {detail}")]
+    Corrupt {
+        key: String,
+        output: String,
+        digest: Digest,
+        detail: String,
     },
     #[error("cache entry {key}: output {output:?} has shape {shape:?}, expected {expected}")]
     Shape {
@@ -119,6 +132,11 @@ impl EigenArtifact {
     pub fn area(&self) -> f64 {
         self.mass.as_slice().iter().sum()
     }
+
+    /// The shape's vertex count.
+    pub fn vertices(&self) -> usize {
+        self.n
+    }
 }
 
 pub struct GeodesicArtifact {
@@ -190,6 +208,42 @@ impl ShotArtifact {
     pub fn matrix(&self) -> MatRef<'_, f32> {
         MatRef::from_row_major_slice(self.descriptors.as_slice(), self.n, self.dim)
     }
+
+    /// The shape's vertex count.
+    pub fn vertices(&self) -> usize {
+        self.n
+    }
+}
+
+/// Range check of a point map from a shape of `n_source` vertices to one of `n_target`.
+fn check_map(
+    m: &Manifest,
+    output: &str,
+    map: &ArrayBlob<u32>,
+    (n_source, n_target): (usize, usize),
+) -> Result<(), ArtifactError> {
+    let corrupt = |detail: String| ArtifactError::Corrupt {
+        key: m.key.to_hex(),
+        output: output.to_string(),
+        digest: map.digest(),
+        detail,
+    };
+    if map.len() != n_source {
+        return Err(corrupt(format!(
+            "holds {} entries for a source of {n_source} vertices",
+            map.len()
+        )));
+    }
+    if let Some((i, &v)) = map
+        .iter()
+        .enumerate()
+        .find(|&(_, &v)| v as usize >= n_target)
+    {
+        return Err(corrupt(format!(
+            "maps source vertex {i} to vertex {v}, but the target has {n_target} vertices"
+        )));
+    }
+    Ok(())
 }
 
 /// A point map, and the functional map behind it when there is one.
@@ -204,10 +258,16 @@ pub struct MapArtifact {
 }
 
 impl MapArtifact {
-    /// The entry's `map` (and `fmap`); its digest is that of all the entry's outputs, as
-    /// `status` derives it.
-    pub fn open(store: &Store, m: &Manifest) -> Result<Self, ArtifactError> {
+    /// The entry's `map` (and `fmap`) between shapes of `vertices` = (source, target) vertex
+    /// counts, range-checked; its digest is that of all the entry's outputs, as `status`
+    /// derives it.
+    pub fn open(
+        store: &Store,
+        m: &Manifest,
+        vertices: (usize, usize),
+    ) -> Result<Self, ArtifactError> {
         let map = output::<u32>(store, m, "map")?;
+        check_map(m, "map", &map, vertices)?;
         let fmap = match m.outputs.contains_key("fmap") {
             true => Some(output::<f64>(store, m, "fmap")?),
             false => None,
@@ -236,8 +296,10 @@ impl MapArtifact {
         m: &Manifest,
         map_name: &str,
         fmap_name: Option<&str>,
+        vertices: (usize, usize),
     ) -> Result<Self, ArtifactError> {
         let map = output::<u32>(store, m, map_name)?;
+        check_map(m, map_name, &map, vertices)?;
         let fmap = match fmap_name {
             Some(f) => Some(output::<f64>(store, m, f)?),
             None => None,

@@ -12,7 +12,7 @@
 //! inputs (the pairwise point maps, the eigenbases) plus the meshes for its farthest-point
 //! subsamples, and its own cache entry.
 
-use super::artifacts::{row_major, EigenArtifact, MapArtifact};
+use super::artifacts::{row_major, ArtifactError, EigenArtifact, MapArtifact};
 use super::{keys, Engine, EngineError};
 use cycomatch_cache::BlobRef;
 use cycomatch_stages::cycles::{
@@ -75,7 +75,7 @@ impl Engine {
             cycle_params,
             params,
         )?;
-        let m = self.cached(stage, "consistency/collection", &desc, |store| {
+        self.cached(stage, "consistency/collection", &desc, |store| {
             let fail = |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
             let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;
             let set = cycles::weighted_cycles(&graph, cycle_params).map_err(|e| fail(&e))?;
@@ -135,8 +135,7 @@ impl Engine {
             };
             out.insert("summary".to_string(), store.put_value(&summary)?);
             Ok(out)
-        })?;
-        self.open_edge_maps(&m, edges.len())
+        }, |store, m| open_edge_maps(store, m, shapes, edges))
     }
 }
 
@@ -154,29 +153,40 @@ impl Engine {
         let names: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
         let meshes: Vec<_> = shapes.iter().map(|s| s.digest).collect();
         let desc = keys::consistent_zoomout(edges, &names, pairwise, eigen, &meshes, params)?;
-        let m = self.cached(stage, "consistent_zoomout/collection", &desc, |store| {
-            let fail = |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
-            let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;
-            let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
-            let samples: Option<Vec<Vec<u32>>> = (params.subsample > 0).then(|| {
-                shapes
-                    .par_iter()
-                    .map(|s| cycles::farthest_point_sample(s.mesh.vertices(), params.subsample))
-                    .collect()
-            });
-            let initial: Vec<&[u32]> = pairwise.iter().map(|p| p.map()).collect();
-            let report =
-                cycles::consistent_zoomout(&graph, &spectra, &initial, samples.as_deref(), params)
-                    .map_err(|e| fail(&e))?;
-            let mut out = put_edge_maps(store, &report.maps, &report.pointmaps)?;
-            let summary = ConsistentZoomOutSummary {
-                sizes: report.sizes.clone(),
-                latent_residual: report.latent_residual.clone(),
-            };
-            out.insert("summary".to_string(), store.put_value(&summary)?);
-            Ok(out)
-        })?;
-        self.open_edge_maps(&m, edges.len())
+        self.cached(
+            stage,
+            "consistent_zoomout/collection",
+            &desc,
+            |store| {
+                let fail =
+                    |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
+                let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;
+                let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
+                let samples: Option<Vec<Vec<u32>>> = (params.subsample > 0).then(|| {
+                    shapes
+                        .par_iter()
+                        .map(|s| cycles::farthest_point_sample(s.mesh.vertices(), params.subsample))
+                        .collect()
+                });
+                let initial: Vec<&[u32]> = pairwise.iter().map(|p| p.map()).collect();
+                let report = cycles::consistent_zoomout(
+                    &graph,
+                    &spectra,
+                    &initial,
+                    samples.as_deref(),
+                    params,
+                )
+                .map_err(|e| fail(&e))?;
+                let mut out = put_edge_maps(store, &report.maps, &report.pointmaps)?;
+                let summary = ConsistentZoomOutSummary {
+                    sizes: report.sizes.clone(),
+                    latent_residual: report.latent_residual.clone(),
+                };
+                out.insert("summary".to_string(), store.put_value(&summary)?);
+                Ok(out)
+            },
+            |store, m| open_edge_maps(store, m, shapes, edges),
+        )
     }
 }
 
@@ -197,22 +207,25 @@ fn put_edge_maps(
     Ok(out)
 }
 
-impl Engine {
-    /// The per-edge maps of a collection stage's entry, as [`put_edge_maps`] stored them.
-    fn open_edge_maps(
-        &self,
-        m: &cycomatch_cache::Manifest,
-        edges: usize,
-    ) -> Result<Vec<MapArtifact>, EngineError> {
-        (0..edges)
-            .map(|e| {
-                Ok(MapArtifact::open_named(
-                    &self.store,
-                    m,
-                    &format!("map/{e}"),
-                    Some(&format!("fmap/{e}")),
-                )?)
-            })
-            .collect()
-    }
+/// The per-edge maps of a collection stage's entry, as [`put_edge_maps`] stored them,
+/// range-checked against the shapes of each edge.
+fn open_edge_maps(
+    store: &cycomatch_cache::Store,
+    m: &cycomatch_cache::Manifest,
+    shapes: &[super::ShapeInput],
+    edges: &[(usize, usize)],
+) -> Result<Vec<MapArtifact>, ArtifactError> {
+    edges
+        .iter()
+        .enumerate()
+        .map(|(e, &(i, j))| {
+            MapArtifact::open_named(
+                store,
+                m,
+                &format!("map/{e}"),
+                Some(&format!("fmap/{e}")),
+                (shapes[i].mesh.n_vertices(), shapes[j].mesh.n_vertices()),
+            )
+        })
+        .collect()
 }

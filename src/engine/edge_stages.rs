@@ -81,26 +81,40 @@ impl Engine {
     ) -> Result<MapArtifact, EngineError> {
         let stage = <InitialMap as cycomatch_stages::Stage>::NAME;
         let desc = keys::initial_shot(source.digest, target.digest)?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let map = knn::nearest_neighbors(source.matrix(), target.matrix())
-                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, None)
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let map = knn::nearest_neighbors(source.matrix(), target.matrix())
+                    .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+                map_outputs(store, &map, None)
+            },
+            |store, m| MapArtifact::open(store, m, (source.vertices(), target.vertices())),
+        )
     }
 
     /// A map given by the user (a file): stored like any output, so refiners downstream cache
     /// on its content.
-    pub fn given_map(&self, edge: &EdgeName, map: &[u32]) -> Result<MapArtifact, EngineError> {
+    /// `target_vertices`: the target's vertex count (the map was checked against it when read).
+    pub fn given_map(
+        &self,
+        edge: &EdgeName,
+        map: &[u32],
+        target_vertices: usize,
+    ) -> Result<MapArtifact, EngineError> {
         let stage = "given_map";
         let digest = cycomatch_cache::Digest::of_bytes(bytemuck::cast_slice(map));
         let desc = cycomatch_cache::KeyDescription::from_serialize(stage, 1, &())
             .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?
             .input("map", digest);
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            map_outputs(store, map, None)
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| map_outputs(store, map, None),
+            |store, m| MapArtifact::open(store, m, (map.len(), target_vertices)),
+        )
     }
 
     /// The descriptor fit (WKS, Laplacian and descriptor commutativity, orientation).
@@ -122,22 +136,33 @@ impl Engine {
             },
             fit,
         )?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let (c, map) = fmap::descriptor_fit(
-                &fmap::FitShape {
-                    spectrum: source.spectrum(),
-                    mesh: &shapes.0.mesh,
-                },
-                &fmap::FitShape {
-                    spectrum: target.spectrum(),
-                    mesh: &shapes.1.mesh,
-                },
-                fit,
-            )
-            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, Some(&c))
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let (c, map) = fmap::descriptor_fit(
+                    &fmap::FitShape {
+                        spectrum: source.spectrum(),
+                        mesh: &shapes.0.mesh,
+                    },
+                    &fmap::FitShape {
+                        spectrum: target.spectrum(),
+                        mesh: &shapes.1.mesh,
+                    },
+                    fit,
+                )
+                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+                map_outputs(store, &map, Some(&c))
+            },
+            |store, m| {
+                MapArtifact::open(
+                    store,
+                    m,
+                    (shapes.0.mesh.n_vertices(), shapes.1.mesh.n_vertices()),
+                )
+            },
+        )
     }
 
     /// Algorithm 1 from an initial map, or from it and an alternative one (the refined map
@@ -167,43 +192,48 @@ impl Engine {
             target_geo.digest,
             params,
         )?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
-            let (s, t) = (source.spectrum(), target.spectrum());
-            let (sd, td) = (source_geo.matrix(), target_geo.matrix());
-            let (r, choice) = match alternative {
-                None => (
-                    fmap::refine(&s, &t, sd, td, initial.map(), params).map_err(fail)?,
-                    None,
-                ),
-                Some(a) => {
-                    let starts = [initial.map(), a.map()];
-                    let m = fmap::multistart::refine_best_of(
-                        &s,
-                        &t,
-                        sd,
-                        td,
-                        &starts,
-                        params,
-                        keys::START_SELECTION,
-                    )
-                    .map_err(fail)?;
-                    let choice = StartChoice {
-                        chosen: m.chosen,
-                        mean_distortions: m.distortions,
-                        coverages: m.coverages,
-                    };
-                    (m.best, Some(choice))
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
+                let (s, t) = (source.spectrum(), target.spectrum());
+                let (sd, td) = (source_geo.matrix(), target_geo.matrix());
+                let (r, choice) = match alternative {
+                    None => (
+                        fmap::refine(&s, &t, sd, td, initial.map(), params).map_err(fail)?,
+                        None,
+                    ),
+                    Some(a) => {
+                        let starts = [initial.map(), a.map()];
+                        let m = fmap::multistart::refine_best_of(
+                            &s,
+                            &t,
+                            sd,
+                            td,
+                            &starts,
+                            params,
+                            keys::START_SELECTION,
+                        )
+                        .map_err(fail)?;
+                        let choice = StartChoice {
+                            chosen: m.chosen,
+                            mean_distortions: m.distortions,
+                            coverages: m.coverages,
+                        };
+                        (m.best, Some(choice))
+                    }
+                };
+                let mut out = map_outputs(store, &r.map, Some(&r.fmap))?;
+                out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
+                if let Some(choice) = choice {
+                    out.insert("start".to_string(), store.put_value(&choice)?);
                 }
-            };
-            let mut out = map_outputs(store, &r.map, Some(&r.fmap))?;
-            out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
-            if let Some(choice) = choice {
-                out.insert("start".to_string(), store.put_value(&choice)?);
-            }
-            Ok(out)
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+                Ok(out)
+            },
+            |store, m| MapArtifact::open(store, m, (source.vertices(), target.vertices())),
+        )
     }
 
     /// ZoomOut from an initial map.
@@ -222,16 +252,21 @@ impl Engine {
             target_eigen: target.digest,
         };
         let desc = keys::zoomout(&pair, params)?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let (c, map) = fmap::zoomout(
-                &source.spectrum(),
-                &target.spectrum(),
-                initial.map(),
-                params,
-            )
-            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, Some(&c))
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let (c, map) = fmap::zoomout(
+                    &source.spectrum(),
+                    &target.spectrum(),
+                    initial.map(),
+                    params,
+                )
+                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+                map_outputs(store, &map, Some(&c))
+            },
+            |store, m| MapArtifact::open(store, m, (source.vertices(), target.vertices())),
+        )
     }
 }

@@ -8,18 +8,21 @@
 //! | per-shape stages (eigenbasis, geodesics, SHOT) | `shape_stages.rs` |
 //! | per-edge stages (initial map, Algorithm 1, ZoomOut) | `edge_stages.rs` |
 //! | counting what ran and what was reused | `counters.rs` |
+//! | entries found damaged and recomputed; opening the store with full verification | `repairs.rs` |
 
 pub mod artifacts;
 pub mod collection_stages;
 pub mod counters;
 pub mod edge_stages;
 pub mod keys;
+pub mod repairs;
 pub mod shape_stages;
 
 pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
 pub use counters::{StageCounts, StageEvent};
+pub use repairs::{open_store, Repair, Repairs};
 
-use cycomatch_cache::{BlobRef, Digest, KeyDescription, Lookup, Manifest, Store};
+use cycomatch_cache::{Backend, BlobRef, Digest, KeyDescription, Lookup, Manifest, Store};
 use cycomatch_stages::Mesh;
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -91,6 +94,8 @@ pub fn mesh_digest(mesh: &Mesh) -> Digest {
 pub struct Engine {
     pub store: Store,
     pub counts: StageCounts,
+    /// Entries found damaged on the way to use, quarantined and recomputed.
+    pub repairs: Repairs,
     /// Every entry this engine used or made: the run's roots for garbage collection.
     used: std::sync::Mutex<Vec<cycomatch_cache::ActionKey>>,
 }
@@ -100,27 +105,69 @@ impl Engine {
         Engine {
             store,
             counts: StageCounts::default(),
+            repairs: Repairs::default(),
             used: Default::default(),
         }
     }
 
-    /// Looks `description` up; on a miss runs `compute` (which stores its outputs and returns
-    /// their references) and records the entry under `label`.
-    pub fn cached(
+    /// Looks `description` up and opens the hit's outputs with `open`; on a miss runs `compute`
+    /// (which stores its outputs and returns their references), records the entry under
+    /// `label`, and opens what it stored.
+    ///
+    /// A hit that fails on the way to use — a corrupt manifest, a missing blob, one that fails
+    /// its size, header or full hash (the store quarantines it and misses), or one that `open`
+    /// finds unusable (a point map naming a vertex the target lacks, a value that does not
+    /// decode: quarantined here) — is recomputed like a miss and recorded in `repairs`. If the
+    /// recomputed outputs fail `open` as well, that is an error naming the blob, never a panic.
+    pub fn cached<T>(
         &self,
         stage: &'static str,
         label: &str,
         description: &KeyDescription,
         compute: impl FnOnce(&Store) -> Result<BTreeMap<String, BlobRef>, EngineError>,
-    ) -> Result<Manifest, EngineError> {
+        open: impl Fn(&Store, &Manifest) -> Result<T, ArtifactError>,
+    ) -> Result<T, EngineError> {
         let key = description.key();
         self.used
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .push(key);
-        if let Lookup::Hit(m) = self.store.lookup(&key)? {
-            self.counts.record(stage, StageEvent::Cached);
-            return Ok(m);
+        let damage = match self.store.lookup(&key)? {
+            Lookup::Hit(m) => match open(&self.store, &m) {
+                Ok(t) => {
+                    self.counts.record(stage, StageEvent::Cached);
+                    return Ok(t);
+                }
+                Err(e) => match repairs::from_open(&e) {
+                    Some(d) => {
+                        // The store quarantines what fails its own checks; what only the engine
+                        // can judge (index ranges, decoding) is quarantined here.
+                        let judged_here = matches!(
+                            &e,
+                            ArtifactError::Corrupt { .. }
+                                | ArtifactError::Cache(cycomatch_cache::CacheError::Decode { .. })
+                        );
+                        if let (true, Some(hex)) = (judged_here, &d.1) {
+                            if let Ok(digest) = Digest::from_hex(hex) {
+                                let _ = self.store.backend().quarantine_blob(&digest, &d.2);
+                            }
+                        }
+                        Some(d)
+                    }
+                    None => return Err(e.into()),
+                },
+            },
+            Lookup::Miss(reason) => repairs::from_miss(&reason),
+        };
+        if let Some((output, blob, problem)) = damage {
+            self.repairs.push(Repair {
+                label: label.to_string(),
+                stage: stage.to_string(),
+                key: key.to_hex(),
+                output,
+                blob,
+                problem,
+            });
         }
         let started = std::time::Instant::now();
         let outputs = compute(&self.store)?;
@@ -132,7 +179,7 @@ impl Engine {
             Some(elapsed.as_secs_f64()),
         )?;
         self.counts.record(stage, StageEvent::Computed(elapsed));
-        Ok(manifest)
+        Ok(open(&self.store, &manifest)?)
     }
 }
 

@@ -15,21 +15,26 @@ impl Engine {
     ) -> Result<EigenArtifact, EngineError> {
         let stage = <EigenbasisStage as cycomatch_stages::Stage>::NAME;
         let desc = keys::eigenbasis(shape.digest, params)?;
-        let m = self.cached(stage, &format!("{stage}/{}", shape.name), &desc, |store| {
-            let basis = eigen::eigenbasis(&shape.mesh, params)
-                .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
-            let (n, k) = (basis.vectors.nrows(), basis.vectors.ncols());
-            let mut columns = Vec::with_capacity(n * k);
-            for c in 0..k {
-                columns.extend(basis.vectors.col(c).iter().copied());
-            }
-            Ok(BTreeMap::from([
-                ("values".to_string(), store.put_array(&basis.values, &[k])?),
-                ("vectors".to_string(), store.put_array(&columns, &[k, n])?),
-                ("mass".to_string(), store.put_array(&basis.mass, &[n])?),
-            ]))
-        })?;
-        Ok(EigenArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{}", shape.name),
+            &desc,
+            |store| {
+                let basis = eigen::eigenbasis(&shape.mesh, params)
+                    .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
+                let (n, k) = (basis.vectors.nrows(), basis.vectors.ncols());
+                let mut columns = Vec::with_capacity(n * k);
+                for c in 0..k {
+                    columns.extend(basis.vectors.col(c).iter().copied());
+                }
+                Ok(BTreeMap::from([
+                    ("values".to_string(), store.put_array(&basis.values, &[k])?),
+                    ("vectors".to_string(), store.put_array(&columns, &[k, n])?),
+                    ("mass".to_string(), store.put_array(&basis.mass, &[n])?),
+                ]))
+            },
+            EigenArtifact::open,
+        )
     }
 
     pub fn geodesics(
@@ -39,17 +44,22 @@ impl Engine {
     ) -> Result<GeodesicArtifact, EngineError> {
         let stage = "geodesics";
         let desc = keys::geodesics(shape.digest, params)?;
-        let m = self.cached(stage, &format!("{stage}/{}", shape.name), &desc, |store| {
-            let matrix = Geodesics::run(&shape.mesh, params)
-                .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
-            let n = shape.mesh.n_vertices();
-            let diameter = cycomatch_stages::geodesic::diameter(&matrix) as f64;
-            Ok(BTreeMap::from([
-                ("distances".to_string(), store.put_array(&matrix, &[n, n])?),
-                ("diameter".to_string(), store.put_array(&[diameter], &[1])?),
-            ]))
-        })?;
-        Ok(GeodesicArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{}", shape.name),
+            &desc,
+            |store| {
+                let matrix = Geodesics::run(&shape.mesh, params)
+                    .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
+                let n = shape.mesh.n_vertices();
+                let diameter = cycomatch_stages::geodesic::diameter(&matrix) as f64;
+                Ok(BTreeMap::from([
+                    ("distances".to_string(), store.put_array(&matrix, &[n, n])?),
+                    ("diameter".to_string(), store.put_array(&[diameter], &[1])?),
+                ]))
+            },
+            GeodesicArtifact::open,
+        )
     }
 
     pub fn shot(
@@ -59,14 +69,19 @@ impl Engine {
     ) -> Result<ShotArtifact, EngineError> {
         let stage = "shot";
         let desc = keys::shot(shape.digest, params)?;
-        let m = self.cached(stage, &format!("{stage}/{}", shape.name), &desc, |store| {
-            let d = shot::shot(&shape.mesh, params)
-                .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
-            Ok(BTreeMap::from([(
-                "descriptors".to_string(),
-                store.put_array(&d.values, &[d.n, d.dim])?,
-            )]))
-        })?;
-        Ok(ShotArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{}", shape.name),
+            &desc,
+            |store| {
+                let d = shot::shot(&shape.mesh, params)
+                    .map_err(|e| EngineError::stage(stage, &shape.name, e))?;
+                Ok(BTreeMap::from([(
+                    "descriptors".to_string(),
+                    store.put_array(&d.values, &[d.n, d.dim])?,
+                )]))
+            },
+            ShotArtifact::open,
+        )
     }
 }
