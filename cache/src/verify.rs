@@ -51,6 +51,8 @@ pub struct VerifyReport {
     pub repaired: bool,
     /// Entries removed because they referenced a bad or missing blob (repair only).
     pub dropped_entries: Vec<ActionKey>,
+    /// Their labels (`eigenbasis/tr_reg_000`), in the same order.
+    pub dropped_labels: Vec<String>,
 }
 
 impl VerifyReport {
@@ -103,7 +105,7 @@ impl<B: Backend> Store<B> {
                 detail: detail.clone(),
             });
         }
-        let mut drop: BTreeMap<ActionKey, ()> = BTreeMap::new();
+        let mut drop: BTreeMap<ActionKey, String> = BTreeMap::new();
         for (_, m) in &scan.good {
             for (output, r) in &m.outputs {
                 let issue = if bad_blobs.contains(&r.digest) {
@@ -147,15 +149,16 @@ impl<B: Backend> Store<B> {
                                 detail,
                             });
                         }
-                        drop.insert(m.key, ());
+                        drop.insert(m.key, m.label.clone());
                     }
                 }
             }
         }
         if repair {
-            for key in drop.keys() {
+            for (key, label) in &drop {
                 b.delete_record(Namespace::Action, &key.to_hex())?;
                 report.dropped_entries.push(*key);
+                report.dropped_labels.push(label.clone());
             }
         }
 

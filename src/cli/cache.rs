@@ -61,6 +61,15 @@ pub enum CacheCommand {
     Du,
 }
 
+/// What follows a repair, as it happens: a dropped entry is recomputed only when a command
+/// needs it, and what was computed from it stays cached (the recompute gives the same bytes,
+/// so the keys downstream do not change).
+const DROPPED_NOTE: &str = "each is recomputed by the next run, eval, export, report or match that needs it \
+(entries no pipeline asks for stay dropped); entries computed from them stay cached and are reused, \
+since a recompute gives the same bytes";
+const NEXT_RUN_NOTE: &str = "without that, the next run, eval, export, report or match that needs \
+them finds the damage itself and recomputes those entries";
+
 fn parse_size(s: &str) -> Result<u64, String> {
     let s = s.trim();
     let (num, mult) = match s.chars().last() {
@@ -245,12 +254,15 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                     println!("  problem: {}", serde_json::to_string(issue)?);
                 }
                 if repair {
-                    println!(
-                        "repaired: {} entries dropped (they recompute on the next run)",
-                        r.dropped_entries.len()
-                    );
+                    println!("repaired: {} entries dropped", r.dropped_entries.len());
+                    for label in &r.dropped_labels {
+                        println!("  dropped {label}");
+                    }
+                    if !r.dropped_entries.is_empty() {
+                        println!("{}", DROPPED_NOTE);
+                    }
                 } else if !clean {
-                    println!("run `cycomatch cache verify --repair` to quarantine them; the next run recomputes what they held");
+                    println!("run `cycomatch cache verify --repair` to quarantine them and drop the entries that name them; {}", NEXT_RUN_NOTE);
                 } else {
                     println!("the store is clean");
                 }
