@@ -1,0 +1,503 @@
+//! No corrupt blob is served (issue 17, part 1): for every kind of blob the pipeline stores, one
+//! byte flipped inside its data is found before use by `run`, `eval`, `export` and `report`, the
+//! entry recomputed, the repair reported (stderr, and `repaired` in `--json`), and the results
+//! are those of a clean run. With full verification turned off the same flips change the
+//! results (so these comparisons can fail), except that a point map naming a vertex the target
+//! lacks is still caught by the range check on open.
+//!
+//! One small synthetic collection (4 shapes, 12 edges) with every stage on: both initial maps,
+//! both refiners, both collection stages. The clean store is made once and copied per test.
+
+mod common;
+
+use common::{read_maps, total_computed};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+const ARGS: &[&str] = &[
+    "--set",
+    "collection.synthetic.shapes=4",
+    "--set",
+    "collection.synthetic.subdivisions=3",
+    "--set",
+    "eigenbasis.k=40",
+    "--set",
+    "refine.k=40",
+    "--set",
+    "zoomout.k_end=30",
+    "--set",
+    "descriptor_fit.descriptor_k=40",
+    "--set",
+    "pairwise.init=fit_and_shot",
+    "--set",
+    "pairwise.refiners=[\"algorithm1\",\"zoomout\"]",
+    "--set",
+    "consistent_zoomout.enabled=true",
+    "--set",
+    "consistent_zoomout.k_init=10",
+    "--set",
+    "consistent_zoomout.k_final=30",
+    "--set",
+    "consistent_zoomout.step=5",
+];
+
+/// (entry label, output, entry must lack this output): one of each kind of blob the pipeline
+/// stores. The two initial maps of an edge share a label; the SHOT one has no `fmap`.
+const KINDS: &[(&str, &str, Option<&str>)] = &[
+    ("eigenbasis/synth_01", "values", None),
+    ("eigenbasis/synth_01", "vectors", None),
+    ("eigenbasis/synth_01", "mass", None),
+    ("geodesics/synth_02", "distances", None),
+    ("geodesics/synth_02", "diameter", None),
+    ("shot/synth_03", "descriptors", None),
+    ("initial_map/synth_00->synth_01", "map", Some("fmap")),
+    ("initial_map/synth_00->synth_01", "fmap", None),
+    ("algorithm1/synth_01->synth_02", "map", None),
+    ("algorithm1/synth_01->synth_02", "fmap", None),
+    ("algorithm1/synth_01->synth_02", "iterations", None),
+    ("algorithm1/synth_01->synth_02", "start", None),
+    ("zoomout/synth_02->synth_03", "map", None),
+    ("zoomout/synth_02->synth_03", "fmap", None),
+    ("consistency/collection", "map/3", None),
+    ("consistency/collection", "fmap/3", None),
+    ("consistency/collection", "summary", None),
+    ("consistent_zoomout/collection", "map/5", None),
+    ("consistent_zoomout/collection", "fmap/5", None),
+    ("consistent_zoomout/collection", "summary", None),
+];
+
+/// `cycomatch ARGS` on the store `store`, in `cwd`; full verification unless `verify` is false.
+fn cycomatch(store: &Path, cwd: &Path, args: &[&str], verify: bool) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_cycomatch"));
+    c.current_dir(cwd).args(args).env("CYCOMATCH_CACHE", store);
+    if verify {
+        c.env_remove("CYCOMATCH_VERIFY_BLOBS");
+    } else {
+        c.env("CYCOMATCH_VERIFY_BLOBS", "0");
+    }
+    let out = c.output().unwrap();
+    assert!(
+        out.status.success(),
+        "cycomatch {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn with_args<'a>(head: &[&'a str], tail: &[&'a str]) -> Vec<&'a str> {
+    head.iter().chain(ARGS).chain(tail).copied().collect()
+}
+
+fn json(o: &Output) -> Value {
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// An eval document without what differs between invocations by design.
+fn eval_results(mut v: Value) -> Value {
+    for k in ["stages", "repaired", "output"] {
+        v.as_object_mut().unwrap().remove(k);
+    }
+    v
+}
+
+/// Every file under `dir` (relative path, bytes), sorted.
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).unwrap().display().to_string();
+                out.push((rel, std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// A clean store and what a clean run, eval and export give on it.
+struct Clean {
+    _dir: tempfile::TempDir,
+    store: PathBuf,
+    run: Value,
+    maps: Vec<(String, Vec<u8>)>,
+    eval: Value,
+    export: Vec<(String, Vec<u8>)>,
+}
+
+fn clean() -> &'static Clean {
+    static CLEAN: OnceLock<Clean> = OnceLock::new();
+    CLEAN.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let store = d.join("store");
+        let out = d.join("out");
+        let out_set = format!("export.dir={}", out.display());
+        let run = json(&cycomatch(
+            &store,
+            d,
+            &with_args(&["run", "--json"], &["--set", &out_set]),
+            true,
+        ));
+        assert_eq!(
+            total_computed(&run),
+            4 * 3 + 12 * 4 + 2,
+            "{}",
+            run["stages"]
+        );
+        let maps = read_maps(&out.join("maps"));
+        let ev = d.join("eval");
+        let eval = json(&cycomatch(
+            &store,
+            d,
+            &with_args(
+                &["eval", "--json", "--quiet", "--out", ev.to_str().unwrap()],
+                &[],
+            ),
+            true,
+        ));
+        let ex = d.join("export");
+        cycomatch(
+            &store,
+            d,
+            &with_args(
+                &[
+                    "export",
+                    "--quiet",
+                    "--what",
+                    "maps,fmaps",
+                    "--out",
+                    ex.to_str().unwrap(),
+                ],
+                &[],
+            ),
+            true,
+        );
+        let export = files(&ex);
+        assert!(export.len() > 5 * 12, "{} files", export.len());
+        Clean {
+            _dir: dir,
+            store,
+            run,
+            maps,
+            eval: eval_results(eval),
+            export,
+        }
+    })
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), &target).unwrap();
+        }
+    }
+}
+
+/// A private copy of the clean store (and a working folder beside it).
+fn copy_of_clean() -> (tempfile::TempDir, PathBuf) {
+    let c = clean();
+    let dir = tempfile::tempdir().unwrap();
+    let store = dir.path().join("store");
+    copy_dir(&c.store, &store);
+    (dir, store)
+}
+
+/// The blob of output `output` of the entry labelled `label` (lacking output `without`):
+/// its digest, dtype (None for opaque bytes) and size.
+fn find_blob(
+    store: &Path,
+    label: &str,
+    output: &str,
+    without: Option<&str>,
+) -> (String, Option<String>, u64) {
+    let ls = json(&cycomatch(store, store, &["cache", "ls", "--json"], true));
+    for e in ls
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["label"] == label)
+    {
+        let show = json(&cycomatch(
+            store,
+            store,
+            &["cache", "show", e["key"].as_str().unwrap(), "--json"],
+            true,
+        ));
+        let outputs = show["outputs"].as_array().unwrap();
+        if without.is_some_and(|w| outputs.iter().any(|o| o["name"] == w)) {
+            continue;
+        }
+        if let Some(o) = outputs.iter().find(|o| o["name"] == output) {
+            return (
+                o["digest"].as_str().unwrap().to_string(),
+                o["dtype"].as_str().map(str::to_string),
+                o["size"].as_u64().unwrap(),
+            );
+        }
+    }
+    panic!("no entry {label} with output {output}");
+}
+
+fn blob_path(store: &Path, digest: &str) -> PathBuf {
+    store
+        .join("cas/blake3")
+        .join(&digest[0..2])
+        .join(&digest[2..4])
+        .join(digest)
+}
+
+/// XOR `mask` into byte `at` of a committed (read-only) blob, as a disk fault would.
+fn flip(path: &Path, at: usize, mask: u8) {
+    use std::os::unix::fs::PermissionsExt;
+    let mut bytes = std::fs::read(path).unwrap();
+    bytes[at] ^= mask;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    std::fs::write(path, &bytes).unwrap();
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o444)).unwrap();
+}
+
+/// Flip the lowest bit of the middle element's least significant byte (inside the data, past
+/// the 64-byte array header), or of the middle byte of an opaque blob. Returns the blob's digest.
+fn flip_data(store: &Path, kind: &(&str, &str, Option<&str>)) -> String {
+    let (digest, dtype, size) = find_blob(store, kind.0, kind.1, kind.2);
+    let at = match dtype.as_deref() {
+        Some(t) => {
+            let elem = if t == "f64" || t == "i64" { 8 } else { 4 };
+            let n = (size as usize - 64) / elem;
+            64 + (n / 2) * elem
+        }
+        None => size as usize / 2,
+    };
+    flip(&blob_path(store, &digest), at, 0x01);
+    digest
+}
+
+/// The command reported the repair of `kind` on stderr, and in `json` when given.
+fn assert_repaired(kind: &(&str, &str, Option<&str>), out: &Output, json: Option<&Value>) {
+    let (label, output, _) = kind;
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&format!("repaired {label}, output \"{output}\"")),
+        "{label} {output}: no repair on stderr: {stderr}"
+    );
+    if let Some(v) = json {
+        let repaired = v["repaired"].as_array().unwrap();
+        assert!(
+            repaired
+                .iter()
+                .any(|r| r["label"] == *label && r["output"] == *output),
+            "{label} {output}: not in repaired: {repaired:?}"
+        );
+        assert_eq!(repaired.len(), 1, "{repaired:?}");
+        // Only the damaged entry recomputes: the same bytes come back, so every entry
+        // computed from it stays a hit.
+        assert_eq!(total_computed(v), 1, "{label} {output}: {}", v["stages"]);
+    }
+}
+
+#[test]
+fn run_repairs_every_kind_of_blob() {
+    let c = clean();
+    let (dir, store) = copy_of_clean();
+    let out = dir.path().join("out");
+    let out_set = format!("export.dir={}", out.display());
+    for kind in KINDS {
+        flip_data(&store, kind);
+        let o = cycomatch(
+            &store,
+            dir.path(),
+            &with_args(&["run", "--json"], &["--set", &out_set]),
+            true,
+        );
+        let v = json(&o);
+        assert_repaired(kind, &o, Some(&v));
+        assert_eq!(v["evaluation"], c.run["evaluation"], "{kind:?}");
+        assert_eq!(read_maps(&out.join("maps")), c.maps, "{kind:?}");
+    }
+    // The store is whole again: a further run computes nothing and repairs nothing.
+    let v = json(&cycomatch(
+        &store,
+        dir.path(),
+        &with_args(&["run", "--json"], &["--set", &out_set]),
+        true,
+    ));
+    assert_eq!(total_computed(&v), 0, "{}", v["stages"]);
+    assert_eq!(v["repaired"], serde_json::json!([]));
+    assert!(
+        v["verified"]["bytes"].as_u64().unwrap() > 0,
+        "{}",
+        v["verified"]
+    );
+}
+
+#[test]
+fn eval_repairs_every_kind_of_blob() {
+    let c = clean();
+    let (dir, store) = copy_of_clean();
+    let ev = dir.path().join("eval");
+    for kind in KINDS {
+        flip_data(&store, kind);
+        let o = cycomatch(
+            &store,
+            dir.path(),
+            &with_args(
+                &["eval", "--json", "--quiet", "--out", ev.to_str().unwrap()],
+                &[],
+            ),
+            true,
+        );
+        let v = json(&o);
+        assert_repaired(kind, &o, Some(&v));
+        assert_eq!(eval_results(v), c.eval, "{kind:?}");
+    }
+}
+
+#[test]
+fn export_repairs_every_kind_of_blob() {
+    let c = clean();
+    let (dir, store) = copy_of_clean();
+    for (k, kind) in KINDS.iter().enumerate() {
+        flip_data(&store, kind);
+        let ex = dir.path().join(format!("export{k}"));
+        let o = cycomatch(
+            &store,
+            dir.path(),
+            &with_args(
+                &[
+                    "export",
+                    "--quiet",
+                    "--what",
+                    "maps,fmaps",
+                    "--out",
+                    ex.to_str().unwrap(),
+                ],
+                &[],
+            ),
+            true,
+        );
+        assert_repaired(kind, &o, None);
+        assert!(files(&ex) == c.export, "{kind:?}: the export differs");
+    }
+}
+
+/// The report's HTML carries the time and the cache counts, so it is compared through what it
+/// is made of: after each repairing report, a run is a full hit giving the clean results.
+#[test]
+fn report_repairs_every_kind_of_blob() {
+    let c = clean();
+    let (dir, store) = copy_of_clean();
+    let html = dir.path().join("report.html");
+    let out_set = format!("export.dir={}", dir.path().join("out").display());
+    for kind in KINDS {
+        flip_data(&store, kind);
+        let o = cycomatch(
+            &store,
+            dir.path(),
+            &with_args(&["report", "--quiet", "-o", html.to_str().unwrap()], &[]),
+            true,
+        );
+        assert_repaired(kind, &o, None);
+        assert!(std::fs::metadata(&html).unwrap().len() > 10_000);
+        let v = json(&cycomatch(
+            &store,
+            dir.path(),
+            &with_args(&["run", "--json"], &["--set", &out_set]),
+            true,
+        ));
+        assert_eq!(total_computed(&v), 0, "{kind:?}: {}", v["stages"]);
+        assert_eq!(v["evaluation"], c.run["evaluation"], "{kind:?}");
+    }
+}
+
+/// Without full verification a flipped low bit is served: the results change. (This is what
+/// the tests above would see if the hash were not checked.) A point map pointing past the
+/// target is still caught, by the range check, in `run` and in `export`.
+#[test]
+fn without_verification_flips_change_results_but_index_ranges_are_still_checked() {
+    let c = clean();
+    let (dir, store) = copy_of_clean();
+    let out = dir.path().join("out");
+    let out_set = format!("export.dir={}", out.display());
+    let run = |verify: bool| {
+        let o = cycomatch(
+            &store,
+            dir.path(),
+            &with_args(&["run", "--json"], &["--set", &out_set]),
+            verify,
+        );
+        (json(&o), o)
+    };
+    // An in-range point-map change and a changed diameter: served silently.
+    let map = flip_data(&store, &KINDS[8]);
+    let (v, _) = run(false);
+    assert_eq!(v["repaired"], serde_json::json!([]));
+    assert_eq!(total_computed(&v), 0);
+    assert_ne!(
+        read_maps(&out.join("maps")),
+        c.maps,
+        "the flipped map is served"
+    );
+    // Verification on again finds and repairs it.
+    let (v, o) = run(true);
+    assert_repaired(&KINDS[8], &o, Some(&v));
+    assert_eq!(read_maps(&out.join("maps")), c.maps);
+
+    flip_data(&store, &KINDS[4]);
+    let (v, _) = run(false);
+    assert_ne!(
+        v["evaluation"], c.run["evaluation"],
+        "the flipped diameter is served"
+    );
+    let (v, o) = run(true);
+    assert_repaired(&KINDS[4], &o, Some(&v));
+    assert_eq!(v["evaluation"], c.run["evaluation"]);
+
+    // A vertex index past the target (the high byte of the middle entry): the range check
+    // quarantines it and the stage recomputes, even without the hash.
+    for command in ["run", "export"] {
+        let (digest, _, size) = find_blob(&store, KINDS[8].0, KINDS[8].1, None);
+        assert_eq!(digest, map);
+        let n = (size as usize - 64) / 4;
+        flip(&blob_path(&store, &digest), 64 + (n / 2) * 4 + 2, 0x40);
+        if command == "run" {
+            let (v, o) = run(false);
+            assert_repaired(&KINDS[8], &o, Some(&v));
+            let problem = v["repaired"][0]["problem"].as_str().unwrap();
+            assert!(problem.contains("but the target has"), "{problem}");
+            assert_eq!(v["evaluation"], c.run["evaluation"]);
+            assert_eq!(read_maps(&out.join("maps")), c.maps);
+        } else {
+            let ex = dir.path().join("export");
+            let o = cycomatch(
+                &store,
+                dir.path(),
+                &with_args(
+                    &[
+                        "export",
+                        "--quiet",
+                        "--what",
+                        "maps,fmaps",
+                        "--out",
+                        ex.to_str().unwrap(),
+                    ],
+                    &[],
+                ),
+                false,
+            );
+            assert_repaired(&KINDS[8], &o, None);
+            assert!(files(&ex) == c.export, "the export differs");
+        }
+    }
+}
