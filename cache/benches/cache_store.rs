@@ -60,17 +60,21 @@ fn main() {
     );
 
     let store = Store::open(&dir.path().join("store")).unwrap();
-    let strict = Store::open_with(
-        &dir.path().join("store"),
-        StoreOptions {
-            verify_on_read: true,
-        },
-    )
-    .unwrap();
+    // A blob is hashed once per `Store` (per process): each verified read gets a fresh one.
+    let strict = || {
+        Store::open_with(
+            &dir.path().join("store"),
+            StoreOptions {
+                verify_on_read: true,
+            },
+        )
+        .unwrap()
+    };
     let plain = dir.path().join("plain.bin");
     let reps = 4;
     let (mut w_store, mut w_plain, mut w_plain_sync) = (vec![], vec![], vec![]);
     let (mut r_store, mut r_strict, mut r_plain) = (vec![], vec![], vec![]);
+    let mut r_again = vec![];
     let mut blob = None;
     for rep in 0..reps {
         // The same bytes again would only rename over an identical blob; vary one element so each
@@ -119,11 +123,18 @@ fn main() {
         let s = sum_f32(&view);
         r_store.push(secs(t.elapsed()));
         assert!((s - want).abs() <= 1e-3 * want.abs() + 1.0, "{s} vs {want}");
+        let verifying = strict();
         let t = Instant::now();
-        let view = strict.open_array::<f32>(&blob).unwrap();
+        let view = verifying.open_array::<f32>(&blob).unwrap();
         let s2 = sum_f32(&view);
         r_strict.push(secs(t.elapsed()));
         assert_eq!(s, s2);
+        drop(view);
+        let t = Instant::now();
+        let view = verifying.open_array::<f32>(&blob).unwrap();
+        std::hint::black_box(sum_f32(&view));
+        r_again.push(secs(t.elapsed()));
+        assert_eq!(verifying.read_verification().blobs, 1);
         let t = Instant::now();
         let b = std::fs::read(&plain).unwrap();
         let s3 = sum_le_bytes(&b);
@@ -152,6 +163,10 @@ fn main() {
     println!("-- read + sum all elements (file in page cache)");
     let rs = report("store.open_array (mmap, cheap check) + sum", &mut r_store);
     let rv = report("store.open_array with verify_on_read + sum", &mut r_strict);
+    report(
+        "  the same blob again in that Store (remembered) + sum",
+        &mut r_again,
+    );
     let rp = report("std::fs::read + sum", &mut r_plain);
     println!(
         "ratios: write store/plain {:.2}, store/plain+fsync {:.2}; read store/plain {:.2}, verified/plain {:.2}",
