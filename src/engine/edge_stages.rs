@@ -121,26 +121,40 @@ impl Engine {
     ) -> Result<MapArtifact, EngineError> {
         let stage = <InitialMap as cycomatch_stages::Stage>::NAME;
         let desc = keys::initial_shot(source.digest, target.digest)?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let map = knn::nearest_neighbors(source.matrix(), target.matrix())
-                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, None)
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let map = knn::nearest_neighbors(source.matrix(), target.matrix())
+                    .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+                map_outputs(store, &map, None)
+            },
+            |store, m| MapArtifact::open(store, m, (source.vertices(), target.vertices())),
+        )
     }
 
     /// A map given by the user (a file): stored like any output, so refiners downstream cache
     /// on its content.
-    pub fn given_map(&self, edge: &EdgeName, map: &[u32]) -> Result<MapArtifact, EngineError> {
+    /// `target_vertices`: the target's vertex count (the map was checked against it when read).
+    pub fn given_map(
+        &self,
+        edge: &EdgeName,
+        map: &[u32],
+        target_vertices: usize,
+    ) -> Result<MapArtifact, EngineError> {
         let stage = "given_map";
         let digest = cycomatch_cache::Digest::of_bytes(bytemuck::cast_slice(map));
         let desc = cycomatch_cache::KeyDescription::from_serialize(stage, 1, &())
             .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?
             .input("map", digest);
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            map_outputs(store, map, None)
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| map_outputs(store, map, None),
+            |store, m| MapArtifact::open(store, m, (map.len(), target_vertices)),
+        )
     }
 
     /// The descriptor fit (WKS, Laplacian and descriptor commutativity, orientation).
@@ -162,22 +176,33 @@ impl Engine {
             },
             fit,
         )?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let (c, map) = fmap::descriptor_fit(
-                &fmap::FitShape {
-                    spectrum: source.spectrum(),
-                    mesh: &shapes.0.mesh,
-                },
-                &fmap::FitShape {
-                    spectrum: target.spectrum(),
-                    mesh: &shapes.1.mesh,
-                },
-                fit,
-            )
-            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, Some(c.as_ref()))
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let (c, map) = fmap::descriptor_fit(
+                    &fmap::FitShape {
+                        spectrum: source.spectrum(),
+                        mesh: &shapes.0.mesh,
+                    },
+                    &fmap::FitShape {
+                        spectrum: target.spectrum(),
+                        mesh: &shapes.1.mesh,
+                    },
+                    fit,
+                )
+                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+                map_outputs(store, &map, Some(c.as_ref()))
+            },
+            |store, m| {
+                MapArtifact::open(
+                    store,
+                    m,
+                    (shapes.0.mesh.n_vertices(), shapes.1.mesh.n_vertices()),
+                )
+            },
+        )
     }
 
     /// Algorithm 1 from an initial map; with an alternative one too, Algorithm 1 from each (two
@@ -237,16 +262,21 @@ impl Engine {
             target_eigen: target.digest,
         };
         let desc = keys::algorithm1(&pair, source_geo.digest, target_geo.digest, params)?;
-        let m = self.cached(stage, &format!("{stage}/{edge}{suffix}"), &desc, |store| {
-            let (s, t) = (source.spectrum(), target.spectrum());
-            let (sd, td) = (source_geo.matrix(), target_geo.matrix());
-            let r = fmap::refine(&s, &t, sd, td, initial.map(), params)
-                .map_err(|e| EngineError::stage(stage, &format!("{edge}{suffix}"), e))?;
-            let mut out = map_outputs(store, &r.map, Some(r.fmap.as_ref()))?;
-            out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
-            Ok(out)
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}{suffix}"),
+            &desc,
+            |store| {
+                let (s, t) = (source.spectrum(), target.spectrum());
+                let (sd, td) = (source_geo.matrix(), target_geo.matrix());
+                let r = fmap::refine(&s, &t, sd, td, initial.map(), params)
+                    .map_err(|e| EngineError::stage(stage, &format!("{edge}{suffix}"), e))?;
+                let mut out = map_outputs(store, &r.map, Some(r.fmap.as_ref()))?;
+                out.insert("iterations".to_string(), store.put_value(&r.iterations)?);
+                Ok(out)
+            },
+            |store, m| MapArtifact::open(store, m, (source.vertices(), target.vertices())),
+        )
     }
 
     /// The refined map with the best score by `criterion` (`fmap::multistart`); its entry
@@ -261,66 +291,72 @@ impl Engine {
     ) -> Result<MapArtifact, EngineError> {
         let stage = <StartSelectionStage as cycomatch_stages::Stage>::NAME;
         let desc = keys::start_selection(first.digest, second.digest, inputs, criterion)?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
-            let (s, t) = (inputs.source.spectrum(), inputs.target.spectrum());
-            let maps = [first, second];
-            let coverages: Vec<f64> = maps
-                .iter()
-                .map(|m| fmap::multistart::coverage(m.map(), t.mass.len()))
-                .collect();
-            let distortions = || -> Result<Vec<f64>, EngineError> {
-                maps.iter()
-                    .map(|m| {
-                        let d = local_mapping_distortion(
-                            inputs.source_geo.matrix(),
-                            inputs.target_geo.matrix(),
-                            s.mass,
-                            m.map(),
-                            inputs.lmd,
-                        )?;
-                        Ok(area_mean(s.mass, &d))
-                    })
-                    .collect::<Result<_, fmap::FmapError>>()
-                    .map_err(fail)
-            };
-            let shot = || -> Result<Vec<f64>, EngineError> {
-                maps.iter()
-                    .map(|m| {
-                        fmap::multistart::shot_distance(
-                            inputs.source_shot.matrix(),
-                            inputs.target_shot.matrix(),
-                            s.mass,
-                            m.map(),
-                        )
-                    })
-                    .collect::<Result<_, _>>()
-                    .map_err(fail)
-            };
-            let scores: Vec<f64> = match criterion {
-                StartSelection::Coverage => coverages.iter().map(|c| -c).collect(),
-                StartSelection::Distortion => distortions()?,
-                StartSelection::ShotAgreement => shot()?,
-                StartSelection::Combined => {
-                    fmap::multistart::combined_scores(&distortions()?, &shot()?, &coverages)
+        let (n_source, n_target) = (inputs.source.vertices(), inputs.target.vertices());
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
+                let (s, t) = (inputs.source.spectrum(), inputs.target.spectrum());
+                let maps = [first, second];
+                let coverages: Vec<f64> = maps
+                    .iter()
+                    .map(|m| fmap::multistart::coverage(m.map(), t.mass.len()))
+                    .collect();
+                let distortions = || -> Result<Vec<f64>, EngineError> {
+                    maps.iter()
+                        .map(|m| {
+                            let d = local_mapping_distortion(
+                                inputs.source_geo.matrix(),
+                                inputs.target_geo.matrix(),
+                                s.mass,
+                                m.map(),
+                                inputs.lmd,
+                            )?;
+                            Ok(area_mean(s.mass, &d))
+                        })
+                        .collect::<Result<_, fmap::FmapError>>()
+                        .map_err(fail)
+                };
+                let shot = || -> Result<Vec<f64>, EngineError> {
+                    maps.iter()
+                        .map(|m| {
+                            fmap::multistart::shot_distance(
+                                inputs.source_shot.matrix(),
+                                inputs.target_shot.matrix(),
+                                s.mass,
+                                m.map(),
+                            )
+                        })
+                        .collect::<Result<_, _>>()
+                        .map_err(fail)
+                };
+                let scores: Vec<f64> = match criterion {
+                    StartSelection::Coverage => coverages.iter().map(|c| -c).collect(),
+                    StartSelection::Distortion => distortions()?,
+                    StartSelection::ShotAgreement => shot()?,
+                    StartSelection::Combined => {
+                        fmap::multistart::combined_scores(&distortions()?, &shot()?, &coverages)
+                    }
+                };
+                let chosen = fmap::multistart::choose_start(&scores).map_err(fail)?;
+                let kept = maps[chosen];
+                let mut out = map_outputs(store, kept.map(), kept.fmap())?;
+                if let Some(r) = &kept.rounds {
+                    out.insert("iterations".to_string(), store.put_value(r)?);
                 }
-            };
-            let chosen = fmap::multistart::choose_start(&scores).map_err(fail)?;
-            let kept = maps[chosen];
-            let mut out = map_outputs(store, kept.map(), kept.fmap())?;
-            if let Some(r) = &kept.rounds {
-                out.insert("iterations".to_string(), store.put_value(r)?);
-            }
-            let choice = StartChoice {
-                chosen,
-                criterion,
-                scores,
-                coverages,
-            };
-            out.insert("start".to_string(), store.put_value(&choice)?);
-            Ok(out)
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+                let choice = StartChoice {
+                    chosen,
+                    criterion,
+                    scores,
+                    coverages,
+                };
+                out.insert("start".to_string(), store.put_value(&choice)?);
+                Ok(out)
+            },
+            |store, m| MapArtifact::open(store, m, (n_source, n_target)),
+        )
     }
 
     /// ZoomOut from an initial map.
@@ -339,16 +375,21 @@ impl Engine {
             target_eigen: target.digest,
         };
         let desc = keys::zoomout(&pair, params)?;
-        let m = self.cached(stage, &format!("{stage}/{edge}"), &desc, |store| {
-            let (c, map) = fmap::zoomout(
-                &source.spectrum(),
-                &target.spectrum(),
-                initial.map(),
-                params,
-            )
-            .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
-            map_outputs(store, &map, Some(c.as_ref()))
-        })?;
-        Ok(MapArtifact::open(&self.store, &m)?)
+        self.cached(
+            stage,
+            &format!("{stage}/{edge}"),
+            &desc,
+            |store| {
+                let (c, map) = fmap::zoomout(
+                    &source.spectrum(),
+                    &target.spectrum(),
+                    initial.map(),
+                    params,
+                )
+                .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
+                map_outputs(store, &map, Some(c.as_ref()))
+            },
+            |store, m| MapArtifact::open(store, m, (source.vertices(), target.vertices())),
+        )
     }
 }
