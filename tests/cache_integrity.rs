@@ -5,8 +5,9 @@
 //! results (so these comparisons can fail), except that a point map naming a vertex the target
 //! lacks is still caught by the range check on open.
 //!
-//! One small synthetic collection (4 shapes, 12 edges) with every stage on: both initial maps,
-//! both refiners, both collection stages. The clean store is made once and copied per test.
+//! One small synthetic collection (4 shapes, 12 edges) with every stage on: both initial maps
+//! (two Algorithm 1 runs per edge and the choice between them), both refiners, both collection
+//! stages. The clean store is made once and copied per test.
 
 mod common;
 
@@ -57,7 +58,9 @@ const KINDS: &[(&str, &str, Option<&str>)] = &[
     ("algorithm1/synth_01->synth_02", "map", None),
     ("algorithm1/synth_01->synth_02", "fmap", None),
     ("algorithm1/synth_01->synth_02", "iterations", None),
-    ("algorithm1/synth_01->synth_02", "start", None),
+    // The choice between the two refinements: its `map`, `fmap` and `iterations` are the kept
+    // refinement's own blobs (content-addressed, shared), so its own kind is the choice.
+    ("start_selection/synth_01->synth_02", "start", None),
     ("zoomout/synth_02->synth_03", "map", None),
     ("zoomout/synth_02->synth_03", "fmap", None),
     ("consistency/collection", "map/3", None),
@@ -147,7 +150,8 @@ fn clean() -> &'static Clean {
         ));
         assert_eq!(
             total_computed(&run),
-            4 * 3 + 12 * 4 + 2,
+            // per shape 3; per edge 2 initial maps, 2 Algorithm 1 runs, the choice, ZoomOut
+            4 * 3 + 12 * 6 + 2,
             "{}",
             run["stages"]
         );

@@ -39,7 +39,8 @@ pub struct Args {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Initial map: both the descriptor fit (with the orientation term) and SHOT nearest
-    /// neighbours, Algorithm 1 keeping the less distorted refinement (default); either alone;
+    /// neighbours, Algorithm 1 from each, one refinement kept by `--set
+    /// pairwise.start_selection=...` (default: combined); either alone;
     /// `shot` is the paper's.
     #[arg(long, value_enum, default_value = "fit-and-shot")]
     pub init: InitArg,

@@ -168,9 +168,9 @@ pub enum InitKind {
     Shot,
     /// The descriptor fit with the orientation term, upsampled (`[descriptor_fit]`).
     DescriptorFit,
-    /// Both: Algorithm 1 refines each and keeps the refined map that distorts geodesic
-    /// distances least (`fmap::multistart`). The most accurate on the dev pairs (README,
-    /// "Accuracy"); other refiners start from the descriptor fit.
+    /// Both: Algorithm 1 refines each and `start_selection` keeps one refined map
+    /// (`fmap::multistart`). The most accurate on the dev pairs (README, "Accuracy"); other
+    /// refiners start from the descriptor fit.
     FitAndShot,
 }
 
