@@ -65,7 +65,10 @@ pub struct ConsistencyParams {
     /// For [`PointMapExtraction::Latent`]: τ of `repair.rs`, as a fraction of the target's
     /// √area. A vertex keeps its pairwise image where the consistent one lies within τ √area of
     /// it, so the stage changes an edge only where the collection disagrees with it; 0 takes the
-    /// consistent point maps everywhere.
+    /// consistent point maps everywhere. 0.03 (about one to two edge lengths on a 5k-vertex
+    /// scan): of 0, 0.03, 0.05 and 0.1 on FAUST_r subject 1 and TOSCA_r dog, within 0.00002 of
+    /// the best mean error on both, no edge more than 0.003 worse than pairwise
+    /// (BENCHMARKS.md, "Collection stages: cycle error").
     pub repair_threshold: f64,
 }
 
@@ -96,7 +99,7 @@ impl Default for ConsistencyParams {
             point_maps: PointMapExtraction::Latent,
             latent_k: 200,
             latent_ratio: 1.0,
-            repair_threshold: 0.05,
+            repair_threshold: 0.03,
         }
     }
 }
