@@ -235,3 +235,57 @@ fn match_reports_the_start_it_kept() {
     assert_eq!(both["stages"]["algorithm1"]["computed"], 0, "{both}");
     assert_eq!(both["stages"]["start_selection"]["computed"], 1);
 }
+
+#[test]
+fn match_with_shot_alone_asks_no_eigenpairs_for_the_fit() {
+    // A 42-vertex pair: the fit's defaults (descriptor_k = 128, upsample_to = 110) exceed the
+    // mesh; with `--init shot` they must not raise the eigenbasis size.
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    cycomatch(
+        d,
+        &[
+            "synth",
+            "--shapes",
+            "2",
+            "--seed",
+            "5",
+            "--subdivisions",
+            "1",
+            "--out",
+            "c",
+        ],
+    );
+    let run = |init: &str| {
+        Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+            .current_dir(d)
+            .args([
+                "match",
+                "c/off/synth_00.off",
+                "c/off/synth_01.off",
+                "--gt-vts",
+                "c/corres/synth_00.vts",
+                "c/corres/synth_01.vts",
+                "--init",
+                init,
+                "--cache",
+                "store",
+                "--json",
+                "--set",
+                "eigenbasis.k=20",
+                "--set",
+                "refine.k=20",
+            ])
+            .env_remove("CYCOMATCH_CACHE")
+            .output()
+            .unwrap()
+    };
+    let shot = run("shot");
+    assert!(
+        shot.status.success(),
+        "{}",
+        String::from_utf8_lossy(&shot.stderr)
+    );
+    let v: Value = serde_json::from_slice(&shot.stdout).unwrap();
+    assert!(v["mean_error_diameter"].as_f64().unwrap().is_finite());
+}

@@ -135,16 +135,20 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let needs_k = match a.refiner {
         RefinerArg::Algorithm1 => config.refine.k,
         RefinerArg::Zoomout => config.zoomout.k_end,
-        RefinerArg::None => config
-            .descriptor_fit
-            .k
-            .max(config.descriptor_fit.upsample_to),
+        RefinerArg::None => 0,
     };
-    config.eigenbasis.k = config
-        .eigenbasis
-        .k
-        .max(needs_k)
-        .max(config.descriptor_fit.descriptor_k);
+    // The fit's sizes count only when the fit runs: `--init shot` or `--init-map` on a small
+    // mesh must not ask for more eigenpairs than the mesh can give.
+    let uses_fit =
+        a.init_map.is_none() && matches!(a.init, InitArg::DescriptorFit | InitArg::FitAndShot);
+    let f = &config.descriptor_fit;
+    let fit_k = match (uses_fit, a.refiner) {
+        (false, _) => 0,
+        // The fit's own (upsampled) map is the result: room for all of it.
+        (true, RefinerArg::None) => f.k.max(f.upsample_to).max(f.descriptor_k),
+        (true, _) => f.descriptor_k,
+    };
+    config.eigenbasis.k = config.eigenbasis.k.max(needs_k).max(fit_k);
     let load = |p: &Path| -> anyhow::Result<ShapeInput> {
         let mesh = io::read_mesh(p)?;
         let name = p
