@@ -360,8 +360,8 @@ mod tests {
                 c, canonical,
                 "seed {seed}: the same canonical mesh, bit for bit"
             );
-            for v in 0..s.n_vertices() {
-                assert_eq!(c.vertices()[idx[v] as usize], s.vertices()[v]);
+            for (v, &i) in idx.iter().enumerate() {
+                assert_eq!(c.vertices()[i as usize], s.vertices()[v]);
             }
         }
         // Canonical already: a fixed point.
