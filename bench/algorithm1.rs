@@ -122,7 +122,8 @@ fn main() {
         };
         let (a, b) = (load(s), load(t));
         let (na, nb) = (a.mesh.n_vertices(), b.mesh.n_vertices());
-        let truth: Vec<(u32, u32)> = {
+        // In input indices (files, identity), converted to the canonical ones the stages use.
+        let truth_input: Vec<(u32, u32)> = {
             let (va, vb) = (
                 dir.join("corres").join(format!("{s}.vts")),
                 dir.join("corres").join(format!("{t}.vts")),
@@ -137,6 +138,7 @@ fn main() {
                 (0..na.min(nb) as u32).map(|v| (v, v)).collect()
             }
         };
+        let truth = a.pairs_from_input(&b, &truth_input);
         let (ea, eb) = (
             engine.eigenbasis(&a, &eigen).expect("eigenbasis"),
             engine.eigenbasis(&b, &eigen).expect("eigenbasis"),
@@ -227,9 +229,12 @@ fn main() {
         };
         let err = error(&r.map);
         let file = format!("{ds}__{s}__{t}.map");
+        // Saved and compared in the input numbering, so that builds before and after the
+        // canonical numbering compare.
+        let input_map = a.map_to_input(&b, &r.map);
         if let Some(dir) = &args.save {
             std::fs::create_dir_all(dir).expect("create --save folder");
-            std::fs::write(dir.join(&file), map_bytes(&r.map)).expect("write map");
+            std::fs::write(dir.join(&file), map_bytes(&input_map)).expect("write map");
         }
         let versus = match &args.compare {
             None => "-".to_string(),
@@ -240,7 +245,8 @@ fn main() {
                         .chunks_exact(4)
                         .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
                         .collect();
-                    let same = other.iter().zip(&r.map).filter(|(x, y)| x == y).count();
+                    let same = other.iter().zip(&input_map).filter(|(x, y)| x == y).count();
+                    let other = a.map_from_input(&b, &other);
                     format!("{same}/{na} identical, Δerr {:+.2e}", err - error(&other))
                 }
             },

@@ -39,22 +39,29 @@ use crate::engine::ShapeInput;
 use crate::pipeline::config::{CollectionConfig, GroundTruthKind};
 use crate::pipeline::Pipeline;
 
-/// Ground truth of a collection, all 0-based.
+/// Ground truth of a collection, all 0-based, in canonical vertex indices (`ShapeInput`): the
+/// files' input indices are converted on load, `ground_truth = "identity"` (input vertex i of
+/// every shape is the same point) included, which becomes the template of input vertices.
 #[derive(Debug, Clone)]
 pub enum GroundTruth {
     None,
-    /// Vertex i of every shape is the same point.
-    Identity,
-    /// Per shape, the vertex of each template point (line k of its `.vts`).
+    /// Per shape, the canonical vertex of each template point (line k of its `.vts`).
     Template(Vec<Vec<u32>>),
+}
+
+/// A shape's template of input vertex indices in canonical indices.
+fn template_to_canonical(shape: &ShapeInput, template: Vec<u32>) -> Vec<u32> {
+    template
+        .into_iter()
+        .map(|v| shape.to_canonical(v))
+        .collect()
 }
 
 impl GroundTruth {
     /// The pairs (source vertex, true target vertex) of shapes `i` → `j`, if known.
-    pub fn pairs(&self, i: usize, j: usize, n_source: usize) -> Option<Vec<(u32, u32)>> {
+    pub fn pairs(&self, i: usize, j: usize) -> Option<Vec<(u32, u32)>> {
         match self {
             GroundTruth::None => None,
-            GroundTruth::Identity => Some((0..n_source as u32).map(|v| (v, v)).collect()),
             GroundTruth::Template(t) => {
                 Some(crate::stages::eval::pairs_from_template(&t[i], &t[j]))
             }
@@ -156,14 +163,21 @@ pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionErro
         }
         let selected: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
         check_overrides(pipeline, &available, &selected)?;
-        let truth = match c.ground_truth {
-            GroundTruthKind::None => GroundTruth::None,
-            _ => GroundTruth::Template(shapes.iter().map(|s| s.template.clone()).collect()),
-        };
-        let inputs = shapes
+        let templates: Vec<Vec<u32>> = shapes.iter().map(|s| s.template.clone()).collect();
+        let inputs: Vec<ShapeInput> = shapes
             .into_iter()
             .map(|s| ShapeInput::new(s.name, s.mesh))
             .collect();
+        let truth = match c.ground_truth {
+            GroundTruthKind::None => GroundTruth::None,
+            _ => GroundTruth::Template(
+                inputs
+                    .iter()
+                    .zip(templates)
+                    .map(|(s, t)| template_to_canonical(s, t))
+                    .collect(),
+            ),
+        };
         return Ok(Collection {
             shapes: inputs,
             truth,
@@ -242,6 +256,7 @@ pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionErro
                         corres.join(format!("{}.vts", s.name)),
                         Some(s.mesh.n_vertices()),
                     )
+                    .map(|t| template_to_canonical(s, t))
                 })
                 .collect::<Result<_, _>>()?,
         ),
@@ -255,7 +270,12 @@ pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionErro
                     shapes[0].name
                 )));
             }
-            GroundTruth::Identity
+            GroundTruth::Template(
+                shapes
+                    .iter()
+                    .map(|s| template_to_canonical(s, (0..n as u32).collect()))
+                    .collect(),
+            )
         }
         _ => GroundTruth::None,
     };
@@ -273,6 +293,7 @@ pub fn load_collection(pipeline: &Pipeline) -> Result<Collection, CollectionErro
                             corres.join(format!("{}.sym.vts", s.name)),
                             Some(s.mesh.n_vertices()),
                         )
+                        .map(|t| template_to_canonical(s, t))
                     })
                     .collect::<Result<_, _>>()?,
             )

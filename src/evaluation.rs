@@ -191,9 +191,7 @@ pub fn evaluate(
                 mean_error_sqrt_area: None,
                 flip_rate: None,
             };
-            if let (Some(pairs), Some(g)) =
-                (collection.truth.pairs(i, j, si.mesh.n_vertices()), geo(j))
-            {
+            if let (Some(pairs), Some(g)) = (collection.truth.pairs(i, j), geo(j)) {
                 let area = sj.mesh.total_area();
                 let err = eval::geodesic_error(
                     m.maps[e].map(),

@@ -88,7 +88,7 @@ fn external_method(
             };
             Ok(Arc::new(x.engine.given_map(
                 &edge,
-                &map,
+                &s.map_from_input(t, &map),
                 t.mesh.n_vertices(),
             )?))
         })

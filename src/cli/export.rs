@@ -55,8 +55,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         for s in shapes {
             io::write_coloured_ply(
                 out.join("colour").join(format!("{}.ply", s.name)),
-                &s.mesh,
-                &position_colours(&s.mesh),
+                &s.input,
+                &position_colours(&s.input),
             )?;
             written += 1;
         }
@@ -68,7 +68,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     {
         for (e, &(i, j)) in x.edges.iter().enumerate() {
             let (s, t) = (&shapes[i], &shapes[j]);
-            let map = m.maps[e].map();
+            // Files use the input vertex numbering; the stages' maps use the canonical one.
+            let canonical_map = m.maps[e].map();
+            let map = &s.map_to_input(t, canonical_map)[..];
             let stem = format!("{}-to-{}", s.name, t.name);
             if a.what.contains(&What::Maps) {
                 io::write_map(
@@ -99,11 +101,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 }
             }
             if a.what.contains(&What::Colour) {
-                let target_colours = position_colours(&t.mesh);
+                let target_colours = position_colours(&t.input);
                 let pulled = pull_back(&target_colours, map)?;
                 io::write_coloured_ply(
                     out.join("colour").join(&m.name).join(format!("{stem}.ply")),
-                    &s.mesh,
+                    &s.input,
                     &pulled,
                 )?;
                 written += 1;

@@ -197,7 +197,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 Some(sa.mesh.n_vertices()),
                 Some(sb.mesh.n_vertices()),
             )?;
-            engine.given_map(&edge, &map, sb.mesh.n_vertices())?
+            engine.given_map(&edge, &sa.map_from_input(&sb, &map), sb.mesh.n_vertices())?
         }
         (None, InitArg::Shot) => shot_map()?.0,
         (None, InitArg::DescriptorFit) => {
@@ -290,7 +290,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
     }
     if let Some(out) = &a.out {
-        io::write_map(out, final_map, &sa.name, &sb.name)?;
+        io::write_map(out, &sa.map_to_input(&sb, final_map), &sa.name, &sb.name)?;
         report.map_file = Some(out.display().to_string());
     }
     report.seconds = started.elapsed().as_secs_f64();
@@ -324,6 +324,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Ground truth in canonical indices (the files' input indices converted).
 struct Truth {
     pairs: Vec<(u32, u32)>,
     symmetric: Option<Vec<(u32, u32)>>,
@@ -338,8 +339,9 @@ fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Op
             a.a.display(),
             a.b.display()
         );
+        let identity: Vec<(u32, u32)> = (0..na as u32).map(|i| (i, i)).collect();
         return Ok(Some(Truth {
-            pairs: (0..na as u32).map(|i| (i, i)).collect(),
+            pairs: sa.pairs_from_input(sb, &identity),
             symmetric: None,
         }));
     }
@@ -351,12 +353,14 @@ fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Op
     let symmetric = match &a.gt_sym_vts {
         Some(p) => {
             let vs = io::read_vts(p, Some(nb))?;
-            Some(
-                io::groundtruth::vts_pairs(&va, &vs)
-                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
-            )
+            let sym = io::groundtruth::vts_pairs(&va, &vs)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            Some(sa.pairs_from_input(sb, &sym))
         }
         None => None,
     };
-    Ok(Some(Truth { pairs, symmetric }))
+    Ok(Some(Truth {
+        pairs: sa.pairs_from_input(sb, &pairs),
+        symmetric,
+    }))
 }

@@ -257,12 +257,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         for m in methods {
             let dir = out_dir.join("maps").join(&m.name);
             for (e, &(i, j)) in edges.iter().enumerate() {
-                let (s, t) = (&collection.shapes[i].name, &collection.shapes[j].name);
+                let (s, t) = (&collection.shapes[i], &collection.shapes[j]);
                 io::write_map(
-                    dir.join(io::groundtruth::map_file_name(s, t)),
-                    m.maps[e].map(),
-                    s,
-                    t,
+                    dir.join(io::groundtruth::map_file_name(&s.name, &t.name)),
+                    &s.map_to_input(t, m.maps[e].map()),
+                    &s.name,
+                    &t.name,
                 )?;
             }
         }

@@ -52,23 +52,83 @@ impl EngineError {
     }
 }
 
-/// A shape as the stages see it: its name, its mesh, and the digest of the mesh's content
-/// (not of the file: reformatting a file does not invalidate anything).
+/// A shape as the stages see it: its name, its mesh in canonical vertex order, and the digest of
+/// that mesh's content (not of the file: reformatting a file does not invalidate anything).
+///
+/// Every stage computes on `mesh`, the input renumbered by `Mesh::canonical_order` (vertices
+/// sorted by position, faces rotated and sorted), so the results — to the last bit — do not
+/// depend on how the file numbers its vertices or orders its faces, and a shuffled copy of a
+/// mesh hits the same cache entries. Vertex indices in `mesh` are *canonical*; indices in files
+/// (ground truth, maps read or written, meshes written) are the *input* numbering, and are
+/// converted at those boundaries with the methods below.
 #[derive(Debug, Clone)]
 pub struct ShapeInput {
     pub name: String,
+    /// The canonical mesh: what every stage sees.
     pub mesh: Arc<Mesh>,
     pub digest: Digest,
+    /// The mesh as it was given (input numbering and face list), for writing meshes back out.
+    pub input: Arc<Mesh>,
+    /// `to_canonical[input vertex]` and its inverse `to_input[canonical vertex]`.
+    to_canonical: Arc<Vec<u32>>,
+    to_input: Arc<Vec<u32>>,
 }
 
 impl ShapeInput {
     pub fn new(name: impl Into<String>, mesh: Mesh) -> Self {
-        let digest = mesh_digest(&mesh);
+        let (canonical, to_canonical) = mesh.canonical_order();
+        let mut to_input = vec![0u32; to_canonical.len()];
+        for (v, &c) in to_canonical.iter().enumerate() {
+            to_input[c as usize] = v as u32;
+        }
+        let digest = mesh_digest(&canonical);
         ShapeInput {
             name: name.into(),
-            mesh: Arc::new(mesh),
+            mesh: Arc::new(canonical),
             digest,
+            input: Arc::new(mesh),
+            to_canonical: Arc::new(to_canonical),
+            to_input: Arc::new(to_input),
         }
+    }
+
+    /// The canonical index of input vertex `v` (which must be in range).
+    pub fn to_canonical(&self, v: u32) -> u32 {
+        self.to_canonical[v as usize]
+    }
+
+    /// The input index of canonical vertex `c` (which must be in range).
+    pub fn to_input(&self, c: u32) -> u32 {
+        self.to_input[c as usize]
+    }
+
+    /// A point map from this shape to `target` in canonical indices (entry per canonical source
+    /// vertex, naming a canonical target vertex) written in input indices, as files hold it.
+    pub fn map_to_input(&self, target: &ShapeInput, map: &[u32]) -> Vec<u32> {
+        assert_eq!(map.len(), self.to_canonical.len(), "one entry per vertex");
+        self.to_canonical
+            .iter()
+            .map(|&c| target.to_input(map[c as usize]))
+            .collect()
+    }
+
+    /// A point map from this shape to `target` in input indices (as read from a file, already
+    /// range-checked) in canonical indices.
+    pub fn map_from_input(&self, target: &ShapeInput, map: &[u32]) -> Vec<u32> {
+        assert_eq!(map.len(), self.to_input.len(), "one entry per vertex");
+        self.to_input
+            .iter()
+            .map(|&v| target.to_canonical(map[v as usize]))
+            .collect()
+    }
+
+    /// Ground-truth pairs (source vertex of this shape, target vertex of `target`) in input
+    /// indices, in canonical indices (same order).
+    pub fn pairs_from_input(&self, target: &ShapeInput, pairs: &[(u32, u32)]) -> Vec<(u32, u32)> {
+        pairs
+            .iter()
+            .map(|&(a, b)| (self.to_canonical(a), target.to_canonical(b)))
+            .collect()
     }
 }
 
@@ -199,4 +259,39 @@ pub fn describe<S: cycomatch_stages::Stage>(
 ) -> Result<KeyDescription, EngineError> {
     KeyDescription::from_serialize(S::NAME, S::VERSION, params)
         .map_err(|e| EngineError::stage(S::NAME, "parameters", e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cycomatch_stages::primitives::icosphere;
+    use cycomatch_stages::synth::SplitMix64;
+
+    /// A mesh and a shuffled copy: the true map between their input numberings is v ↦ p[v],
+    /// and, since both have the same canonical mesh, the identity between canonical ones.
+    #[test]
+    fn boundaries_convert_between_input_and_canonical_numbering() {
+        let mesh = icosphere(2);
+        let n = mesh.n_vertices();
+        let p = SplitMix64::new(5).permutation(n);
+        let (a, b) = (
+            ShapeInput::new("a", mesh.clone()),
+            ShapeInput::new("b", mesh.permuted(&p)),
+        );
+        assert_eq!(a.digest, b.digest, "one canonical mesh, one digest");
+        assert_eq!(*a.input, mesh);
+        assert_eq!(a.mesh.vertices(), b.mesh.vertices());
+        let identity: Vec<u32> = (0..n as u32).collect();
+        assert_eq!(a.map_to_input(&b, &identity), p);
+        assert_eq!(a.map_from_input(&b, &p), identity);
+        let truth: Vec<(u32, u32)> = (0..n).map(|v| (v as u32, p[v])).collect();
+        assert!(a.pairs_from_input(&b, &truth).iter().all(|&(x, y)| x == y));
+        for v in 0..n as u32 {
+            assert_eq!(a.to_input(a.to_canonical(v)), v);
+            assert_eq!(
+                a.mesh.vertices()[a.to_canonical(v) as usize],
+                mesh.vertices()[v as usize]
+            );
+        }
+    }
 }
