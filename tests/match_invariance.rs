@@ -5,7 +5,8 @@
 //! Since every stage computes on the canonical numbering (`Mesh::canonical_order`, taken by
 //! `ShapeInput`), the shuffled run is the same computation bit for bit: the tests demand the
 //! exactly permuted map and the identical error, at k = 60 through the engine and at the
-//! default k = 500 through `cycomatch match` with its default settings.
+//! default k = 500 through `cycomatch match` with its default settings, each run computing
+//! everything in a store of its own.
 
 use cycomatch::data::shared_data_or_skip;
 use cycomatch::engine::edge_stages::EdgeName;
@@ -87,23 +88,25 @@ fn shuffled_vertices_give_the_shuffled_map() {
     let n = a.n_vertices();
     let mut rng = SplitMix64::new(42);
     let (pa, pb) = (rng.permutation(n), rng.permutation(b.n_vertices()));
-    let tmp = tempfile::tempdir().unwrap();
+    // One store per run: the shuffled meshes have the plain ones' canonical digests, so in one
+    // store the second run would only read the first one's entries back.
+    let (tmp, tmp_shuffled) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let engine = Engine::new(cycomatch_cache::Store::open(tmp.path()).unwrap());
+    let engine_shuffled = Engine::new(cycomatch_cache::Store::open(tmp_shuffled.path()).unwrap());
     let k = 60;
+    let (sa, sa_shuffled) = (
+        ShapeInput::new("a", a.clone()),
+        ShapeInput::new("a_shuffled", a.permuted(&pa)),
+    );
+    assert_eq!(sa.digest, sa_shuffled.digest, "one canonical mesh");
 
     let identity: Vec<(u32, u32)> = (0..n as u32).map(|v| (v, v)).collect();
-    let plain = match_pair(
-        &engine,
-        ShapeInput::new("a", a.clone()),
-        ShapeInput::new("b", b.clone()),
-        &identity,
-        k,
-    );
+    let plain = match_pair(&engine, sa, ShapeInput::new("b", b.clone()), &identity, k);
     // In the shuffled meshes, vertex pa[v] of A corresponds to vertex pb[v] of B.
     let shuffled_truth: Vec<(u32, u32)> = (0..n).map(|v| (pa[v], pb[v])).collect();
     let shuffled = match_pair(
-        &engine,
-        ShapeInput::new("a_shuffled", a.permuted(&pa)),
+        &engine_shuffled,
+        sa_shuffled,
         ShapeInput::new("b_shuffled", b.permuted(&pb)),
         &shuffled_truth,
         k,
