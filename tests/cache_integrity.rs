@@ -443,8 +443,12 @@ fn without_verification_flips_change_results_but_index_ranges_are_still_checked(
         );
         (json(&o), o)
     };
-    // An in-range point-map change and a changed diameter: served silently.
-    let map = flip_data(&store, &KINDS[8]);
+    // An in-range point-map change and a changed diameter: served silently. The point map is
+    // a refined (collection) map, which is always exported; an Algorithm 1 map may be the
+    // start that `start_selection` did not keep.
+    let served = &KINDS[14];
+    assert_eq!((served.0, served.1), ("consistency/collection", "map/3"));
+    flip_data(&store, served);
     let (v, _) = run(false);
     assert_eq!(v["repaired"], serde_json::json!([]));
     assert_eq!(total_computed(&v), 0);
@@ -455,7 +459,7 @@ fn without_verification_flips_change_results_but_index_ranges_are_still_checked(
     );
     // Verification on again finds and repairs it.
     let (v, o) = run(true);
-    assert_repaired(&KINDS[8], &o, Some(&v));
+    assert_repaired(served, &o, Some(&v));
     assert_eq!(read_maps(&out.join("maps")), c.maps);
 
     flip_data(&store, &KINDS[4]);
@@ -472,7 +476,6 @@ fn without_verification_flips_change_results_but_index_ranges_are_still_checked(
     // quarantines it and the stage recomputes, even without the hash.
     for command in ["run", "export"] {
         let (digest, _, size) = find_blob(&store, KINDS[8].0, KINDS[8].1, None);
-        assert_eq!(digest, map);
         let n = (size as usize - 64) / 4;
         flip(&blob_path(&store, &digest), 64 + (n / 2) * 4 + 2, 0x40);
         if command == "run" {
