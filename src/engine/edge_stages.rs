@@ -7,7 +7,7 @@ use cycomatch_cache::{BlobRef, Store};
 use cycomatch_stages::fmap::{
     self,
     algorithm1::Algorithm1,
-    lmd::{local_mapping_distortion, LmdVariant},
+    lmd::LmdVariant,
     multistart::{StartSelection, StartSelectionStage},
     zoomout::ZoomOut,
     Algorithm1Params, DescriptorFitParams, ZoomOutParams,
@@ -90,22 +90,6 @@ pub struct SelectionInputs<'a> {
     pub source_shot: &'a ShotArtifact,
     pub target_shot: &'a ShotArtifact,
     pub lmd: LmdVariant,
-}
-
-/// Mass-weighted mean of the finite values (infinite when none is).
-fn area_mean(mass: &[f64], values: &[f64]) -> f64 {
-    let (mut sum, mut weight) = (0.0, 0.0);
-    for (m, v) in mass.iter().zip(values) {
-        if v.is_finite() {
-            sum += m * v;
-            weight += m;
-        }
-    }
-    if weight > 0.0 {
-        sum / weight
-    } else {
-        f64::INFINITY
-    }
 }
 
 /// Label suffix of the instances that start from the alternative (SHOT) initial map.
@@ -307,14 +291,13 @@ impl Engine {
                 let distortions = || -> Result<Vec<f64>, EngineError> {
                     maps.iter()
                         .map(|m| {
-                            let d = local_mapping_distortion(
+                            fmap::multistart::mean_distortion(
+                                s.mass,
                                 inputs.source_geo.matrix(),
                                 inputs.target_geo.matrix(),
-                                s.mass,
                                 m.map(),
                                 inputs.lmd,
-                            )?;
-                            Ok(area_mean(s.mass, &d))
+                            )
                         })
                         .collect::<Result<_, fmap::FmapError>>()
                         .map_err(fail)

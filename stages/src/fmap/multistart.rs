@@ -35,7 +35,7 @@
 
 use super::algorithm1::{refine, Algorithm1Params, RefineReport};
 use super::convert::Spectrum;
-use super::lmd::{local_mapping_distortion, DistanceMatrix};
+use super::lmd::{local_mapping_distortion, DistanceMatrix, LmdVariant};
 use super::FmapError;
 use faer::MatRef;
 use serde::{Deserialize, Serialize};
@@ -169,27 +169,27 @@ pub fn coverage(map: &[u32], n_target: usize) -> f64 {
     hit.iter().filter(|&&h| h).count() as f64 / n_target as f64
 }
 
-/// Area-weighted mean of a map's local mapping distortion over the source vertices where it
-/// is finite.
+/// Area-weighted mean (`source_mass`) of a map's local mapping distortion (`variant`) over the
+/// source vertices where it is finite; infinite when it is finite nowhere.
 pub fn mean_distortion(
-    source: &Spectrum,
+    source_mass: &[f64],
     source_distances: DistanceMatrix,
     target_distances: DistanceMatrix,
     map: &[u32],
-    params: &Algorithm1Params,
+    variant: LmdVariant,
 ) -> Result<f64, FmapError> {
     let d = local_mapping_distortion(
         source_distances,
         target_distances,
-        source.mass,
+        source_mass,
         map,
-        params.lmd,
+        variant,
     )?;
     let (mut sum, mut weight) = (0.0, 0.0);
-    for (x, v) in d.iter().enumerate() {
+    for (&m, v) in source_mass.iter().zip(&d) {
         if v.is_finite() {
-            sum += source.mass[x] * v;
-            weight += source.mass[x];
+            sum += m * v;
+            weight += m;
         }
     }
     Ok(if weight > 0.0 {
@@ -229,11 +229,11 @@ pub fn refine_best_of(
             params,
         )?;
         distortions.push(mean_distortion(
-            source,
+            source.mass,
             source_distances,
             target_distances,
             &r.map,
-            params,
+            params.lmd,
         )?);
         refined.push(r);
     }
