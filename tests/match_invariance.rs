@@ -228,3 +228,61 @@ fn default_match_at_k500_is_invariant_to_vertex_order() {
     assert_eq!(agree, n, "shuffling permutes the map exactly");
     assert_eq!(plain_error, shuffled_error, "the same error, to the bit");
 }
+
+/// A uniformly scaled copy of the target is matched as the target itself: every stage works in
+/// the unit-area frame (Procrustes and nearest-neighbour extraction scale-aware, the distortion
+/// at the area scale), so scale, which datasets set per shape (FAUST_r: one height, areas 19 %
+/// apart between poses), does not move the correspondences.
+#[test]
+fn a_scaled_target_gives_the_same_map() {
+    let Some(data) = shared_data_or_skip("a_scaled_target_gives_the_same_map") else {
+        return;
+    };
+    let dir = data.join("FAUST_orig/off");
+    let a = io::read_mesh(dir.join("tr_reg_000.off")).unwrap();
+    let b = io::read_mesh(dir.join("tr_reg_001.off")).unwrap();
+    let n = a.n_vertices();
+    let factor = 1.3;
+    let scaled = b
+        .map_vertices(|[x, y, z]| [x * factor, y * factor, z * factor])
+        .unwrap();
+    let (tmp, tmp_scaled) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let engine = Engine::new(cycomatch_cache::Store::open(tmp.path()).unwrap());
+    let engine_scaled = Engine::new(cycomatch_cache::Store::open(tmp_scaled.path()).unwrap());
+    let identity: Vec<(u32, u32)> = (0..n as u32).map(|v| (v, v)).collect();
+    let k = 60;
+    let plain = match_pair(
+        &engine,
+        ShapeInput::new("a", a.clone()),
+        ShapeInput::new("b", b),
+        &identity,
+        k,
+    );
+    let big = match_pair(
+        &engine_scaled,
+        ShapeInput::new("a", a),
+        ShapeInput::new("b_scaled", scaled),
+        &identity,
+        k,
+    );
+    let agree = (0..n).filter(|&x| plain.map[x] == big.map[x]).count();
+    eprintln!(
+        "error {:.6} vs scaled target {:.6}; {agree} of {n} correspondences identical",
+        plain.error, big.error
+    );
+    assert!(
+        plain.error < 0.05,
+        "the pair is matched well: {}",
+        plain.error
+    );
+    assert!(
+        (big.error - plain.error).abs() <= 0.02 * plain.error,
+        "errors within 2 %: {} vs {}",
+        plain.error,
+        big.error
+    );
+    assert!(
+        agree * 100 >= 95 * n,
+        "at least 95 % of the correspondences identical: {agree} of {n}"
+    );
+}

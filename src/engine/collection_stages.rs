@@ -84,7 +84,8 @@ impl Engine {
                 .enumerate()
                 .map(|(e, p)| p.fmap().map(|c| c.to_owned()).ok_or_else(|| fail(&format!("edge {e} has no functional map: use a refiner (algorithm1 or zoomout) before the consistency stage"))))
                 .collect::<Result<_, _>>()?;
-            let report = cycles::refine_consistency(&graph, &maps, &set.cycles, params).map_err(|e| fail(&e))?;
+            let areas: Vec<f64> = eigen.iter().map(|e| e.spectrum().mass.iter().sum()).collect();
+            let report = cycles::refine_consistency_at_unit_area(&graph, &maps, &areas, &set.cycles, params).map_err(|e| fail(&e))?;
             let mut repaired = None;
             let (point_maps, latent) = match params.point_maps {
                 PointMapExtraction::Pairwise => (
@@ -103,7 +104,7 @@ impl Engine {
                     let refs: Vec<_> = report.maps.iter().map(|c| c.as_ref()).collect();
                     let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
                     let consistent = cycles::consistent_pointmaps(&graph, &refs, &spectra, k, m).map_err(|e| fail(&e))?;
-                    let areas: Vec<f64> = shapes.iter().map(|s| s.mesh.total_area()).collect();
+                    let mesh_areas: Vec<f64> = shapes.iter().map(|s| s.mesh.total_area()).collect();
                     let inputs: Vec<cycles::EdgeMaps> = edges
                         .iter()
                         .zip(pairwise)
@@ -112,7 +113,7 @@ impl Engine {
                             pairwise: p.map(),
                             consistent: c,
                             target_vertices: shapes[j].mesh.vertices(),
-                            target_area: areas[j],
+                            target_area: mesh_areas[j],
                         })
                         .collect();
                     let (t, r) = cycles::repair_pointmaps(&inputs, params.repair_threshold).map_err(|e| fail(&e))?;

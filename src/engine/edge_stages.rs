@@ -293,6 +293,7 @@ impl Engine {
                         .map(|m| {
                             fmap::multistart::mean_distortion(
                                 s.mass,
+                                t.mass,
                                 inputs.source_geo.matrix(),
                                 inputs.target_geo.matrix(),
                                 m.map(),

@@ -66,7 +66,8 @@ impl Default for ConsistentZoomOutParams {
 pub struct ConsistentZoomOutStage;
 impl Stage for ConsistentZoomOutStage {
     const NAME: &'static str = "consistent_zoomout";
-    const VERSION: u32 = 1;
+    // 2: point maps by the scale-aware extraction, `isometric` in the unit-area frame.
+    const VERSION: u32 = 2;
     type Params = ConsistentZoomOutParams;
 }
 
@@ -160,19 +161,22 @@ fn orthogonality_defect(c: MatRef<'_, f64>) -> f64 {
     s
 }
 
-/// For each pair of opposite edges, the less orthogonal map becomes the other's transpose.
-fn symmetrise(graph: &ShapeGraph, maps: &mut [Mat<f64>]) {
+/// For each pair of opposite edges, the less orthogonal map becomes the other's transpose, in
+/// the unit-area frame (`area_frame.rs`): `C̃_ji = C̃_ijᵀ`, so `C_ji = s_ji² C_ijᵀ` with
+/// `s_ji = √(a_j / a_i)` the edge's scale.
+fn symmetrise(graph: &ShapeGraph, scales: &[f64], maps: &mut [Mat<f64>]) {
     let defects: Vec<f64> = maps
         .par_iter()
-        .map(|c| orthogonality_defect(c.as_ref()))
+        .zip(scales)
+        .map(|(c, &s)| orthogonality_defect((c * faer::Scale(1.0 / s)).as_ref()))
         .collect();
     for (e, &(i, j)) in graph.edges().iter().enumerate() {
         if let Some(r) = graph.edge_index(j, i) {
             if e < r {
                 if defects[e] <= defects[r] {
-                    maps[r] = maps[e].transpose().to_owned();
+                    maps[r] = maps[e].transpose() * faer::Scale(scales[r] * scales[r]);
                 } else {
-                    maps[e] = maps[r].transpose().to_owned();
+                    maps[e] = maps[r].transpose() * faer::Scale(scales[e] * scales[e]);
                 }
             }
         }
@@ -271,11 +275,13 @@ pub fn consistent_zoomout(
             )?)
         })
         .collect::<Result<_, CyclesError>>()?;
+    let areas: Vec<f64> = spectra.iter().map(|s| s.mass.iter().sum()).collect();
+    let scales = super::area_frame::edge_scales(graph, &areas)?;
     let mut latent_residual = Vec::with_capacity(sizes.len());
     let mut pointmaps = Vec::new();
     for (step, &k) in sizes.iter().enumerate() {
         if params.isometric {
-            symmetrise(graph, &mut c);
+            symmetrise(graph, &scales, &mut c);
         }
         let m = ((params.latent_ratio * k as f64).floor() as usize).max(1);
         let refs: Vec<MatRef<'_, f64>> = c.iter().map(|x| x.as_ref()).collect();

@@ -15,6 +15,7 @@
 //! | cycle weights (Eq. 9 as coded), first-order solver with a certificate | `weights.rs` |
 //! | importance sampling (Eqs. 10–11) | `sampling.rs` |
 //! | consistency refinement (Eq. 12), L-BFGS with Armijo backtracking | `refine.rs` |
+//! | the same on the unit-area maps, for shapes of different areas | `area_frame.rs` |
 //! | functional cycle residual for logging | `residual.rs` |
 //! | consistent latent bases, consistent point maps (Huang et al. 2020) | `latent.rs` |
 //! | Consistent ZoomOut (Huang et al. 2020) | `consistent_zoomout.rs` |
@@ -22,6 +23,7 @@
 //! Each step is a pure function with typed parameters; the marker types at the bottom of this
 //! file give the pipeline their cache identities.
 
+pub mod area_frame;
 pub mod basis;
 pub mod consistent_zoomout;
 pub mod graph;
@@ -37,6 +39,7 @@ mod latent_tests;
 #[cfg(test)]
 mod tests;
 
+pub use area_frame::{edge_scales, refine_consistency_at_unit_area};
 pub use basis::{cycle_basis, orient, Cycle, CycleBasis, WeightedCycle};
 pub use consistent_zoomout::{
     consistent_zoomout, farthest_point_sample, ConsistentZoomOutParams, ConsistentZoomOutReport,
@@ -180,9 +183,11 @@ impl crate::Stage for CycleBasisStage {
 pub struct ConsistencyStage;
 impl crate::Stage for ConsistencyStage {
     const NAME: &'static str = "consistency";
+    // 4: the refinement runs on the unit-area maps (`area_frame.rs`), and the pairwise
+    // maps' point maps come from the scale-aware extraction (`fmap::convert::adjoint_scale`).
     // 3: latent point maps repaired edge by edge (`repair_threshold`, `repair.rs`), so the
     // stage reads the meshes. 2: point maps through the latent bases of the refined maps
     // (`point_maps`, `latent_*`).
-    const VERSION: u32 = 3;
+    const VERSION: u32 = 4;
     type Params = ConsistencyParams;
 }

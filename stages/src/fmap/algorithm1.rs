@@ -57,14 +57,16 @@ impl Default for Algorithm1Params {
 /// The stage: an initial point map in, the refined functional and point maps out.
 pub struct Algorithm1;
 
-/// Version 4: the point maps of the wavelet rounds and of the blend come from f32 embeddings
+/// Version 5: scale-aware: the landmark test compares distances at the two shapes' area scale
+/// and the landmark map is `√(area_i/area_j) U Vᵀ` (`lmd::area_scale`), so a uniformly scaled
+/// copy of a shape is matched as the shape itself is. Version 4: the point maps of the wavelet rounds and of the blend come from f32 embeddings
 /// (`PointMapSearch`), which moves a vertex where two targets tie to f32 rounding. Version 3:
 /// the wavelet least squares by the normal equations and the SVD on one thread (`dense.rs`),
 /// so that the maps no longer depend on the number of threads. (Version 2 set the landmark
 /// floor to k.)
 impl Stage for Algorithm1 {
     const NAME: &'static str = "algorithm1";
-    const VERSION: u32 = 4;
+    const VERSION: u32 = 5;
     type Params = Algorithm1Params;
 }
 
@@ -211,6 +213,7 @@ pub fn refine(
             source.mass,
             &map,
             params.lmd,
+            super::lmd::area_scale(source.mass, target.mass),
         )?;
         lap(&mut seconds.distortion);
         let chosen = landmarks::select(&lmd, epsilon, params.min_landmarks.unwrap_or(k));

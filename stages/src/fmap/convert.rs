@@ -243,7 +243,7 @@ pub fn fmap_to_pointmap_rows(
             subset.as_ref()
         }
     };
-    let targets = embedded_targets(target, c)?;
+    let targets = embedded_targets(source, target, c)?;
     Ok(match allowed {
         None => knn::nearest_neighbors(queries, targets.as_ref())?,
         Some(mask) => knn::nearest_neighbors_masked(queries, targets.as_ref(), mask)?
@@ -253,10 +253,37 @@ pub fn fmap_to_pointmap_rows(
     })
 }
 
-/// The target vertices in the source's spectral coordinates, `Φ_j[:, :k_j] Cᵀ` (n_j × k_i).
-fn embedded_targets(target: &Spectrum, c: MatRef<'_, f64>) -> Result<Mat<f64>, FmapError> {
+/// `area_j / area_i`, the factor that turns `Cᵀ` into the inverse of `C` for shapes of
+/// different area.
+///
+/// The eigenfunctions are A-orthonormal, so they scale as `1/√area`, and a map with
+/// `Φ_i C ≈ Φ_j[T]` is `C = √(area_i/area_j) C̃` with `C̃` the (near-orthogonal) map
+/// between the unit-area shapes. The target's embedding in the source's coordinates is
+/// `Φ_j C⁻¹ ≈ Φ_j C̃ᵀ / √(area_i/area_j) = (area_j/area_i) Φ_j Cᵀ`. Without the factor, two
+/// poses normalised to one height (FAUST_r: 19 % apart in area) were compared at a wrong
+/// scale of their embeddings, which biases every nearest neighbour; exactly 1 for shapes of
+/// one area.
+pub fn adjoint_scale(source: &Spectrum, target: &Spectrum) -> f64 {
+    let (a, b) = (
+        source.mass.iter().sum::<f64>(),
+        target.mass.iter().sum::<f64>(),
+    );
+    if a > 0.0 && b > 0.0 && a.is_finite() && b.is_finite() {
+        b / a
+    } else {
+        1.0
+    }
+}
+
+/// The target vertices in the source's spectral coordinates, `(area_j/area_i) Φ_j[:, :k_j] Cᵀ`
+/// (n_j × k_i; [`adjoint_scale`]).
+fn embedded_targets(
+    source: &Spectrum,
+    target: &Spectrum,
+    c: MatRef<'_, f64>,
+) -> Result<Mat<f64>, FmapError> {
     let mut targets = Mat::zeros(0, 0);
-    embed_targets_into(&mut targets, target, c)?;
+    embed_targets_into(&mut targets, target, c, adjoint_scale(source, target))?;
     Ok(targets)
 }
 
@@ -266,6 +293,7 @@ fn embed_targets_into(
     out: &mut Mat<f64>,
     target: &Spectrum,
     c: MatRef<'_, f64>,
+    scale: f64,
 ) -> Result<(), FmapError> {
     let phi_j = target.basis(c.ncols())?;
     if out.nrows() != phi_j.nrows() || out.ncols() != c.nrows() {
@@ -276,7 +304,7 @@ fn embed_targets_into(
         Accum::Replace,
         phi_j,
         c.transpose(),
-        1.0,
+        scale,
         Par::rayon(0),
     );
     Ok(())
@@ -296,7 +324,7 @@ fn embed_targets_into(
 pub struct PointMapSearch {
     search: knn::MovingTargets<f32>,
     work: SearchWork,
-    /// `Φ_j[:, :k]ᵀ` in f32 (k × n_j).
+    /// `(area_j/area_i) Φ_j[:, :k]ᵀ` in f32 (k × n_j; [`adjoint_scale`]).
     target_t: Mat<f32>,
     /// `C` of the last call in f32, zero-padded to k × k.
     c32: Mat<f32>,
@@ -343,7 +371,15 @@ impl PointMapSearch {
         Ok(PointMapSearch {
             search: knn::MovingTargets::new(to_f32(source.basis(k)?).as_ref())?,
             work: SearchWork::default(),
-            target_t: to_f32(target.basis(k)?.transpose()),
+            target_t: {
+                let scale = adjoint_scale(source, target);
+                let phi_t = target.basis(k)?.transpose();
+                if scale == 1.0 {
+                    to_f32(phi_t)
+                } else {
+                    to_f32((phi_t.to_owned() * faer::Scale(scale)).as_ref())
+                }
+            },
             c32: Mat::zeros(k, k),
             embedded_t: Mat::zeros(k, target.n_vertices()),
         })
@@ -485,7 +521,7 @@ mod tests {
         for round in 0..4 {
             let fast = search.point_map(c.as_ref()).unwrap();
             let exact = fmap_to_pointmap(&source, &target, c.as_ref(), None).unwrap();
-            let embedded = embedded_targets(&target, c.as_ref()).unwrap();
+            let embedded = embedded_targets(&source, &target, c.as_ref()).unwrap();
             let dist = |x: usize, y: u32| -> f64 {
                 (0..k)
                     .map(|a| (source_vectors[(x, a)] - embedded[(y as usize, a)]).powi(2))

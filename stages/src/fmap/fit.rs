@@ -106,9 +106,11 @@ impl Default for DescriptorFitParams {
 
 pub struct DescriptorFit;
 
+/// Version 3: the point map (and the ZoomOut upsampling) by the scale-aware extraction
+/// (`convert::adjoint_scale`).
 impl Stage for DescriptorFit {
     const NAME: &'static str = "descriptor_fit";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     type Params = DescriptorFitParams;
 }
 

@@ -22,8 +22,12 @@ pub fn select(lmd: &[f64], epsilon: f64, min_count: usize) -> Vec<u32> {
     order
 }
 
-/// The orthogonal `k × k` map `C = U Vᵀ` from `H = Φ_i(L)ᵀ Φ_j(T(L))` (first `k` functions),
-/// and the singular values of `H` (descending).
+/// The `k × k` map `C = s U Vᵀ` from `H = Φ_i(L)ᵀ Φ_j(T(L))` (first `k` functions), and the
+/// singular values of `H` (descending). `U Vᵀ` is the orthogonal Procrustes solution between
+/// the unit-area shapes; `s = √(area_i / area_j)` ([`super::lmd::area_scale`]) converts it to
+/// the A-orthonormal eigenfunctions, whose values scale as `1/√area`, so that `Φ_i C ≈ Φ_j[T]`
+/// holds for shapes of different area too (as the least-squares maps of the wavelet rounds,
+/// which it is blended with, do by construction).
 pub fn procrustes(
     source: &Spectrum,
     target: &Spectrum,
@@ -51,7 +55,7 @@ pub fn procrustes(
         Accum::Replace,
         &svd.u,
         svd.v.transpose(),
-        1.0,
+        super::lmd::area_scale(source.mass, target.mass),
         Par::rayon(0),
     );
     Ok((c, svd.s))

@@ -61,15 +61,42 @@ pub enum LmdVariant {
     Ball { radius: f64 },
 }
 
-/// The distortion of `map` (source → target) at every source vertex.
+/// `√(area_i / area_j)` from the two shapes' vertex areas: the factor that brings lengths on
+/// the target to the source's scale (and, since the eigenfunctions are A-orthonormal and so
+/// scale as `1/√area`, the norm a functional map between them has). 1 for shapes of one area.
+pub fn area_scale(source_mass: &[f64], target_mass: &[f64]) -> f64 {
+    let (a, b) = (
+        source_mass.iter().sum::<f64>(),
+        target_mass.iter().sum::<f64>(),
+    );
+    if a > 0.0 && b > 0.0 && a.is_finite() && b.is_finite() {
+        (a / b).sqrt()
+    } else {
+        1.0
+    }
+}
+
+/// The distortion of `map` (source → target) at every source vertex, with the target's
+/// distances multiplied by `target_scale` ([`area_scale`]) first: a uniformly scaled copy of
+/// the source then has zero distortion, as an isometric one does. Without it, two poses
+/// normalised to one height (FAUST_r: arms up against arms down, 19 % apart in area) differ
+/// in every distance by the scale alone, which uses up a third of the landmark threshold ε.
 pub fn local_mapping_distortion(
     source: DistanceMatrix,
     target: DistanceMatrix,
     source_area: &[f64],
     map: &[u32],
     variant: LmdVariant,
+    target_scale: f64,
 ) -> Result<Vec<f64>, FmapError> {
     super::convert::check_map(map, source.n(), target.n())?;
+    if !(target_scale > 0.0 && target_scale.is_finite()) {
+        return Err(FmapError::Parameter {
+            name: "lmd target scale",
+            value: target_scale.to_string(),
+            expected: "a positive finite factor (the square root of the two shapes' area ratio)",
+        });
+    }
     let gamma = match variant {
         LmdVariant::Whole => None,
         LmdVariant::Ball { radius } if radius > 0.0 && radius.is_finite() => {
@@ -93,13 +120,27 @@ pub fn local_mapping_distortion(
     out.par_chunks_mut(LANES)
         .enumerate()
         .for_each(|(chunk, out)| {
-            distortion_of(source, target, source_area, map, gamma, chunk * LANES, out);
+            let lanes = Lanes {
+                gamma,
+                scale: target_scale,
+                first: chunk * LANES,
+            };
+            distortion_of(source, target, source_area, map, lanes, out);
         });
     Ok(out)
 }
 
 /// Vertices distorted side by side by [`distortion_of`].
 const LANES: usize = 2;
+
+/// What [`distortion_of`] needs beyond the inputs: the ball radius (None: whole shape), the
+/// target scale, and the first source vertex of the lanes.
+#[derive(Clone, Copy)]
+struct Lanes {
+    gamma: Option<f64>,
+    scale: f64,
+    first: usize,
+}
 
 /// The distortion of `map` at the source vertices `first..first + out.len()` (at most
 /// [`LANES`] of them) into `out`.
@@ -108,10 +149,14 @@ fn distortion_of(
     target: DistanceMatrix,
     source_area: &[f64],
     map: &[u32],
-    gamma: Option<f64>,
-    first: usize,
+    lanes: Lanes,
     out: &mut [f64],
 ) {
+    let Lanes {
+        gamma,
+        scale,
+        first,
+    } = lanes;
     // Unused lanes repeat the first vertex (their results are dropped).
     let lane = |l: usize| first + l.min(out.len() - 1);
     let di: [&[f32]; LANES] = std::array::from_fn(|l| source.row(lane(l)));
@@ -122,7 +167,7 @@ fn distortion_of(
         let (tm, a) = (map[m] as usize, source_area[m]);
         for l in 0..LANES {
             let d = di[l][m] as f64;
-            let e = dj[l][tm] as f64;
+            let e = dj[l][tm] as f64 * scale;
             // A pair outside the ball or with an infinite distance adds nothing: +0.0 to
             // sums that are ≥ +0, which leaves their bits as a skipped term would.
             let used = d.is_finite() && d <= radius && e.is_finite();
@@ -158,21 +203,23 @@ mod tests {
         let dm = DistanceMatrix::new(20, &d).unwrap();
         let area = vec![1.0; 20];
         let identity: Vec<u32> = (0..20).collect();
-        let lmd = local_mapping_distortion(dm, dm, &area, &identity, LmdVariant::Whole).unwrap();
+        let lmd =
+            local_mapping_distortion(dm, dm, &area, &identity, LmdVariant::Whole, 1.0).unwrap();
         assert!(lmd.iter().all(|&v| v == 0.0));
         // The reflection x -> L - x is an isometry too.
         let flip: Vec<u32> = (0..20).rev().collect();
-        let lmd = local_mapping_distortion(dm, dm, &area, &flip, LmdVariant::Whole).unwrap();
+        let lmd = local_mapping_distortion(dm, dm, &area, &flip, LmdVariant::Whole, 1.0).unwrap();
         assert!(lmd.iter().all(|&v| v < 1e-6));
         // Swapping two far vertices distorts exactly those two most.
         let mut bad = identity.clone();
         bad.swap(2, 17);
-        let lmd = local_mapping_distortion(dm, dm, &area, &bad, LmdVariant::Whole).unwrap();
+        let lmd = local_mapping_distortion(dm, dm, &area, &bad, LmdVariant::Whole, 1.0).unwrap();
         let worst = lmd.iter().cloned().fold(0.0, f64::max);
         assert!(lmd[2] == worst || lmd[17] == worst);
         assert!(lmd[10] > 0.0 && lmd[10] < lmd[2]);
-        let ball = local_mapping_distortion(dm, dm, &area, &bad, LmdVariant::Ball { radius: 0.2 })
-            .unwrap();
+        let ball =
+            local_mapping_distortion(dm, dm, &area, &bad, LmdVariant::Ball { radius: 0.2 }, 1.0)
+                .unwrap();
         assert_eq!(ball[10], 0.0, "vertex 10 is far from both swapped vertices");
         assert!(ball[2] > 0.5);
     }
@@ -187,6 +234,7 @@ mod tests {
             area: &[f64],
             map: &[u32],
             gamma: Option<f64>,
+            scale: f64,
         ) -> Vec<f64> {
             (0..source.n())
                 .map(|k| {
@@ -197,7 +245,7 @@ mod tests {
                         if !d.is_finite() || gamma.is_some_and(|g| d > g) {
                             continue;
                         }
-                        let e = dj[map[m] as usize] as f64;
+                        let e = dj[map[m] as usize] as f64 * scale;
                         if !e.is_finite() {
                             continue;
                         }
@@ -242,8 +290,8 @@ mod tests {
             (LmdVariant::Whole, None),
             (LmdVariant::Ball { radius: 0.4 }, Some(0.4 * src.diameter())),
         ] {
-            let fast = local_mapping_distortion(src, tgt, &area, &map, variant).unwrap();
-            let slow = reference(src, tgt, &area, &map, gamma);
+            let fast = local_mapping_distortion(src, tgt, &area, &map, variant, 1.3).unwrap();
+            let slow = reference(src, tgt, &area, &map, gamma, 1.3);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&fast), bits(&slow), "{variant:?}");
         }
@@ -266,8 +314,42 @@ mod tests {
         let map: Vec<u32> = vec![0, 1, 2, 3, 5, 4, 6, 7, 8, 9, 11, 10];
         let shuffled: Vec<u32> = map.iter().map(|&t| perm[t as usize] as u32).collect();
         let area: Vec<f64> = (0..12).map(|i| 1.0 + i as f64 * 0.1).collect();
-        let a = local_mapping_distortion(src, src, &area, &map, LmdVariant::Whole).unwrap();
-        let b = local_mapping_distortion(src, tgt, &area, &shuffled, LmdVariant::Whole).unwrap();
+        let a = local_mapping_distortion(src, src, &area, &map, LmdVariant::Whole, 1.0).unwrap();
+        let b =
+            local_mapping_distortion(src, tgt, &area, &shuffled, LmdVariant::Whole, 1.0).unwrap();
         assert_eq!(a, b);
+    }
+
+    /// A uniformly scaled copy of the source is as undistorted as the source itself once the
+    /// target's distances are brought back by the area scale (area grows with the square of
+    /// the length), and is not without it.
+    #[test]
+    fn a_scaled_copy_is_undistorted_at_the_area_scale() {
+        let xs: Vec<f64> = (0..16).map(|i| (i as f64).powf(1.2)).collect();
+        let d = line_distances(&xs);
+        let factor = 1.25f64;
+        let scaled: Vec<f32> = d.iter().map(|&v| (v as f64 * factor) as f32).collect();
+        let (src, tgt) = (
+            DistanceMatrix::new(16, &d).unwrap(),
+            DistanceMatrix::new(16, &scaled).unwrap(),
+        );
+        let area: Vec<f64> = (0..16).map(|i| 1.0 + 0.05 * i as f64).collect();
+        let target_area: Vec<f64> = area.iter().map(|a| a * factor * factor).collect();
+        let scale = area_scale(&area, &target_area);
+        assert!((scale - 1.0 / factor).abs() < 1e-12);
+        let identity: Vec<u32> = (0..16).collect();
+        for variant in [LmdVariant::Whole, LmdVariant::Ball { radius: 0.3 }] {
+            let fixed =
+                local_mapping_distortion(src, tgt, &area, &identity, variant, scale).unwrap();
+            assert!(fixed.iter().all(|&v| v < 1e-6), "{variant:?}: {fixed:?}");
+            let raw = local_mapping_distortion(src, tgt, &area, &identity, variant, 1.0).unwrap();
+            assert!(
+                raw.iter().skip(1).all(|&v| v > 0.05),
+                "{variant:?}: {raw:?}"
+            );
+        }
+        assert!(
+            local_mapping_distortion(src, tgt, &area, &identity, LmdVariant::Whole, 0.0).is_err()
+        );
     }
 }

@@ -61,7 +61,8 @@ pub enum StartSelection {
 pub struct StartSelectionStage;
 impl crate::Stage for StartSelectionStage {
     const NAME: &'static str = "start_selection";
-    const VERSION: u32 = 1;
+    // 2: the distortion score at the two shapes' area scale (`lmd::area_scale`).
+    const VERSION: u32 = 2;
     type Params = StartSelection;
 }
 
@@ -169,10 +170,12 @@ pub fn coverage(map: &[u32], n_target: usize) -> f64 {
     hit.iter().filter(|&&h| h).count() as f64 / n_target as f64
 }
 
-/// Area-weighted mean (`source_mass`) of a map's local mapping distortion (`variant`) over the
-/// source vertices where it is finite; infinite when it is finite nowhere.
+/// Area-weighted mean (`source_mass`) of a map's local mapping distortion (`variant`, at the
+/// two shapes' area scale) over the source vertices where it is finite; infinite when it is
+/// finite nowhere.
 pub fn mean_distortion(
     source_mass: &[f64],
+    target_mass: &[f64],
     source_distances: DistanceMatrix,
     target_distances: DistanceMatrix,
     map: &[u32],
@@ -184,6 +187,7 @@ pub fn mean_distortion(
         source_mass,
         map,
         variant,
+        super::lmd::area_scale(source_mass, target_mass),
     )?;
     let (mut sum, mut weight) = (0.0, 0.0);
     for (&m, v) in source_mass.iter().zip(&d) {
@@ -230,6 +234,7 @@ pub fn refine_best_of(
         )?;
         distortions.push(mean_distortion(
             source.mass,
+            target.mass,
             source_distances,
             target_distances,
             &r.map,

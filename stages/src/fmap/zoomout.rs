@@ -30,10 +30,11 @@ impl Default for ZoomOutParams {
 
 pub struct ZoomOut;
 
-/// Version 2: point maps from the f32 search ([`PointMapSearch`]), as Algorithm 1's.
+/// Version 3: the scale-aware point-map extraction (`convert::adjoint_scale`). Version 2: point
+/// maps from the f32 search ([`PointMapSearch`]), as Algorithm 1's.
 impl Stage for ZoomOut {
     const NAME: &'static str = "zoomout";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     type Params = ZoomOutParams;
 }
 
