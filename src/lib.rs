@@ -10,6 +10,7 @@ pub mod data;
 pub mod engine;
 pub mod evaluation;
 pub mod io;
+pub mod mesh_checks;
 pub mod pipeline;
 pub mod report;
 pub mod scheduler;

@@ -115,3 +115,52 @@ fn inspect_reports_and_fails_on_bad_files() {
         "the good file is still reported"
     );
 }
+
+/// `match` accepts a mesh of two components but says so, once per shape, on stderr and in
+/// `--json` (`warnings`), naming the shape; a clean mesh gets no warning.
+#[test]
+fn match_warns_about_a_disconnected_mesh() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let status = cycomatch()
+        .current_dir(d)
+        .args(["synth", "--shapes", "2", "--seed", "5", "--subdivisions", "1", "--out", "c"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let one = cycomatch::io::read_mesh(d.join("c/off/synth_00.off")).unwrap();
+    let n = one.n_vertices() as u32;
+    let mut v = one.vertices().to_vec();
+    v.extend(one.vertices().iter().map(|&[x, y, z]| [x + 5.0, y, z]));
+    let mut f = one.faces().to_vec();
+    f.extend(one.faces().iter().map(|&[a, b, c]| [a + n, b + n, c + n]));
+    let two = cycomatch::stages::Mesh::new(v, f).unwrap();
+    cycomatch::io::write_mesh(d.join("twins.off"), &two).unwrap();
+    let out = cycomatch()
+        .current_dir(d)
+        .args([
+            "match",
+            "twins.off",
+            "c/off/synth_01.off",
+            "--init",
+            "shot",
+            "--cache",
+            "store",
+            "--json",
+            "--set",
+            "eigenbasis.k=20",
+            "--set",
+            "refine.k=20",
+        ])
+        .env_remove("CYCOMATCH_CACHE")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let warning = "shape \"twins\": 2 connected components";
+    assert_eq!(stderr.matches(warning).count(), 1, "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let listed = v["warnings"].as_array().unwrap();
+    assert_eq!(listed.len(), 1, "{v}");
+    assert!(listed[0].as_str().unwrap().contains(warning), "{v}");
+}

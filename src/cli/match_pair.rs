@@ -110,6 +110,8 @@ struct MatchReport {
     stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
     /// Entries found damaged, quarantined and recomputed.
     repaired: Vec<crate::engine::Repair>,
+    /// One line per mesh that is not one manifold component (`mesh_checks`).
+    warnings: Vec<String>,
 }
 
 /// Stage settings from defaults and `--set`, checked like a pipeline file.
@@ -159,6 +161,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         Ok(ShapeInput::new(name, mesh))
     };
     let (sa, sb) = (load(&a.a)?, load(&a.b)?);
+    let warnings = crate::mesh_checks::shape_warnings(&[&sa, &sb]);
+    crate::mesh_checks::print_warnings(&warnings);
     let store_dir = cycomatch_cache::resolve_store_dir(
         a.cache.as_deref().unwrap_or(Path::new(".cycomatch-cache")),
     );
@@ -260,6 +264,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         seconds: 0.0,
         stages: Default::default(),
         repaired: Vec::new(),
+        warnings,
     };
     if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
         let area = sb.mesh.total_area();

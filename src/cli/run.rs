@@ -53,6 +53,8 @@ struct RunSummary {
     repaired: Vec<crate::engine::Repair>,
     /// What full verification of blobs hashed (`CYCOMATCH_VERIFY_BLOBS=0` turns it off).
     verified: cycomatch_cache::ReadVerification,
+    /// One line per shape whose mesh is not one manifold component (`mesh_checks`).
+    warnings: Vec<String>,
 }
 
 /// Says on stderr which entries this process found damaged and recomputed (nothing when none).
@@ -147,6 +149,8 @@ pub struct Executed {
     pub methods: Vec<MethodMaps>,
     pub store_dir: PathBuf,
     pub geodesics: bool,
+    /// One line per shape whose mesh is not one manifold component, printed before the run.
+    pub warnings: Vec<String>,
 }
 
 /// Loads the pipeline and runs every stage through the cache (a fresh cache makes this a
@@ -158,6 +162,8 @@ pub fn execute(
 ) -> anyhow::Result<Executed> {
     let pipeline = Pipeline::load(pipeline, set)?;
     let collection = load_collection(&pipeline)?;
+    let warnings = crate::mesh_checks::shape_warnings(&collection.shapes.iter().collect::<Vec<_>>());
+    crate::mesh_checks::print_warnings(&warnings);
     let store_dir = pipeline.store_dir();
     let store = crate::engine::open_store(&store_dir)
         .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
@@ -229,6 +235,7 @@ pub fn execute(
         methods,
         store_dir,
         geodesics,
+        warnings,
     })
 }
 
@@ -244,6 +251,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         methods,
         store_dir,
         geodesics,
+        warnings,
     } = &x;
     let config = &pipeline.config;
     let evaluation = if collection.truth.is_known() || *geodesics {
@@ -285,6 +293,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         evaluation,
         repaired: engine.repairs.snapshot(),
         verified: engine.store.read_verification(),
+        warnings: warnings.clone(),
     };
     io::write_atomically(
         &out_dir.join("summary.json"),
