@@ -233,16 +233,24 @@ pub fn consistency_from_digests(
     cycles: &cycomatch_stages::cycles::CycleBasisParams,
     p: &cycomatch_stages::cycles::ConsistencyParams,
 ) -> Result<KeyDescription, EngineError> {
+    use cycomatch_stages::cycles::CycleBasisStage;
     #[derive(serde::Serialize)]
     struct Params<'a> {
         consistency: &'a cycomatch_stages::cycles::ConsistencyParams,
         cycles: &'a cycomatch_stages::cycles::CycleBasisParams,
+        /// The cycle basis, weights and sampling run inside this stage: their step's own
+        /// name and version, so that bumping it reruns the stage.
+        cycle_basis_step: (&'static str, u32),
         shapes: &'a [String],
         edges: Vec<[usize; 2]>,
     }
     let params = Params {
         consistency: p,
         cycles,
+        cycle_basis_step: (
+            <CycleBasisStage as cycomatch_stages::Stage>::NAME,
+            <CycleBasisStage as cycomatch_stages::Stage>::VERSION,
+        ),
         shapes: names,
         edges: edges.iter().map(|&(i, j)| [i, j]).collect(),
     };

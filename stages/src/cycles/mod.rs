@@ -163,15 +163,10 @@ pub fn weighted_cycles(
     })
 }
 
-/// Stage marker: the shape graph.
-pub struct GraphStage;
-impl crate::Stage for GraphStage {
-    const NAME: &'static str = "shape_graph";
-    const VERSION: u32 = 1;
-    type Params = GraphParams;
-}
-
-/// Stage marker: cycle basis, weights and sampling ([`weighted_cycles`]).
+/// Step marker: cycle basis, weights and sampling ([`weighted_cycles`]). Not a cached stage of
+/// its own: it runs inside the consistency stage, whose key names this marker's version. (The
+/// shape graph has no marker: it is not cached, and the edge list it gives enters every
+/// collection key.)
 pub struct CycleBasisStage;
 impl crate::Stage for CycleBasisStage {
     const NAME: &'static str = "cycle_basis";
