@@ -81,7 +81,10 @@ mod tests {
         f.extend(a.faces().iter().map(|&[p, q, r]| [p + n, q + n, r + n]));
         let two = Mesh::new(v, f).unwrap();
         let w = mesh_warning("pair", &two).expect("a warning");
-        assert!(w.contains("\"pair\"") && w.contains("2 connected components"), "{w}");
+        assert!(
+            w.contains("\"pair\"") && w.contains("2 connected components"),
+            "{w}"
+        );
     }
 
     #[test]

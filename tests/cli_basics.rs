@@ -124,7 +124,17 @@ fn match_warns_about_a_disconnected_mesh() {
     let d = tmp.path();
     let status = cycomatch()
         .current_dir(d)
-        .args(["synth", "--shapes", "2", "--seed", "5", "--subdivisions", "1", "--out", "c"])
+        .args([
+            "synth",
+            "--shapes",
+            "2",
+            "--seed",
+            "5",
+            "--subdivisions",
+            "1",
+            "--out",
+            "c",
+        ])
         .status()
         .unwrap();
     assert!(status.success());

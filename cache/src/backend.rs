@@ -163,6 +163,28 @@ impl BackendConfig {
             BackendConfig::Local { root } => Ok(Box::new(LocalBackend::open(root)?)),
         }
     }
+
+    /// Open an existing store without writing anything, to be served read-only (overlay.rs).
+    pub fn open_existing(&self) -> Result<Box<dyn Backend>> {
+        match self {
+            BackendConfig::Local { root } => Ok(Box::new(LocalBackend::open_existing(root)?)),
+        }
+    }
+
+    /// `None` when this process may write to the store, else why not (see
+    /// [`LocalBackend::probe_writable`]).
+    pub fn probe_writable(&self) -> Result<Option<String>> {
+        match self {
+            BackendConfig::Local { root } => LocalBackend::probe_writable(root),
+        }
+    }
+
+    /// Where the store is, for messages.
+    pub fn location(&self) -> &Path {
+        match self {
+            BackendConfig::Local { root } => root,
+        }
+    }
 }
 
 /// A boxed backend is a backend: what [`BackendConfig::open`] returns serves a `Store` as

@@ -75,6 +75,24 @@ pub enum CacheError {
         found: String,
         expected: String,
     },
+    /// A write (or a command that writes: gc, verify --repair, a pin) was asked of a store
+    /// opened read-only (see overlay.rs): refused up front, so a shared store is never half
+    /// modified and the user gets the reason rather than an I/O error about leases.
+    #[error(
+        "cannot {operation}: the cache at {path} is read-only ({reason}); run it where the \
+         store is writable, or give a writable overlay store (--cache-overlay DIR) for new entries"
+    )]
+    ReadOnly {
+        path: PathBuf,
+        operation: String,
+        reason: String,
+    },
+    /// A store opened read-only must already exist: there is nothing to create it with.
+    #[error("there is no cache at {path} to read (no LAYOUT file); a read-only store must exist")]
+    NoStore { path: PathBuf },
+    /// The overlay given for a read-only store is that store itself.
+    #[error("the overlay store {path} is the read-only cache itself; give another directory")]
+    OverlayIsBase { path: PathBuf },
     /// The host is big-endian; array blobs are little-endian and are only mapped in place.
     #[error(
         "array blobs are little-endian and viewed in place; this big-endian host is not supported"

@@ -110,6 +110,9 @@ impl<B: Backend> Store<B> {
 
     /// Collect garbage (see the module doc). With `dry_run`, only the plan is returned.
     pub fn gc(&self, options: GcOptions) -> Result<GcReport> {
+        if !options.dry_run {
+            self.require_writable("collect garbage (`cache gc`; `--dry-run` only reads)")?;
+        }
         let b = self.backend();
         // List first, read leases after (see the module doc).
         let scan = self.scan_entries()?;

@@ -13,7 +13,8 @@
 //! Every entry is also recorded under a caller's label (`eigenbasis/tr_reg_000`), so `Store::why`
 //! can say what changed since last time. gc keeps what the latest run of each pipeline, the pins,
 //! and the leases of live processes reach. Writes are atomic and first-writer-wins with no global
-//! lock (local/), corrupt things are quarantined and become misses (verify.rs), and the storage
+//! lock (local/), a store that may not be written is served read-only, with an optional
+//! writable overlay taking the misses (overlay.rs), corrupt things are quarantined and become misses (verify.rs), and the storage
 //! itself sits behind the `Backend` trait (backend.rs) so an object store can be added later.
 //!
 //! ```no_run
@@ -43,6 +44,7 @@ mod gc;
 mod inspect;
 mod key;
 mod local;
+mod overlay;
 mod params;
 mod params_ser;
 mod process;
@@ -61,6 +63,10 @@ pub use gc::{GcEntry, GcOptions, GcReport};
 pub use inspect::{DuReport, EntryDetail, EntrySummary, OutputDetail};
 pub use key::{KeyDescription, KEY_CONTEXT};
 pub use local::LocalBackend;
+pub use overlay::{
+    read_only_requested, resolve_overlay_dir, OverlayBackend, ReadOnlyBackend, ReadOnlyReason,
+    StoreAccess, OVERLAY_ENV, READ_ONLY_ENV,
+};
 pub use params::{canonical_f64_bits, params_from, ParamValue, Params, ParamsError};
 pub use record::{LabelRecord, Manifest, PinRecord, RunRecord};
 pub use store::{Lookup, MissReason, ReadVerification, Store, StoreOptions};

@@ -95,6 +95,8 @@ pub struct Store<B: Backend = Box<dyn Backend>> {
     backend: B,
     options: StoreOptions,
     verified: Verified,
+    /// Read-write, read-only or layered over a read-only base (overlay.rs).
+    pub(crate) access: crate::overlay::StoreAccess,
 }
 
 pub(crate) fn now_secs() -> u64 {
@@ -134,6 +136,7 @@ impl<B: Backend> Store<B> {
             backend,
             options,
             verified: Verified::default(),
+            access: crate::overlay::StoreAccess::ReadWrite,
         }
     }
 

@@ -68,6 +68,9 @@ fn check_record<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> std::result::Re
 impl<B: Backend> Store<B> {
     /// Check everything; with `repair`, quarantine what is corrupt and drop entries that need it.
     pub fn verify(&self, repair: bool) -> Result<VerifyReport> {
+        if repair {
+            self.require_writable("repair (`cache verify --repair` moves files to quarantine)")?;
+        }
         let b = self.backend();
         let mut report = VerifyReport {
             repaired: repair,

@@ -162,7 +162,8 @@ pub fn execute(
 ) -> anyhow::Result<Executed> {
     let pipeline = Pipeline::load(pipeline, set)?;
     let collection = load_collection(&pipeline)?;
-    let warnings = crate::mesh_checks::shape_warnings(&collection.shapes.iter().collect::<Vec<_>>());
+    let warnings =
+        crate::mesh_checks::shape_warnings(&collection.shapes.iter().collect::<Vec<_>>());
     crate::mesh_checks::print_warnings(&warnings);
     let store_dir = pipeline.store_dir();
     let store = crate::engine::open_store(&store_dir)

@@ -147,6 +147,71 @@ impl LocalBackend {
         })
     }
 
+    /// Open an existing store without creating or writing anything (no subdirectories, no
+    /// `LAYOUT`): the base of a read-only store (overlay.rs), which may sit on a read-only mount
+    /// or be one the caller must not modify.
+    pub fn open_existing(root: &Path) -> Result<LocalBackend> {
+        let layout = root.join("LAYOUT");
+        match fs::read_to_string(&layout) {
+            Ok(found) if found.trim() == LAYOUT => {}
+            Ok(found) => {
+                return Err(CacheError::LayoutVersion {
+                    path: root.to_path_buf(),
+                    found: found.trim().to_string(),
+                    expected: LAYOUT.into(),
+                })
+            }
+            Err(e) if not_found(&e) => {
+                return Err(CacheError::NoStore {
+                    path: root.to_path_buf(),
+                })
+            }
+            Err(e) => return Err(io_err(&layout)(e)),
+        }
+        Ok(LocalBackend {
+            root: root.to_path_buf(),
+            lease: Mutex::new(LeaseState::default()),
+        })
+    }
+
+    /// Whether this process may write in the store at `root`: `None` when it may (or when
+    /// `root` does not exist yet, so that `open` creates it and reports its own error), else
+    /// why not. Asked by creating (and at once removing) a probe file in `tmp/` (in `root`
+    /// when that is missing), named like a temporary write so that gc removes one a crash left.
+    /// Only EROFS, EACCES and EPERM mean "read-only"; any other failure is an error.
+    pub fn probe_writable(root: &Path) -> Result<Option<String>> {
+        let tmp = root.join("tmp");
+        let dir = if tmp.is_dir() {
+            tmp
+        } else if root.is_dir() {
+            root.to_path_buf()
+        } else {
+            return Ok(None);
+        };
+        let me = crate::process::current();
+        let path = dir.join(format!("{}-{}-{}.tmp", me.pid, me.host, unique_suffix()));
+        match fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+        {
+            Ok(file) => {
+                drop(file);
+                remove_if_present(&path)?;
+                Ok(None)
+            }
+            Err(e)
+                if matches!(
+                    e.raw_os_error(),
+                    Some(libc::EROFS | libc::EACCES | libc::EPERM)
+                ) =>
+            {
+                Ok(Some(e.to_string()))
+            }
+            Err(e) => Err(io_err(&path)(e)),
+        }
+    }
+
     pub fn root(&self) -> &Path {
         &self.root
     }
