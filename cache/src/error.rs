@@ -79,8 +79,8 @@ pub enum CacheError {
     /// opened read-only (see overlay.rs): refused up front, so a shared store is never half
     /// modified and the user gets the reason rather than an I/O error about leases.
     #[error(
-        "cannot {operation}: the cache at {path} is read-only ({reason}); run it where the \
-         store is writable, or give a writable overlay store (--cache-overlay DIR) for new entries"
+        "cannot {operation}: the cache at {path} is read-only ({reason}); this needs a \
+         writable store"
     )]
     ReadOnly {
         path: PathBuf,

@@ -4,7 +4,7 @@ use crate::collection::load_collection;
 use crate::pipeline::Pipeline;
 use anyhow::Context;
 use clap::Subcommand;
-use cycomatch_cache::{GcOptions, Store};
+use cycomatch_cache::GcOptions;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -113,8 +113,12 @@ fn age(secs: u64) -> String {
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    // A read-only store (not writable, or CYCOMATCH_CACHE_READ_ONLY) opens read-only: what
+    // only reads works, and gc and verify --repair refuse it with the reason (the store's
+    // `require_writable`), never an I/O error halfway through.
     let open = |dir: PathBuf| {
-        Store::open(&dir).with_context(|| format!("opening the cache at {}", dir.display()))
+        crate::engine::open_store_with(&dir, None, cycomatch_cache::StoreOptions::default())
+            .with_context(|| format!("opening the cache at {}", dir.display()))
     };
     let default_dir = || {
         cycomatch_cache::resolve_store_dir(
@@ -206,7 +210,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                     .unwrap_or_else(|| p.store_dir()),
             )?;
             let collection = load_collection(&p)?;
-            let edges = super::run::graph_edges(&p, &collection)?;
+            let edges = super::run::graph_edges(&p, &collection, None)?;
             let all = crate::status::status(&p, &collection, &edges, &store)?;
             let known: std::collections::BTreeSet<&str> =
                 all.iter().map(|t| t.stage.as_str()).collect();

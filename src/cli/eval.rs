@@ -47,6 +47,8 @@ pub struct Args {
     /// Index base of the --external map files.
     #[arg(long, default_value = "0")]
     pub external_base: io::groundtruth::IndexBase,
+    #[command(flatten)]
+    pub overlay: super::OverlayArg,
 }
 
 /// Reads one external method's maps, one file per edge of the pipeline, into the cache (as
@@ -111,6 +113,8 @@ pub struct EvalDocument<'a> {
     pub stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
     /// Entries found damaged, quarantined and recomputed by this invocation.
     pub repaired: Vec<crate::engine::Repair>,
+    /// How the store was opened (`read_write`, `read_only`, `overlay`; see `run --json`).
+    pub store_access: cycomatch_cache::StoreAccess,
     #[serde(flatten)]
     pub evaluation: &'a RunEvaluation,
 }
@@ -193,7 +197,13 @@ pub fn pipeline_label(x: &Executed) -> String {
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let mut x = execute(a.pipeline.as_deref(), &a.set, !a.quiet && !a.json)?;
+    let overlay = a.overlay.dir();
+    let mut x = execute(
+        a.pipeline.as_deref(),
+        &a.set,
+        !a.quiet && !a.json,
+        overlay.as_deref(),
+    )?;
     for spec in &a.external {
         let m = external_method(&x, spec, a.external_base)?;
         x.methods.push(m);
@@ -211,12 +221,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         output: out.display().to_string(),
         stages: x.engine.counts.snapshot(),
         repaired: x.engine.repairs.snapshot(),
+        store_access: x.engine.store.access().clone(),
         evaluation: &evaluation,
     };
     let written = write_files(&out, &doc)?;
-    x.engine
-        .store
-        .record_run(&x.pipeline.name, &x.engine.used_keys())?;
+    x.engine.record_run(&x.pipeline.name)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {

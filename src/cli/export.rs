@@ -30,6 +30,8 @@ pub struct Args {
     pub what: Vec<What>,
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub overlay: super::OverlayArg,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
@@ -40,7 +42,8 @@ pub enum What {
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let x = super::run::execute(a.pipeline.as_deref(), &a.set, !a.quiet)?;
+    let overlay = a.overlay.dir();
+    let x = super::run::execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
     let out = a.out.clone().unwrap_or_else(|| x.pipeline.export_dir());
     let names: Vec<&str> = x.methods.iter().map(|m| m.name.as_str()).collect();
     if let Some(m) = &a.method {

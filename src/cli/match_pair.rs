@@ -60,6 +60,8 @@ pub struct Args {
     /// Cache folder (default: .cycomatch-cache in the working directory; CYCOMATCH_CACHE overrides).
     #[arg(long)]
     pub cache: Option<PathBuf>,
+    #[command(flatten)]
+    pub overlay: super::OverlayArg,
     /// Print one JSON document.
     #[arg(long)]
     pub json: bool,
@@ -167,7 +169,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         a.cache.as_deref().unwrap_or(Path::new(".cycomatch-cache")),
     );
     let engine = Engine::new(
-        crate::engine::open_store(&store_dir)
+        crate::engine::open_store(&store_dir, a.overlay.dir().as_deref())
             .with_context(|| format!("opening the cache at {}", store_dir.display()))?,
     );
     let edge = EdgeName {

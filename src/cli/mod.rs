@@ -15,6 +15,26 @@ pub mod synth;
 pub mod table;
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// `--cache-overlay DIR`, for the commands that compute through the cache (run, eval, export,
+/// report, match) or look into it (status).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct OverlayArg {
+    /// A writable store for what the cache lacks when the cache is read-only (a shared store,
+    /// a read-only mount, or CYCOMATCH_CACHE_READ_ONLY=1): lookups try it first, then the cache;
+    /// every write goes to it, and the cache is never modified. CYCOMATCH_CACHE_OVERLAY sets it
+    /// too (this flag wins).
+    #[arg(long = "cache-overlay", value_name = "DIR")]
+    pub cache_overlay: Option<PathBuf>,
+}
+
+impl OverlayArg {
+    /// The overlay directory from the flag or the environment, if any.
+    pub fn dir(&self) -> Option<PathBuf> {
+        cycomatch_cache::resolve_overlay_dir(self.cache_overlay.as_deref())
+    }
+}
 
 #[derive(Parser, Debug)]
 #[command(

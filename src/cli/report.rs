@@ -43,6 +43,8 @@ pub struct Args {
     pub elevation: f64,
     #[arg(long, short)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub overlay: super::OverlayArg,
 }
 
 fn num(v: Option<f64>) -> String {
@@ -373,7 +375,8 @@ pub fn build(x: &Executed, a: &Args) -> anyhow::Result<html::Report> {
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let x = execute(a.pipeline.as_deref(), &a.set, !a.quiet)?;
+    let overlay = a.overlay.dir();
+    let x = execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
     let report = build(&x, &a)?;
     let out = a
         .out
@@ -381,9 +384,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|| x.pipeline.export_dir().join("report.html"));
     io::write_atomically(&out, html::render(&report).as_bytes())
         .with_context(|| format!("writing {}", out.display()))?;
-    x.engine
-        .store
-        .record_run(&x.pipeline.name, &x.engine.used_keys())?;
+    x.engine.record_run(&x.pipeline.name)?;
     if !a.quiet {
         println!("wrote {}", out.display());
     }

@@ -34,6 +34,8 @@ pub struct Args {
     /// Print one JSON document (summary, per stage computed and cached counts, errors).
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub overlay: super::OverlayArg,
 }
 
 #[derive(Serialize)]
@@ -53,6 +55,9 @@ struct RunSummary {
     repaired: Vec<crate::engine::Repair>,
     /// What full verification of blobs hashed (`CYCOMATCH_VERIFY_BLOBS=0` turns it off).
     verified: cycomatch_cache::ReadVerification,
+    /// How the store was opened: `read_write`, `read_only` (hits only, nothing written) or
+    /// `overlay` (a read-only store with new entries in a writable overlay).
+    store_access: cycomatch_cache::StoreAccess,
     /// One line per shape whose mesh is not one manifold component (`mesh_checks`).
     warnings: Vec<String>,
 }
@@ -80,12 +85,16 @@ pub fn print_repairs(engine: &Engine) {
 /// The directed edges of the pipeline's graph. `kind = "knn"` reads every shape's eigenvalues
 /// from the cache (a run computes the eigenbases before it asks; `status`, `graph` and `cache`
 /// report the missing ones instead of computing them).
-pub fn graph_edges(p: &Pipeline, c: &Collection) -> anyhow::Result<Vec<(usize, usize)>> {
+pub fn graph_edges(
+    p: &Pipeline,
+    c: &Collection,
+    overlay: Option<&std::path::Path>,
+) -> anyhow::Result<Vec<(usize, usize)>> {
     let n = c.shapes.len();
     match p.config.graph.kind {
         GraphKind::Knn => {
             let store_dir = p.store_dir();
-            let store = crate::engine::open_store(&store_dir)
+            let store = crate::engine::open_store(&store_dir, overlay)
                 .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
             let mut values = Vec::with_capacity(n);
             for s in &c.shapes {
@@ -159,6 +168,7 @@ pub fn execute(
     pipeline: Option<&std::path::Path>,
     set: &[String],
     show_progress: bool,
+    overlay: Option<&std::path::Path>,
 ) -> anyhow::Result<Executed> {
     let pipeline = Pipeline::load(pipeline, set)?;
     let collection = load_collection(&pipeline)?;
@@ -166,7 +176,7 @@ pub fn execute(
         crate::mesh_checks::shape_warnings(&collection.shapes.iter().collect::<Vec<_>>());
     crate::mesh_checks::print_warnings(&warnings);
     let store_dir = pipeline.store_dir();
-    let store = crate::engine::open_store(&store_dir)
+    let store = crate::engine::open_store(&store_dir, overlay)
         .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
     let engine = Engine::new(store);
     let config = &pipeline.config;
@@ -177,7 +187,29 @@ pub fn execute(
             engine.eigenbasis(s, &config.eigenbasis)?;
         }
     }
-    let edges = graph_edges(&pipeline, &collection)?;
+    let edges = graph_edges(&pipeline, &collection, overlay)?;
+    if let Some(store) = crate::engine::store_access::unwritable_store(engine.store.access()) {
+        // Name every instance the read-only store lacks now, rather than the first one the
+        // scheduler happens to reach.
+        let st = crate::status::status(&pipeline, &collection, &edges, &engine.store)?;
+        let missing: Vec<String> = st
+            .iter()
+            .filter(|t| t.state == crate::status::State::Stale)
+            .map(|t| format!("{}: {}", t.label, t.reasons.join("; ")))
+            .collect();
+        let waiting = st
+            .iter()
+            .filter(|t| t.state == crate::status::State::Waiting)
+            .count();
+        if !missing.is_empty() {
+            return Err(crate::engine::EngineError::ReadOnlyMiss {
+                store,
+                missing,
+                waiting,
+            }
+            .into());
+        }
+    }
     let geodesics =
         config.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
     let plan = Plan {
@@ -242,7 +274,13 @@ pub fn execute(
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let started = std::time::Instant::now();
-    let x = execute(a.pipeline.as_deref(), &a.set, !a.quiet && !a.json)?;
+    let overlay = a.overlay.dir();
+    let x = execute(
+        a.pipeline.as_deref(),
+        &a.set,
+        !a.quiet && !a.json,
+        overlay.as_deref(),
+    )?;
     let Executed {
         pipeline,
         collection,
@@ -276,9 +314,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    engine
-        .store
-        .record_run(&pipeline.name, &engine.used_keys())?;
+    engine.record_run(&pipeline.name)?;
     let summary = RunSummary {
         pipeline: pipeline
             .file
@@ -294,6 +330,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         evaluation,
         repaired: engine.repairs.snapshot(),
         verified: engine.store.read_verification(),
+        store_access: engine.store.access().clone(),
         warnings: warnings.clone(),
     };
     io::write_atomically(

@@ -23,13 +23,20 @@ pub struct Args {
     pub all: bool,
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub overlay: super::OverlayArg,
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
     let collection = load_collection(&pipeline)?;
-    let edges = super::run::graph_edges(&pipeline, &collection)?;
-    let store = cycomatch_cache::Store::open(&pipeline.store_dir())?;
+    let overlay = a.overlay.dir();
+    let edges = super::run::graph_edges(&pipeline, &collection, overlay.as_deref())?;
+    let store = crate::engine::open_store_with(
+        &pipeline.store_dir(),
+        overlay.as_deref(),
+        cycomatch_cache::StoreOptions::default(),
+    )?;
     let st = status(&pipeline, &collection, &edges, &store)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&st)?);

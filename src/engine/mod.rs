@@ -8,7 +8,8 @@
 //! | per-shape stages (eigenbasis, geodesics, SHOT) | `shape_stages.rs` |
 //! | per-edge stages (initial map, Algorithm 1, ZoomOut) | `edge_stages.rs` |
 //! | counting what ran and what was reused | `counters.rs` |
-//! | entries found damaged and recomputed; opening the store with full verification | `repairs.rs` |
+//! | entries found damaged and recomputed | `repairs.rs` |
+//! | opening the store (full verification, read-only stores, overlays) | `store_access.rs` |
 
 pub mod artifacts;
 pub mod collection_stages;
@@ -17,10 +18,12 @@ pub mod edge_stages;
 pub mod keys;
 pub mod repairs;
 pub mod shape_stages;
+pub mod store_access;
 
 pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
 pub use counters::{StageCounts, StageEvent};
-pub use repairs::{open_store, Repair, Repairs};
+pub use repairs::{Repair, Repairs};
+pub use store_access::{open_store, open_store_with};
 
 use cycomatch_cache::{Backend, BlobRef, Digest, KeyDescription, Lookup, Manifest, Store};
 use cycomatch_stages::Mesh;
@@ -40,6 +43,14 @@ pub enum EngineError {
     Artifact(#[from] ArtifactError),
     #[error("cache: {0}")]
     Cache(#[from] cycomatch_cache::CacheError),
+    /// The store is read-only and no overlay was given, so these entries (labels with what
+    /// is wrong) cannot be computed; `waiting` more depend on them.
+    #[error("{}", store_access::read_only_miss_message(store, missing, *waiting))]
+    ReadOnlyMiss {
+        store: std::path::PathBuf,
+        missing: Vec<String>,
+        waiting: usize,
+    },
 }
 
 impl EngineError {
@@ -219,6 +230,17 @@ impl Engine {
             },
             Lookup::Miss(reason) => repairs::from_miss(&reason),
         };
+        if let Some(store) = store_access::unwritable_store(self.store.access()) {
+            let what = match &damage {
+                Some((_, _, problem)) => format!("{label}: damaged ({problem})"),
+                None => format!("{label}: not in the cache"),
+            };
+            return Err(EngineError::ReadOnlyMiss {
+                store,
+                missing: vec![what],
+                waiting: 0,
+            });
+        }
         if let Some((output, blob, problem)) = damage {
             self.repairs.push(Repair {
                 label: label.to_string(),
@@ -244,6 +266,15 @@ impl Engine {
 }
 
 impl Engine {
+    /// Records this run's entries as the pipeline's gc roots, unless the store is read-only
+    /// (nothing may be written to it; with an overlay the record goes to the overlay).
+    pub fn record_run(&self, pipeline: &str) -> Result<(), EngineError> {
+        if self.store.access().can_write() {
+            self.store.record_run(pipeline, &self.used_keys())?;
+        }
+        Ok(())
+    }
+
     /// The keys of every entry used so far, deduplicated.
     pub fn used_keys(&self) -> Vec<cycomatch_cache::ActionKey> {
         let mut keys = self.used.lock().unwrap_or_else(|p| p.into_inner()).clone();

@@ -31,17 +31,6 @@ pub fn verify_blobs() -> bool {
     }
 }
 
-/// Open the store a command computes through: with full verification of every blob before its
-/// bytes are first used in this process (see [`verify_blobs`]).
-pub fn open_store(dir: &std::path::Path) -> Result<cycomatch_cache::Store, CacheError> {
-    cycomatch_cache::Store::open_with(
-        dir,
-        cycomatch_cache::StoreOptions {
-            verify_on_read: verify_blobs(),
-        },
-    )
-}
-
 /// One entry found damaged and recomputed.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Repair {
