@@ -287,3 +287,28 @@ fn fuzz_parsers_never_panic() {
         }
     }
 }
+
+/// A write into a folder removes the hidden temporary files that killed writers left there
+/// (their process is gone), and keeps those of a live process; on Linux, where `/proc` tells.
+#[test]
+fn writing_removes_what_killed_writers_left() {
+    if !std::path::Path::new("/proc/self").exists() {
+        eprintln!("skipped: no /proc to tell live processes from dead ones");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    // No process has this id (Linux's pid_max is at most 2^22).
+    let dead = d.join(".a.map.txt.tmp.4000000000");
+    // Process 1 always exists.
+    let live = d.join(".b.map.txt.tmp.1");
+    let other = d.join(".hidden.txt");
+    for p in [&dead, &live, &other] {
+        std::fs::write(p, b"half").unwrap();
+    }
+    cycomatch::io::write_atomically(&d.join("c.txt"), b"complete").unwrap();
+    assert!(!dead.exists(), "a dead writer's temporary file is removed");
+    assert!(live.exists(), "a live writer's temporary file is kept");
+    assert!(other.exists(), "other hidden files are kept");
+    assert_eq!(std::fs::read(d.join("c.txt")).unwrap(), b"complete");
+}

@@ -1,7 +1,8 @@
 //! `export`, `eval` and `report` killed with SIGKILL at any moment leave no half-written file
 //! under a final name: every visible file in their output folder is byte-for-byte the file a
 //! clean run writes (outputs go through a temporary file and a rename, `io::write_atomically`),
-//! and a rerun completes the folder. On the small synthetic demo, from a filled store.
+//! and a rerun completes the folder and removes the killed writer's temporary files. On the
+//! small synthetic demo, from a filled store.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -112,6 +113,16 @@ fn killed_outputs_are_never_half_written() {
                 .unwrap();
             assert!(ok.success(), "{cmd} reruns");
             let rerun = files(&out, true);
+            if Path::new("/proc/self").exists() {
+                let left: Vec<_> = files(&out, false)
+                    .into_keys()
+                    .filter(|p| !rerun.contains_key(p))
+                    .collect();
+                assert!(
+                    left.is_empty(),
+                    "{cmd}: temporary files left after the rerun: {left:?}"
+                );
+            }
             let names = |m: &BTreeMap<PathBuf, Vec<u8>>| m.keys().cloned().collect::<Vec<_>>();
             assert_eq!(names(&rerun), names(&reference), "{cmd}: the rerun's files");
             for (rel, bytes) in &rerun {

@@ -127,15 +127,16 @@ pub fn write_map(
 /// against a killed process; the cache's own blobs are the ones made durable.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     use std::io::Write;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    remove_stale_temporaries(dir);
     if std::fs::metadata(path).is_ok_and(|m| m.len() == bytes.len() as u64)
         && std::fs::read(path).is_ok_and(|old| old == bytes)
     {
         return Ok(());
     }
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(|e| IoError::io(dir, e))?;
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
     let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
@@ -149,4 +150,46 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
         let _ = std::fs::remove_file(&tmp);
         IoError::io(path, e)
     })
+}
+
+/// Removes, once per folder and process, the temporary files killed writers left there
+/// (`.{name}.tmp.{pid}` of a process that no longer exists), so that a rerun after kill -9
+/// leaves a clean folder. Only where `/proc` tells which processes live (Linux); the file of a
+/// live writer on this machine is never touched (one on another machine sharing the folder is
+/// not seen: two machines writing one output folder at once race anyway, the last rename
+/// wins), and failures are ignored (the files are hidden and harmless).
+fn remove_stale_temporaries(dir: &Path) {
+    use std::collections::HashSet;
+    use std::sync::Mutex;
+    static CLEANED: Mutex<Option<HashSet<std::path::PathBuf>>> = Mutex::new(None);
+    let proc_dir = Path::new("/proc");
+    if !proc_dir.join("self").exists() {
+        return;
+    }
+    {
+        let mut cleaned = CLEANED.lock().unwrap_or_else(|e| e.into_inner());
+        if !cleaned
+            .get_or_insert_with(HashSet::new)
+            .insert(dir.to_path_buf())
+        {
+            return;
+        }
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let Some(pid) = file_name
+            .to_str()
+            .filter(|n| n.starts_with('.'))
+            .and_then(|n| n.rsplit_once(".tmp."))
+            .and_then(|(_, p)| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != std::process::id() && !proc_dir.join(pid.to_string()).exists() {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }
