@@ -8,16 +8,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-const SMALL: &[&str] = &[
-    "--set",
-    "collection.synthetic.subdivisions=3",
-    "--set",
-    "eigenbasis.k=40",
-    "--set",
-    "refine.k=40",
-    "--set",
-    "descriptor_fit.descriptor_k=40",
-];
+mod common;
+
+use common::SMALL_DEMO as SMALL;
 
 /// The binary in `dir` with the store `store` (the outputs name their folder relative to the
 /// working directory, so every run writes `out` in a folder of its own).

@@ -7,6 +7,18 @@ use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
 
+/// The built-in demo made small enough for a test to run it in seconds.
+pub const SMALL_DEMO: &[&str] = &[
+    "--set",
+    "collection.synthetic.subdivisions=3",
+    "--set",
+    "eigenbasis.k=40",
+    "--set",
+    "refine.k=40",
+    "--set",
+    "descriptor_fit.descriptor_k=40",
+];
+
 /// `cycomatch run --json ARGS` in `dir`, with the store location taken from the pipeline only.
 pub fn run_json(dir: &Path, args: &[&str]) -> Value {
     let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))

@@ -107,6 +107,22 @@ fn is_old(meta: &fs::Metadata, now: SystemTime) -> bool {
         .is_some_and(|age| age > STALE_AFTER)
 }
 
+/// Whether `root/LAYOUT` names this layout (false: there is none yet); another layout's name is
+/// an error, never silently reused.
+fn has_layout(root: &Path) -> Result<bool> {
+    let layout = root.join("LAYOUT");
+    match fs::read_to_string(&layout) {
+        Ok(found) if found.trim() == LAYOUT => Ok(true),
+        Ok(found) => Err(CacheError::LayoutVersion {
+            path: root.to_path_buf(),
+            found: found.trim().to_string(),
+            expected: LAYOUT.into(),
+        }),
+        Err(e) if not_found(&e) => Ok(false),
+        Err(e) => Err(io_err(&layout)(e)),
+    }
+}
+
 impl LocalBackend {
     /// Open (creating if needed) a store at `root`.
     pub fn open(root: &Path) -> Result<LocalBackend> {
@@ -123,23 +139,12 @@ impl LocalBackend {
             let d = root.join(sub);
             fs::create_dir_all(&d).map_err(io_err(&d))?;
         }
-        let layout = root.join("LAYOUT");
-        match fs::read_to_string(&layout) {
-            Ok(found) if found.trim() == LAYOUT => {}
-            Ok(found) => {
-                return Err(CacheError::LayoutVersion {
-                    path: root.to_path_buf(),
-                    found: found.trim().to_string(),
-                    expected: LAYOUT.into(),
-                })
-            }
-            Err(e) if not_found(&e) => {
-                // Several processes may race here; each writes the same text atomically.
-                let tmp = root.join("tmp").join(format!("LAYOUT-{}", unique_suffix()));
-                fs::write(&tmp, format!("{LAYOUT}\n")).map_err(io_err(&tmp))?;
-                fs::rename(&tmp, &layout).map_err(io_err(&layout))?;
-            }
-            Err(e) => return Err(io_err(&layout)(e)),
+        if !has_layout(root)? {
+            // Several processes may race here; each writes the same text atomically.
+            let layout = root.join("LAYOUT");
+            let tmp = root.join("tmp").join(format!("LAYOUT-{}", unique_suffix()));
+            fs::write(&tmp, format!("{LAYOUT}\n")).map_err(io_err(&tmp))?;
+            fs::rename(&tmp, &layout).map_err(io_err(&layout))?;
         }
         Ok(LocalBackend {
             root: root.to_path_buf(),
@@ -151,22 +156,10 @@ impl LocalBackend {
     /// `LAYOUT`): the base of a read-only store (overlay.rs), which may sit on a read-only mount
     /// or be one the caller must not modify.
     pub fn open_existing(root: &Path) -> Result<LocalBackend> {
-        let layout = root.join("LAYOUT");
-        match fs::read_to_string(&layout) {
-            Ok(found) if found.trim() == LAYOUT => {}
-            Ok(found) => {
-                return Err(CacheError::LayoutVersion {
-                    path: root.to_path_buf(),
-                    found: found.trim().to_string(),
-                    expected: LAYOUT.into(),
-                })
-            }
-            Err(e) if not_found(&e) => {
-                return Err(CacheError::NoStore {
-                    path: root.to_path_buf(),
-                })
-            }
-            Err(e) => return Err(io_err(&layout)(e)),
+        if !has_layout(root)? {
+            return Err(CacheError::NoStore {
+                path: root.to_path_buf(),
+            });
         }
         Ok(LocalBackend {
             root: root.to_path_buf(),
