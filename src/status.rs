@@ -10,7 +10,7 @@ use crate::pipeline::config::{InitKind, RefinerKind};
 use crate::pipeline::overrides::toml_key;
 use crate::pipeline::Pipeline;
 use crate::pipeline::ShapeParams;
-use cycomatch_cache::{Digest, DirtyReason, KeyDescription, Lookup, Store};
+use cycomatch_cache::{Backend, Digest, DirtyReason, KeyDescription, Lookup, Store};
 use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -42,6 +42,8 @@ struct Probe<'a> {
     /// The parameters of the shape being probed, while probing its per-shape stages: a changed
     /// key it overrides is named `shapes.<name>.<section>.<key>`, as the user wrote it.
     shape: Option<ShapeParams>,
+    /// Live claims by key hex: entries another process is computing now.
+    claims: std::collections::HashMap<String, cycomatch_cache::ClaimHolder>,
 }
 
 impl Probe<'_> {
@@ -68,7 +70,7 @@ impl Probe<'_> {
             Lookup::Hit(m) => (State::Fresh, vec![], Some(outputs_digest(&m))),
             Lookup::Miss(_) => {
                 let section = section_of(stage);
-                let reasons = self
+                let mut reasons = self
                     .store
                     .why(&label, &desc)?
                     .iter()
@@ -88,7 +90,10 @@ impl Probe<'_> {
                         }
                         None => r.to_string(),
                     })
-                    .collect();
+                    .collect::<Vec<_>>();
+                if let Some(h) = self.claims.get(&desc.key().to_hex()) {
+                    reasons.push(format!("being computed now by {h}"));
+                }
                 (State::Stale, reasons, None)
             }
         };
@@ -137,6 +142,13 @@ pub fn status(
         store,
         out: Vec::new(),
         shape: None,
+        claims: store
+            .backend()
+            .claims()?
+            .into_iter()
+            .filter(|c| !c.stale)
+            .map(|c| (c.key, c.holder))
+            .collect(),
     };
     let geodesics =
         c.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();

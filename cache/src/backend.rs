@@ -10,6 +10,8 @@
 //!   an atomic replace.
 //! * no global lock: two processes may call anything at once.
 //! * leases: what this process leased stays visible to `leases()` of every process until released.
+//! * claims: of processes claiming one key at once, at most one acquires it while its holder lives
+//!   and its heartbeat runs (claim.rs).
 //!
 //! Which backend a store uses is decided in one place, [`BackendConfig`] (`Store::open` goes
 //! through it), so adding a backend is one file implementing this trait plus one match arm there.
@@ -20,6 +22,7 @@ use std::path::{Path, PathBuf};
 use memmap2::Mmap;
 use serde::Serialize;
 
+use crate::claim::{ClaimInfo, ClaimOutcome};
 use crate::digest::{ActionKey, Digest};
 use crate::error::Result;
 use crate::local::LocalBackend;
@@ -130,6 +133,16 @@ pub trait Backend: Send + Sync {
     /// Every process's leases, with liveness.
     fn leases(&self) -> Result<Vec<LeaseInfo>>;
     fn delete_lease(&self, id: &str) -> Result<()>;
+
+    /// Claim an action key before computing it (claim.rs): put-if-absent of a claim naming this
+    /// process, kept fresh until released; a stale claim is taken over.
+    fn claim(&self, key: &ActionKey) -> Result<ClaimOutcome>;
+    /// Drop this process's claim on `key` (a claim another process took over is left alone).
+    fn release_claim(&self, key: &ActionKey) -> Result<()>;
+    /// Every claim, with whether it is stale.
+    fn claims(&self) -> Result<Vec<ClaimInfo>>;
+    /// Remove the claim on `key_hex` if it is still stale.
+    fn delete_stale_claim(&self, key_hex: &str) -> Result<()>;
 
     fn temp_files(&self) -> Result<Vec<TempInfo>>;
     fn delete_temp(&self, name: &str) -> Result<()>;
@@ -249,6 +262,18 @@ impl<B: Backend + ?Sized> Backend for Box<B> {
     }
     fn delete_lease(&self, id: &str) -> Result<()> {
         (**self).delete_lease(id)
+    }
+    fn claim(&self, key: &ActionKey) -> Result<ClaimOutcome> {
+        (**self).claim(key)
+    }
+    fn release_claim(&self, key: &ActionKey) -> Result<()> {
+        (**self).release_claim(key)
+    }
+    fn claims(&self) -> Result<Vec<ClaimInfo>> {
+        (**self).claims()
+    }
+    fn delete_stale_claim(&self, key_hex: &str) -> Result<()> {
+        (**self).delete_stale_claim(key_hex)
     }
     fn temp_files(&self) -> Result<Vec<TempInfo>> {
         (**self).temp_files()

@@ -5,7 +5,7 @@
 //! 2. **run roots**: the keys of the latest recorded run of each pipeline. Kept, unless the limits
 //!    below evict them.
 //! 3. everything else (entries no root names, corrupt manifests, stale temporary files, leases of
-//!    dead processes) is deleted.
+//!    dead processes, claims of dead or silent ones) is deleted.
 //!
 //! Limits apply to run roots only, least recently used first (last use = the manifest's mtime,
 //! set on every hit): `max_age` evicts those not used within the age; `max_size` then evicts until
@@ -57,6 +57,8 @@ pub struct GcReport {
     pub deleted_blobs: Vec<Digest>,
     pub deleted_temp: Vec<String>,
     pub deleted_leases: Vec<String>,
+    /// Claims of processes that died or fell silent (key hex).
+    pub deleted_claims: Vec<String>,
     pub bytes_freed: u64,
     pub kept_entries: usize,
     /// Blobs and manifests kept, in bytes.
@@ -275,6 +277,12 @@ impl<B: Backend> Store<B> {
                 b.delete_lease(&id)?;
             }
             report.deleted_leases.push(id);
+        }
+        for c in b.claims()?.into_iter().filter(|c| c.stale) {
+            if !options.dry_run {
+                b.delete_stale_claim(&c.key)?;
+            }
+            report.deleted_claims.push(c.key);
         }
         Ok(report)
     }

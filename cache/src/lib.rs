@@ -38,6 +38,7 @@
 
 mod backend;
 mod blob;
+mod claim;
 mod digest;
 mod error;
 mod gc;
@@ -57,6 +58,9 @@ use std::path::{Path, PathBuf};
 
 pub use backend::{Backend, BackendConfig, BlobFile, LeaseInfo, Namespace, ObjectInfo, TempInfo};
 pub use blob::{ArrayBlob, BlobKind, BlobRef, BytesBlob, DType, Element, HEADER_LEN};
+pub use claim::{
+    stale_after, Claim, ClaimGuard, ClaimHolder, ClaimInfo, ClaimOutcome, CLAIM_STALE_ENV,
+};
 pub use digest::{ActionKey, Digest};
 pub use error::{CacheError, Result};
 pub use gc::{GcEntry, GcOptions, GcReport};

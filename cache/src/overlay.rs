@@ -30,6 +30,7 @@ use serde::Serialize;
 use crate::backend::{
     Backend, BackendConfig, BlobFile, LeaseInfo, Namespace, ObjectInfo, TempInfo,
 };
+use crate::claim::{ClaimInfo, ClaimOutcome};
 use crate::digest::{ActionKey, Digest};
 use crate::error::{CacheError, Result};
 use crate::store::{Store, StoreOptions};
@@ -289,6 +290,20 @@ impl<B: Backend> Backend for ReadOnlyBackend<B> {
     fn delete_lease(&self, _: &str) -> Result<()> {
         self.refuse("delete a lease")
     }
+    /// Nothing is computed into a read-only store (a miss fails, or goes to an overlay), so
+    /// there is nothing to claim and nothing is written.
+    fn claim(&self, _: &ActionKey) -> Result<ClaimOutcome> {
+        Ok(ClaimOutcome::Acquired { taken_over: None })
+    }
+    fn release_claim(&self, _: &ActionKey) -> Result<()> {
+        Ok(())
+    }
+    fn claims(&self) -> Result<Vec<ClaimInfo>> {
+        self.inner.claims()
+    }
+    fn delete_stale_claim(&self, _: &str) -> Result<()> {
+        self.refuse("delete a claim")
+    }
     fn temp_files(&self) -> Result<Vec<TempInfo>> {
         self.inner.temp_files()
     }
@@ -431,6 +446,19 @@ impl<O: Backend, B: Backend> Backend for OverlayBackend<O, B> {
     }
     fn delete_lease(&self, id: &str) -> Result<()> {
         self.overlay.delete_lease(id)
+    }
+    /// Computing happens in the overlay, so claims live there too.
+    fn claim(&self, key: &ActionKey) -> Result<ClaimOutcome> {
+        self.overlay.claim(key)
+    }
+    fn release_claim(&self, key: &ActionKey) -> Result<()> {
+        self.overlay.release_claim(key)
+    }
+    fn claims(&self) -> Result<Vec<ClaimInfo>> {
+        self.overlay.claims()
+    }
+    fn delete_stale_claim(&self, key_hex: &str) -> Result<()> {
+        self.overlay.delete_stale_claim(key_hex)
     }
     fn temp_files(&self) -> Result<Vec<TempInfo>> {
         self.overlay.temp_files()

@@ -55,6 +55,9 @@ struct RunSummary {
     repaired: Vec<crate::engine::Repair>,
     /// What full verification of blobs hashed (`CYCOMATCH_VERIFY_BLOBS=0` turns it off).
     verified: cycomatch_cache::ReadVerification,
+    /// Entries other processes on the store were computing (taken from the store when they
+    /// were done), and stale claims of dead or silent processes taken over.
+    claims: crate::engine::ClaimActivity,
     /// How the store was opened: `read_write`, `read_only` (hits only, nothing written) or
     /// `overlay` (a read-only store with new entries in a writable overlay).
     store_access: cycomatch_cache::StoreAccess,
@@ -330,6 +333,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         evaluation,
         repaired: engine.repairs.snapshot(),
         verified: engine.store.read_verification(),
+        claims: engine.sharing.snapshot(),
         store_access: engine.store.access().clone(),
         warnings: warnings.clone(),
     };

@@ -10,6 +10,7 @@
 //! | counting what ran and what was reused | `counters.rs` |
 //! | entries found damaged and recomputed | `repairs.rs` |
 //! | opening the store (full verification, read-only stores, overlays) | `store_access.rs` |
+//! | claims: sharing work with other processes on the store | `sharing.rs` |
 
 pub mod artifacts;
 pub mod collection_stages;
@@ -18,14 +19,18 @@ pub mod edge_stages;
 pub mod keys;
 pub mod repairs;
 pub mod shape_stages;
+pub mod sharing;
 pub mod store_access;
 
 pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
 pub use counters::{StageCounts, StageEvent};
 pub use repairs::{Repair, Repairs};
+pub use sharing::{ClaimActivity, ClaimMode};
 pub use store_access::{open_store, open_store_with};
 
-use cycomatch_cache::{Backend, BlobRef, Digest, KeyDescription, Lookup, Manifest, Store};
+use cycomatch_cache::{
+    Backend, BlobRef, Claim, ClaimHolder, Digest, KeyDescription, Lookup, Manifest, Store,
+};
 use cycomatch_stages::Mesh;
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -51,6 +56,10 @@ pub enum EngineError {
         missing: Vec<String>,
         waiting: usize,
     },
+    /// Another live process is computing this entry (only in [`ClaimMode::Defer`]): the
+    /// scheduler runs other tasks and tries again.
+    #[error("{label}: being computed by {holder}")]
+    Busy { label: String, holder: ClaimHolder },
 }
 
 impl EngineError {
@@ -169,6 +178,10 @@ pub struct Engine {
     pub repairs: Repairs,
     /// Every entry this engine used or made: the run's roots for garbage collection.
     used: std::sync::Mutex<Vec<cycomatch_cache::ActionKey>>,
+    /// Entries other processes were computing, and stale claims taken over.
+    pub sharing: sharing::Sharing,
+    /// `true` while a scheduler runs the stages ([`ClaimMode::Defer`]), else [`ClaimMode::Wait`].
+    defer_claimed: std::sync::atomic::AtomicBool,
 }
 
 impl Engine {
@@ -178,6 +191,27 @@ impl Engine {
             counts: StageCounts::default(),
             repairs: Repairs::default(),
             used: Default::default(),
+            sharing: Default::default(),
+            defer_claimed: Default::default(),
+        }
+    }
+
+    /// What a stage call does with an entry another process is computing: the scheduler sets
+    /// [`ClaimMode::Defer`] while it runs; direct callers get [`ClaimMode::Wait`].
+    pub fn set_claim_mode(&self, mode: ClaimMode) {
+        self.defer_claimed.store(
+            mode == ClaimMode::Defer,
+            std::sync::atomic::Ordering::Relaxed,
+        );
+    }
+
+    fn claim_mode(&self) -> ClaimMode {
+        match self
+            .defer_claimed
+            .load(std::sync::atomic::Ordering::Relaxed)
+        {
+            true => ClaimMode::Defer,
+            false => ClaimMode::Wait,
         }
     }
 
@@ -190,6 +224,10 @@ impl Engine {
     /// finds unusable (a point map naming a vertex the target lacks, a value that does not
     /// decode: quarantined here) — is recomputed like a miss and recorded in `repairs`. If the
     /// recomputed outputs fail `open` as well, that is an error naming the blob, never a panic.
+    ///
+    /// A miss is claimed before it is computed (`sharing.rs`): when another live process holds
+    /// the claim, this waits for its result ([`ClaimMode::Wait`]) or returns
+    /// [`EngineError::Busy`] ([`ClaimMode::Defer`]); a stale claim is taken over.
     pub fn cached<T>(
         &self,
         stage: &'static str,
@@ -203,11 +241,36 @@ impl Engine {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .push(key);
+        let mut compute = Some(compute);
+        loop {
+            match self.cached_once(stage, label, description, &mut compute, &open)? {
+                Some(t) => return Ok(t),
+                // Another process computes it (ClaimMode::Wait): look again shortly.
+                None => std::thread::sleep(sharing::CLAIM_POLL),
+            }
+        }
+    }
+
+    /// One attempt of [`Engine::cached`]: the opened outputs, or `None` when another process
+    /// holds the entry's claim (in [`ClaimMode::Wait`]; [`ClaimMode::Defer`] returns `Busy`).
+    /// `compute` is taken only when this attempt computes, which ends the loop.
+    fn cached_once<T, C>(
+        &self,
+        stage: &'static str,
+        label: &str,
+        description: &KeyDescription,
+        compute: &mut Option<C>,
+        open: &impl Fn(&Store, &Manifest) -> Result<T, ArtifactError>,
+    ) -> Result<Option<T>, EngineError>
+    where
+        C: FnOnce(&Store) -> Result<BTreeMap<String, BlobRef>, EngineError>,
+    {
+        let key = description.key();
         let damage = match self.store.lookup(&key)? {
             Lookup::Hit(m) => match open(&self.store, &m) {
                 Ok(t) => {
                     self.counts.record(stage, StageEvent::Cached);
-                    return Ok(t);
+                    return Ok(Some(t));
                 }
                 Err(e) => match repairs::from_open(&e) {
                     Some(d) => {
@@ -241,6 +304,31 @@ impl Engine {
                 waiting: 0,
             });
         }
+        let claim = match self.store.claim(&key)? {
+            Claim::Mine(claim) => claim,
+            Claim::Theirs(holder) => {
+                self.sharing.waited(label);
+                return match self.claim_mode() {
+                    ClaimMode::Wait => Ok(None),
+                    ClaimMode::Defer => Err(EngineError::Busy {
+                        label: label.to_string(),
+                        holder,
+                    }),
+                };
+            }
+        };
+        if let Some(holder) = claim.taken_over() {
+            self.sharing.took_over(label, holder);
+        }
+        // The last holder may have committed between our lookup and our claim.
+        if damage.is_none() {
+            if let Lookup::Hit(m) = self.store.lookup(&key)? {
+                if let Ok(t) = open(&self.store, &m) {
+                    self.counts.record(stage, StageEvent::Cached);
+                    return Ok(Some(t));
+                }
+            }
+        }
         if let Some((output, blob, problem)) = damage {
             self.repairs.push(Repair {
                 label: label.to_string(),
@@ -251,6 +339,9 @@ impl Engine {
                 problem,
             });
         }
+        let compute = compute
+            .take()
+            .expect("an attempt that computes ends the loop");
         let started = std::time::Instant::now();
         let outputs = compute(&self.store)?;
         let elapsed = started.elapsed();
@@ -261,7 +352,8 @@ impl Engine {
             Some(elapsed.as_secs_f64()),
         )?;
         self.counts.record(stage, StageEvent::Computed(elapsed));
-        Ok(open(&self.store, &manifest)?)
+        drop(claim);
+        Ok(Some(open(&self.store, &manifest)?))
     }
 }
 

@@ -9,19 +9,24 @@
 //! Per-shape and collection stages parallelise inside with rayon; per-edge stages run one per
 //! worker on a single thread each (see `per_edge_pool`). The number of workers bounds how many
 //! run at once, and with it how many large per-shape buffers are being built at the same time.
+//! A task whose entry another process on the same store is computing is put aside and tried again
+//! every `CLAIM_POLL`, so concurrent runs compute each entry once (engine/sharing.rs).
 
 mod progress;
 
 pub use progress::Progress;
 
 use crate::engine::edge_stages::EdgeName;
+use crate::engine::sharing::CLAIM_POLL;
+use crate::engine::ClaimMode;
 use crate::engine::{
     EigenArtifact, Engine, EngineError, GeodesicArtifact, MapArtifact, ShapeInput, ShotArtifact,
 };
 use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
 use crate::pipeline::ShapeParams;
-use crossbeam_channel::unbounded;
+use crossbeam_channel::{unbounded, RecvTimeoutError};
 use std::sync::{Arc, OnceLock};
+use std::time::Instant;
 
 /// One unit of work.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -385,6 +390,9 @@ pub fn run(
     let (done_tx, done_rx) = unbounded::<(usize, Result<(), EngineError>)>();
     let mut first_error = None;
     let geodesic_slots = Slots::new(plan.config.run.max_concurrent_geodesics);
+    // An entry another process is computing comes back as `Busy`: the task is put aside and
+    // retried while the workers go on with others (engine/sharing.rs).
+    engine.set_claim_mode(ClaimMode::Defer);
     std::thread::scope(|scope| {
         for _ in 0..workers.max(1) {
             let (ready_rx, done_tx) = (ready_rx.clone(), done_tx.clone());
@@ -412,17 +420,49 @@ pub fn run(
                 let _ = ready_tx.send(k);
             }
         }
-        while in_flight > 0 {
-            let Ok((k, result)) = done_rx.recv() else {
-                break;
+        // Tasks whose entry another process is computing, with when to look again.
+        let mut deferred: Vec<(usize, Instant)> = Vec::new();
+        while in_flight > 0 || !deferred.is_empty() {
+            let now = Instant::now();
+            deferred.retain(|&(k, due)| {
+                let resend = due <= now;
+                if resend {
+                    in_flight += 1;
+                    let _ = ready_tx.send(k);
+                }
+                !resend
+            });
+            let next_due = deferred.iter().map(|&(_, due)| due).min();
+            if in_flight == 0 {
+                // Only deferred tasks are left: wait for the first to come due.
+                if let Some(due) = next_due {
+                    std::thread::sleep(due.saturating_duration_since(now));
+                }
+                continue;
+            }
+            let received = match next_due {
+                Some(due) => done_rx.recv_timeout(due.saturating_duration_since(now)),
+                None => done_rx.recv().map_err(|_| RecvTimeoutError::Disconnected),
+            };
+            let (k, result) = match received {
+                Ok(r) => r,
+                Err(RecvTimeoutError::Timeout) => continue,
+                Err(RecvTimeoutError::Disconnected) => break,
             };
             in_flight -= 1;
+            if let Err(EngineError::Busy { .. }) = &result {
+                if first_error.is_none() {
+                    deferred.push((k, Instant::now() + CLAIM_POLL));
+                }
+                continue;
+            }
             progress.finish_one(tasks[k].kind());
             match result {
                 Err(e) => {
                     if first_error.is_none() {
                         first_error = Some(e);
                     }
+                    deferred.clear();
                 }
                 Ok(()) if first_error.is_none() => {
                     for &d in &dependents[k] {
@@ -438,6 +478,7 @@ pub fn run(
         }
         drop(ready_tx);
     });
+    engine.set_claim_mode(ClaimMode::Wait);
     progress.done();
     match first_error {
         Some(e) => Err(e),

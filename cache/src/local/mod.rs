@@ -6,6 +6,7 @@
 //!        ac/ab/<key hex>             action manifests (sealed records)
 //!        labels/ runs/ pins/         label, run and pin records, named by blake3 of their name
 //!        leases/<host>-<pid>-<n>.lease  one per open store per process: held keys and blobs
+//!        claims/<key hex>.claim       entries being computed now, by whom (heartbeat: mtime)
 //!        tmp/<pid>-<host>-<n>.tmp    writes in progress (same file system, so rename is atomic)
 //!        quarantine/                 blobs and records that failed a check, with a `.why` note
 //! ```
@@ -24,9 +25,11 @@
 //! * `blobs.rs`: `cas/`, immutable blobs named by their hash;
 //! * `records.rs`: `ac/ labels/ runs/ pins/`, small records replaced or put-if-absent;
 //! * `leases.rs`: `leases/`, what live processes hold, so gc spares it;
+//! * `claims.rs`: `claims/`, what live processes are computing, so others wait for it;
 //! * `quarantine.rs`: `quarantine/`, where what failed a check is moved so it becomes a miss.
 
 mod blobs;
+mod claims;
 mod leases;
 mod quarantine;
 mod records;
@@ -42,6 +45,7 @@ use std::sync::Mutex;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use crate::backend::{Backend, BlobFile, LeaseInfo, Namespace, ObjectInfo, TempInfo};
+use crate::claim::{ClaimInfo, ClaimOutcome};
 use crate::digest::{ActionKey, Digest};
 use crate::error::{io_err, CacheError, Result};
 
@@ -74,6 +78,8 @@ pub(crate) fn secs(t: SystemTime) -> u64 {
 pub struct LocalBackend {
     root: PathBuf,
     lease: Mutex<LeaseState>,
+    /// Shared with this store's heartbeat thread, which stops once the store is dropped.
+    claims: std::sync::Arc<Mutex<claims::HeldClaims>>,
 }
 
 fn mtime(meta: &fs::Metadata) -> u64 {
@@ -133,6 +139,7 @@ impl LocalBackend {
             "runs",
             "pins",
             "leases",
+            "claims",
             "tmp",
             "quarantine",
         ] {
@@ -149,6 +156,7 @@ impl LocalBackend {
         Ok(LocalBackend {
             root: root.to_path_buf(),
             lease: Mutex::new(LeaseState::default()),
+            claims: Default::default(),
         })
     }
 
@@ -164,6 +172,7 @@ impl LocalBackend {
         Ok(LocalBackend {
             root: root.to_path_buf(),
             lease: Mutex::new(LeaseState::default()),
+            claims: Default::default(),
         })
     }
 
@@ -245,6 +254,7 @@ impl Drop for LocalBackend {
     fn drop(&mut self) {
         // Best effort: a lease left behind by a crash is ignored by gc once the pid is dead.
         let _ = self.release_leases();
+        claims::release_all(self);
     }
 }
 
@@ -328,6 +338,22 @@ impl Backend for LocalBackend {
 
     fn delete_lease(&self, id: &str) -> Result<()> {
         leases::delete(self, id)
+    }
+
+    fn claim(&self, key: &ActionKey) -> Result<ClaimOutcome> {
+        claims::claim(self, key)
+    }
+
+    fn release_claim(&self, key: &ActionKey) -> Result<()> {
+        claims::release(self, key)
+    }
+
+    fn claims(&self) -> Result<Vec<ClaimInfo>> {
+        claims::list(self)
+    }
+
+    fn delete_stale_claim(&self, key_hex: &str) -> Result<()> {
+        claims::delete_stale(self, key_hex)
     }
 
     fn temp_files(&self) -> Result<Vec<TempInfo>> {
