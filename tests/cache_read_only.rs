@@ -207,3 +207,49 @@ fn a_read_only_store_serves_hits_and_an_overlay_takes_the_misses() {
     assert!(verify.status.success(), "{}", stderr(&verify));
     assert_eq!(snapshot(&base), before);
 }
+
+/// `match` on a read-only store that lacks its entries names every missing per-shape entry
+/// (both shapes' eigenbases, geodesics and SHOT descriptors), not only the first it met.
+#[test]
+fn match_on_a_read_only_store_names_every_missing_entry() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let synth = cycomatch(
+        d,
+        &[],
+        &["synth", "--shapes", "2", "--subdivisions", "2", "--out", "s"],
+    );
+    assert!(synth.status.success(), "{}", stderr(&synth));
+    // An empty store: made by a command that opens it writable, then served read-only.
+    let base = d.join("store");
+    let ls = cycomatch(d, &[("CYCOMATCH_CACHE", "store")], &["cache", "ls"]);
+    assert!(ls.status.success(), "{}", stderr(&ls));
+    let o = cycomatch(
+        d,
+        &[RO, ("CYCOMATCH_CACHE", "store")],
+        &[
+            "match",
+            "s/off/synth_00.off",
+            "s/off/synth_01.off",
+            "--init",
+            "shot",
+            "--set",
+            "eigenbasis.k=20",
+            "--set",
+            "refine.k=20",
+        ],
+    );
+    let err = stderr(&o);
+    assert!(!o.status.success());
+    for stage in ["eigenbasis", "geodesics", "shot"] {
+        for shape in ["synth_00", "synth_01"] {
+            assert!(
+                err.contains(&format!("{stage}/{shape}: not in the cache")),
+                "{stage}/{shape} not named: {err}"
+            );
+        }
+    }
+    assert!(err.contains("lacks 6 stage instances"), "{err}");
+    assert!(err.contains("--cache-overlay"), "{err}");
+    assert!(base.join("LAYOUT").exists());
+}

@@ -2,7 +2,7 @@
 
 use crate::engine::artifacts::ShotArtifact;
 use crate::engine::edge_stages::EdgeName;
-use crate::engine::{Engine, MapArtifact, ShapeInput};
+use crate::engine::{Engine, EngineError, MapArtifact, ShapeInput};
 use crate::io;
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::load::apply_overrides;
@@ -178,24 +178,45 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
 
     let truth = ground_truth(&a, &sa, &sb)?;
+    // The per-shape stages first, all of them even when one fails on a read-only store, so that
+    // the error names every missing entry, not only the first.
+    let mut misses = ReadOnlyMisses::default();
     let (ea, eb) = (
-        engine.eigenbasis(&sa, &config.eigenbasis)?,
-        engine.eigenbasis(&sb, &config.eigenbasis)?,
+        misses.note(engine.eigenbasis(&sa, &config.eigenbasis))?,
+        misses.note(engine.eigenbasis(&sb, &config.eigenbasis))?,
     );
     let needs_geodesics = a.refiner == RefinerArg::Algorithm1 || truth.is_some();
     let geo = if needs_geodesics {
         Some((
-            engine.geodesics(&sa, &config.geodesics)?,
-            engine.geodesics(&sb, &config.geodesics)?,
+            misses.note(engine.geodesics(&sa, &config.geodesics))?,
+            misses.note(engine.geodesics(&sb, &config.geodesics))?,
         ))
     } else {
         None
     };
-    let shot_map = || -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
-        let (ha, hb) = (
-            engine.shot(&sa, &config.shot)?,
-            engine.shot(&sb, &config.shot)?,
-        );
+    let needs_shot = a.init_map.is_none() && matches!(a.init, InitArg::Shot | InitArg::FitAndShot);
+    let shots = if needs_shot {
+        Some((
+            misses.note(engine.shot(&sa, &config.shot))?,
+            misses.note(engine.shot(&sb, &config.shot))?,
+        ))
+    } else {
+        None
+    };
+    // The edge stages wait on these: the initial map(s), and the refiner with its choice.
+    let edge_stages = 1
+        + usize::from(matches!(a.init, InitArg::FitAndShot))
+        + match (a.refiner, a.init) {
+            (RefinerArg::None, _) => 0,
+            (RefinerArg::Algorithm1, InitArg::FitAndShot) => 3,
+            _ => 1,
+        };
+    misses.finish(edge_stages)?;
+    let (ea, eb) = (ea.expect("present"), eb.expect("present"));
+    let geo = geo.map(|(ga, gb)| (ga.expect("present"), gb.expect("present")));
+    let shots = shots.map(|(ha, hb)| (ha.expect("present"), hb.expect("present")));
+    let shot_map = |shots: Option<(ShotArtifact, ShotArtifact)>| -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
+        let (ha, hb) = shots.expect("SHOT computed for a SHOT initial map");
         Ok((engine.initial_map_shot(&edge, &ha, &hb)?, ha, hb))
     };
     let mut alternative = None;
@@ -210,12 +231,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             )?;
             engine.given_map(&edge, &sa.map_from_input(&sb, &map), sb.mesh.n_vertices())?
         }
-        (None, InitArg::Shot) => shot_map()?.0,
+        (None, InitArg::Shot) => shot_map(shots)?.0,
         (None, InitArg::DescriptorFit) => {
             engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
         }
         (None, InitArg::FitAndShot) => {
-            alternative = Some(shot_map()?);
+            alternative = Some(shot_map(shots)?);
             engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
         }
     };
@@ -375,4 +396,39 @@ fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Op
         pairs: sa.pairs_from_input(sb, &pairs),
         symmetric,
     }))
+}
+
+/// The entries a read-only store lacks, collected over independent stages so that one error
+/// names them all (`EngineError::ReadOnlyMiss`).
+#[derive(Default)]
+struct ReadOnlyMisses {
+    store: Option<std::path::PathBuf>,
+    missing: Vec<String>,
+}
+
+impl ReadOnlyMisses {
+    /// The stage's result, `None` when the read-only store lacks it (noted), any other error as it is.
+    fn note<T>(&mut self, r: Result<T, EngineError>) -> Result<Option<T>, EngineError> {
+        match r {
+            Ok(t) => Ok(Some(t)),
+            Err(EngineError::ReadOnlyMiss { store, missing, .. }) => {
+                self.store = Some(store);
+                self.missing.extend(missing);
+                Ok(None)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// An error naming every noted miss, with `waiting` more that depend on them.
+    fn finish(self, waiting: usize) -> Result<(), EngineError> {
+        match self.store {
+            None => Ok(()),
+            Some(store) => Err(EngineError::ReadOnlyMiss {
+                store,
+                missing: self.missing,
+                waiting,
+            }),
+        }
+    }
 }
