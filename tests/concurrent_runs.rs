@@ -64,7 +64,12 @@ fn two_concurrent_cold_runs_compute_each_instance_once() {
     let b = run_command(&d.join("b"), &store).spawn().unwrap();
     let (a, b) = (finish(a), finish(b));
     let (ca, cb) = (counts(&a), counts(&b));
-    assert_eq!(ca.len(), cb.len());
+    // A task retried while another process computed one of its entries counts each hit once.
+    let needed: Vec<(String, u64)> = counts(&alone).into_iter().map(|(s, _, n)| (s, n)).collect();
+    for c in [&ca, &cb] {
+        let seen: Vec<(String, u64)> = c.iter().map(|(s, _, n)| (s.clone(), *n)).collect();
+        assert_eq!(seen, needed, "each run uses each instance once");
+    }
     let mut instances = 0;
     let mut computed = 0;
     for ((stage, computed_a, n_a), (stage_b, computed_b, n_b)) in ca.iter().zip(&cb) {

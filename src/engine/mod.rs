@@ -180,6 +180,8 @@ pub struct Engine {
     used: std::sync::Mutex<Vec<cycomatch_cache::ActionKey>>,
     /// Entries other processes were computing, and stale claims taken over.
     pub sharing: sharing::Sharing,
+    /// The entries counted as hits so far.
+    hits: std::sync::Mutex<std::collections::HashSet<cycomatch_cache::ActionKey>>,
     /// `true` while a scheduler runs the stages ([`ClaimMode::Defer`]), else [`ClaimMode::Wait`].
     defer_claimed: std::sync::atomic::AtomicBool,
 }
@@ -192,6 +194,7 @@ impl Engine {
             repairs: Repairs::default(),
             used: Default::default(),
             sharing: Default::default(),
+            hits: Default::default(),
             defer_claimed: Default::default(),
         }
     }
@@ -203,6 +206,19 @@ impl Engine {
             mode == ClaimMode::Defer,
             std::sync::atomic::Ordering::Relaxed,
         );
+    }
+
+    /// Counts a hit once per entry: a task put aside while another process computes one of its
+    /// entries looks its other entries up again when it is retried.
+    fn count_hit(&self, stage: &'static str, key: &cycomatch_cache::ActionKey) {
+        let first = self
+            .hits
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(*key);
+        if first {
+            self.counts.record(stage, StageEvent::Cached);
+        }
     }
 
     fn claim_mode(&self) -> ClaimMode {
@@ -269,7 +285,7 @@ impl Engine {
         let damage = match self.store.lookup(&key)? {
             Lookup::Hit(m) => match open(&self.store, &m) {
                 Ok(t) => {
-                    self.counts.record(stage, StageEvent::Cached);
+                    self.count_hit(stage, &key);
                     return Ok(Some(t));
                 }
                 Err(e) => match repairs::from_open(&e) {
@@ -324,7 +340,7 @@ impl Engine {
         if damage.is_none() {
             if let Lookup::Hit(m) = self.store.lookup(&key)? {
                 if let Ok(t) = open(&self.store, &m) {
-                    self.counts.record(stage, StageEvent::Cached);
+                    self.count_hit(stage, &key);
                     return Ok(Some(t));
                 }
             }

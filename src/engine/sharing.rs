@@ -57,10 +57,12 @@ impl Sharing {
     }
 
     pub fn took_over(&self, label: &str, holder: &ClaimHolder) {
-        eprintln!(
-            "note: {label}: took over the claim of {holder}, silent for {} s or gone; computing it here",
-            holder.silent_for
-        );
+        let why = if holder.silent_for > cycomatch_cache::stale_after().as_secs() {
+            format!("silent for {} s", holder.silent_for)
+        } else {
+            "no longer running".to_string()
+        };
+        eprintln!("note: {label}: took over the claim of {holder} ({why}); computing it here");
         let mut a = self.activity.lock().unwrap_or_else(|p| p.into_inner());
         a.taken_over.push(TakeOver {
             label: label.to_string(),
