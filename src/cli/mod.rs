@@ -10,6 +10,7 @@ pub mod inspect;
 pub mod match_pair;
 pub mod report;
 pub mod run;
+pub mod run_shard;
 pub mod status;
 pub mod synth;
 pub mod table;

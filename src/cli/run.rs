@@ -36,6 +36,16 @@ pub struct Args {
     pub json: bool,
     #[command(flatten)]
     pub overlay: super::OverlayArg,
+    /// Compute only shard I of N of the stage instances (e.g. 0/4), against the store every
+    /// shard shares; the others' are taken from it when they are stored. Start N shards (one per
+    /// process or cluster task), then `cycomatch run` once more to evaluate and export.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<crate::scheduler::Shard>,
+    /// With --shard: only this phase, whose earlier phases every shard has finished (shapes:
+    /// eigenbases, geodesics, SHOT; edges: initial maps, refiners; collection: the collection
+    /// stages). Without it a shard runs the phases in order.
+    #[arg(long, value_enum, requires = "shard")]
+    pub phase: Option<crate::scheduler::Phase>,
 }
 
 #[derive(Serialize)]
@@ -220,6 +230,7 @@ pub fn execute(
         edges: &edges,
         config,
         geodesics,
+        shard: None,
     };
     let workers = config
         .run
@@ -276,6 +287,9 @@ pub fn execute(
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+    if let Some(shard) = a.shard {
+        return super::run_shard::run(&a, shard);
+    }
     let started = std::time::Instant::now();
     let overlay = a.overlay.dir();
     let x = execute(

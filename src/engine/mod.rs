@@ -25,7 +25,7 @@ pub mod store_access;
 pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
 pub use counters::{StageCounts, StageEvent};
 pub use repairs::{Repair, Repairs};
-pub use sharing::{ClaimActivity, ClaimMode};
+pub use sharing::{ClaimActivity, ClaimMode, MissPolicy};
 pub use store_access::{open_store, open_store_with};
 
 use cycomatch_cache::{
@@ -60,9 +60,24 @@ pub enum EngineError {
     /// scheduler runs other tasks and tries again.
     #[error("{label}: being computed by {holder}")]
     Busy { label: String, holder: ClaimHolder },
+    /// Another shard of a sharded run is assigned this entry and has not stored it yet (only
+    /// in [`ClaimMode::Defer`]): deferred like `Busy`.
+    #[error("{label}: assigned to another shard, not stored yet")]
+    Elsewhere { label: String },
+    /// A sharded run of one phase needs an entry an earlier phase should have stored.
+    #[error("{label} is not in the cache: run the {phase} phase first (cycomatch run --shard I/N --phase {phase}, every shard)")]
+    EarlierPhaseMissing { label: String, phase: &'static str },
 }
 
 impl EngineError {
+    /// Whether the task should be tried again later (another process or shard is on it).
+    pub fn is_deferred(&self) -> bool {
+        matches!(
+            self,
+            EngineError::Busy { .. } | EngineError::Elsewhere { .. }
+        )
+    }
+
     pub fn stage(stage: &'static str, target: &str, e: impl std::fmt::Display) -> Self {
         EngineError::Stage {
             stage,
@@ -180,7 +195,9 @@ pub struct Engine {
     used: std::sync::Mutex<Vec<cycomatch_cache::ActionKey>>,
     /// Entries other processes were computing, and stale claims taken over.
     pub sharing: sharing::Sharing,
-    /// The entries counted as hits so far.
+    /// The labels of the entries this engine computed, in order (a sharded run reports them).
+    pub computed: std::sync::Mutex<Vec<String>>,
+    /// The entries counted so far (hits, and what this engine computed).
     hits: std::sync::Mutex<std::collections::HashSet<cycomatch_cache::ActionKey>>,
     /// `true` while a scheduler runs the stages ([`ClaimMode::Defer`]), else [`ClaimMode::Wait`].
     defer_claimed: std::sync::atomic::AtomicBool,
@@ -195,6 +212,7 @@ impl Engine {
             used: Default::default(),
             sharing: Default::default(),
             hits: Default::default(),
+            computed: Default::default(),
             defer_claimed: Default::default(),
         }
     }
@@ -309,6 +327,25 @@ impl Engine {
             },
             Lookup::Miss(reason) => repairs::from_miss(&reason),
         };
+        // A damaged entry is repaired where it is met: the shard that computed it may be done.
+        match sharing::miss_policy() {
+            _ if damage.is_some() => {}
+            MissPolicy::Compute => {}
+            MissPolicy::AwaitOtherShard => {
+                return match self.claim_mode() {
+                    ClaimMode::Wait => Ok(None),
+                    ClaimMode::Defer => Err(EngineError::Elsewhere {
+                        label: label.to_string(),
+                    }),
+                }
+            }
+            MissPolicy::RequireEarlierPhase(phase) => {
+                return Err(EngineError::EarlierPhaseMissing {
+                    label: label.to_string(),
+                    phase,
+                })
+            }
+        }
         if let Some(store) = store_access::unwritable_store(self.store.access()) {
             let what = match &damage {
                 Some((_, _, problem)) => format!("{label}: damaged ({problem})"),
@@ -368,6 +405,15 @@ impl Engine {
             Some(elapsed.as_secs_f64()),
         )?;
         self.counts.record(stage, StageEvent::Computed(elapsed));
+        self.computed
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push(label.to_string());
+        // A later hit on what this engine computed is not a second instance.
+        self.hits
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(key);
         drop(claim);
         Ok(Some(open(&self.store, &manifest)?))
     }

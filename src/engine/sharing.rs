@@ -77,3 +77,36 @@ impl Sharing {
             .clone()
     }
 }
+
+/// What a stage call does when its entry is not in the store, for the task being run on this
+/// thread: compute it (the default), or — for a task another shard of a sharded run is assigned
+/// (`scheduler/shard.rs`) — leave it to that shard.
+///
+/// This is per task, and a task's stage calls all run on the thread that runs the task, so the
+/// scheduler sets it around each task ([`with_miss_policy`]) instead of threading a parameter
+/// through every stage method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MissPolicy {
+    Compute,
+    /// Another shard computes it: wait for it ([`super::EngineError::Elsewhere`], deferred like a
+    /// claimed entry).
+    AwaitOtherShard,
+    /// An earlier phase should have stored it: a miss is an error naming the phase to run.
+    RequireEarlierPhase(&'static str),
+}
+
+thread_local! {
+    static MISS_POLICY: std::cell::Cell<MissPolicy> = const { std::cell::Cell::new(MissPolicy::Compute) };
+}
+
+/// Runs `f` with `policy` for the stage calls it makes on this thread.
+pub fn with_miss_policy<R>(policy: MissPolicy, f: impl FnOnce() -> R) -> R {
+    let before = MISS_POLICY.with(|p| p.replace(policy));
+    let r = f();
+    MISS_POLICY.with(|p| p.set(before));
+    r
+}
+
+pub fn miss_policy() -> MissPolicy {
+    MISS_POLICY.with(|p| p.get())
+}

@@ -13,12 +13,15 @@
 //! every `CLAIM_POLL`, so concurrent runs compute each entry once (engine/sharing.rs).
 
 mod progress;
+pub mod shard;
 
 pub use progress::Progress;
+pub use shard::{Phase, Shard, ShardRun};
 
 use crate::engine::edge_stages::EdgeName;
+use crate::engine::sharing::with_miss_policy;
 use crate::engine::sharing::CLAIM_POLL;
-use crate::engine::ClaimMode;
+use crate::engine::{ClaimMode, MissPolicy};
 use crate::engine::{
     EigenArtifact, Engine, EngineError, GeodesicArtifact, MapArtifact, ShapeInput, ShotArtifact,
 };
@@ -64,6 +67,8 @@ pub struct Plan<'a> {
     pub config: &'a PipelineConfig,
     /// Geodesic matrices are computed when a refiner or the evaluation needs them.
     pub geodesics: bool,
+    /// A sharded run computes only its share of the phases up to this one (`shard.rs`).
+    pub shard: Option<ShardRun>,
 }
 
 /// Everything the run produced, by shape and by edge.
@@ -158,6 +163,61 @@ impl Plan<'_> {
                 d
             }
         }
+    }
+
+    /// The unit `task` is assigned to a shard with (`shard.rs`), named as every process running
+    /// this plan names it: a per-shape stage and its shape; an edge (all its tasks); a collection stage.
+    fn shard_unit(&self, task: Task) -> String {
+        match task {
+            Task::Eigenbasis(i) | Task::Geodesics(i) | Task::Shot(i) => {
+                format!("{}/{}", task.kind(), self.shapes[i].name)
+            }
+            Task::Initial(e) | Task::Refine(e, _) => format!("edge/{}", self.edge_name(e)),
+            Task::Consistency | Task::ConsistentZoomOut => task.kind().to_string(),
+        }
+    }
+
+    /// The tasks this process runs and what each does on a miss. A plain run: every task,
+    /// computed. A sharded one (`shard.rs`): this shard's tasks of its phase, computed, and the
+    /// earlier-phase tasks they depend on — awaited from the other shards, or, with `--phase`,
+    /// required in the store already.
+    fn runnable(&self, tasks: Vec<Task>) -> Vec<(Task, MissPolicy)> {
+        let Some(run) = self.shard else {
+            return tasks
+                .into_iter()
+                .map(|t| (t, MissPolicy::Compute))
+                .collect();
+        };
+        let units: Vec<String> = tasks.iter().map(|&t| self.shard_unit(t)).collect();
+        let two_starts = self.config.pairwise.init == InitKind::FitAndShot;
+        let shard_of = shard::assign(&tasks, &units, run.shard.count, two_starts);
+        let index: std::collections::HashMap<Task, usize> =
+            tasks.iter().enumerate().map(|(k, t)| (*t, k)).collect();
+        let mut keep = vec![false; tasks.len()];
+        let mut stack: Vec<usize> = (0..tasks.len())
+            .filter(|&k| Phase::of(tasks[k]) == run.phase && shard_of[k] == run.shard.index)
+            .collect();
+        while let Some(k) = stack.pop() {
+            if !std::mem::replace(&mut keep[k], true) {
+                stack.extend(self.dependencies(tasks[k]).iter().map(|d| index[d]));
+            }
+        }
+        tasks
+            .iter()
+            .enumerate()
+            .filter(|&(k, _)| keep[k])
+            .map(|(k, &t)| {
+                let phase = Phase::of(t);
+                let policy = if phase < run.phase && run.strict {
+                    MissPolicy::RequireEarlierPhase(phase.name())
+                } else if shard_of[k] == run.shard.index {
+                    MissPolicy::Compute
+                } else {
+                    MissPolicy::AwaitOtherShard
+                };
+                (t, policy)
+            })
+            .collect()
     }
 
     fn edge_name(&self, e: usize) -> EdgeName {
@@ -355,7 +415,8 @@ pub fn run(
     progress: &Progress,
 ) -> Result<Outputs, EngineError> {
     let shape_params = plan.shape_params()?;
-    let tasks = plan.tasks();
+    let (tasks, policies): (Vec<Task>, Vec<MissPolicy>) =
+        plan.runnable(plan.tasks()).into_iter().unzip();
     let index: std::collections::HashMap<Task, usize> =
         tasks.iter().enumerate().map(|(k, t)| (*t, k)).collect();
     let mut waiting: Vec<usize> = vec![0; tasks.len()];
@@ -397,11 +458,15 @@ pub fn run(
         for _ in 0..workers.max(1) {
             let (ready_rx, done_tx) = (ready_rx.clone(), done_tx.clone());
             let (tasks, outputs, slots) = (&tasks, &outputs, &geodesic_slots);
-            let shape_params = &shape_params;
+            let (shape_params, policies) = (&shape_params, &policies);
             scope.spawn(move || {
                 let edge_pool = per_edge_pool(workers);
                 while let Ok(k) = ready_rx.recv() {
-                    let run = || execute(plan, engine, outputs, shape_params, slots, tasks[k]);
+                    let run = || {
+                        with_miss_policy(policies[k], || {
+                            execute(plan, engine, outputs, shape_params, slots, tasks[k])
+                        })
+                    };
                     let r = match (&edge_pool, tasks[k]) {
                         (Some(pool), Task::Initial(_) | Task::Refine(..)) => pool.install(run),
                         _ => run(),
@@ -450,7 +515,7 @@ pub fn run(
                 Err(RecvTimeoutError::Disconnected) => break,
             };
             in_flight -= 1;
-            if let Err(EngineError::Busy { .. }) = &result {
+            if result.as_ref().is_err_and(EngineError::is_deferred) {
                 if first_error.is_none() {
                     deferred.push((k, Instant::now() + CLAIM_POLL));
                 }
