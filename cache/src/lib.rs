@@ -72,6 +72,7 @@ pub use overlay::{
     StoreAccess, OVERLAY_ENV, READ_ONLY_ENV,
 };
 pub use params::{canonical_f64_bits, params_from, ParamValue, Params, ParamsError};
+pub use process::{current as process_id, ProcessId};
 pub use record::{LabelRecord, Manifest, PinRecord, RunRecord};
 pub use store::{Lookup, MissReason, ReadVerification, Store, StoreOptions};
 pub use verify::{VerifyIssue, VerifyReport};

@@ -11,6 +11,7 @@ pub mod match_pair;
 pub mod report;
 pub mod run;
 pub mod run_shard;
+pub mod slurm;
 pub mod status;
 pub mod synth;
 pub mod table;
@@ -77,6 +78,8 @@ pub enum Command {
     Eval(eval::Args),
     /// One self-contained HTML report: tables, CQC plot, colour-transfer pictures, stage times.
     Report(report::Args),
+    /// Run the pipeline on a Slurm cluster: one job array of shards per phase, then evaluation.
+    Slurm(slurm::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
@@ -92,5 +95,6 @@ pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
         Command::Clean(a) => clean::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Report(a) => report::run(a),
+        Command::Slurm(a) => slurm::run(a),
     }
 }

@@ -46,6 +46,11 @@ pub struct Args {
     /// stages). Without it a shard runs the phases in order.
     #[arg(long, value_enum, requires = "shard")]
     pub phase: Option<crate::scheduler::Phase>,
+    /// With --shard: append a line (label, key, host, pid) to FILE for every stage instance this
+    /// shard computes, as soon as it is stored: which shard computed what, kept even if the
+    /// process is killed.
+    #[arg(long, value_name = "FILE", requires = "shard")]
+    pub log_computed: Option<PathBuf>,
 }
 
 #[derive(Serialize)]

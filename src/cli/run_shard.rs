@@ -51,6 +51,11 @@ pub fn run(a: &super::run::Args, shard: Shard) -> anyhow::Result<ExitCode> {
         );
     }
     let engine = Engine::new(store);
+    if let Some(log) = &a.log_computed {
+        engine
+            .log_computed_to(log)
+            .with_context(|| format!("--log-computed {}", log.display()))?;
+    }
     let config = &pipeline.config;
     let phases = match a.phase {
         Some(p) => vec![p],

@@ -197,6 +197,8 @@ pub struct Engine {
     pub sharing: sharing::Sharing,
     /// The labels of the entries this engine computed, in order (a sharded run reports them).
     pub computed: std::sync::Mutex<Vec<String>>,
+    /// Where each computed entry is also appended as a line, if anywhere (`run --log-computed`).
+    computed_log: std::sync::Mutex<Option<(std::path::PathBuf, std::fs::File)>>,
     /// The entries counted so far (hits, and what this engine computed).
     hits: std::sync::Mutex<std::collections::HashSet<cycomatch_cache::ActionKey>>,
     /// `true` while a scheduler runs the stages ([`ClaimMode::Defer`]), else [`ClaimMode::Wait`].
@@ -213,6 +215,7 @@ impl Engine {
             sharing: Default::default(),
             hits: Default::default(),
             computed: Default::default(),
+            computed_log: Default::default(),
             defer_claimed: Default::default(),
         }
     }
@@ -224,6 +227,32 @@ impl Engine {
             mode == ClaimMode::Defer,
             std::sync::atomic::Ordering::Relaxed,
         );
+    }
+
+    /// Appends a line `label<TAB>key hex<TAB>host<TAB>pid` to `path` for every entry this engine
+    /// computes from now on, as soon as it is stored: a record of who computed what that
+    /// survives the process being killed (the cluster scripts give each shard one).
+    pub fn log_computed_to(&self, path: &std::path::Path) -> std::io::Result<()> {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        *self.computed_log.lock().unwrap_or_else(|p| p.into_inner()) =
+            Some((path.to_path_buf(), file));
+        Ok(())
+    }
+
+    fn log_computed(&self, label: &str, key: &cycomatch_cache::ActionKey) {
+        use std::io::Write;
+        let mut log = self.computed_log.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((path, file)) = log.as_mut() {
+            let me = cycomatch_cache::process_id();
+            let line = format!("{label}\t{}\t{}\t{}\n", key.to_hex(), me.host, me.pid);
+            // One write per line, in append mode: lines of concurrent writers do not interleave.
+            if let Err(e) = file.write_all(line.as_bytes()) {
+                eprintln!("warning: cannot append to {}: {e}", path.display());
+            }
+        }
     }
 
     /// Counts a hit once per entry: a task put aside while another process computes one of its
@@ -409,6 +438,7 @@ impl Engine {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .push(label.to_string());
+        self.log_computed(label, &key);
         // A later hit on what this engine computed is not a second instance.
         self.hits
             .lock()
