@@ -91,6 +91,32 @@ fn consistent_zoomout_is_cached_and_reruns_alone() {
 fn k_nearest_graph_runs_end_to_end() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
+    // Before any eigenbasis exists, `status` plans the shapes' stages and says why no edge yet.
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .current_dir(d)
+        .args(["status", "--json", "--set", "collection.synthetic.shapes=5"])
+        .args(["--set", "graph.kind=\"knn\"", "--set", "graph.k=2"])
+        .env_remove("CYCOMATCH_CACHE")
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let planned: serde_json::Value = serde_json::from_slice(&st.stdout).unwrap();
+    let stages: Vec<&str> = planned
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["stage"].as_str().unwrap())
+        .collect();
+    assert_eq!(stages.iter().filter(|&&s| s == "eigenbasis").count(), 5);
+    assert!(stages
+        .iter()
+        .all(|s| ["eigenbasis", "geodesics", "shot"].contains(s)));
+    assert!(String::from_utf8_lossy(&st.stderr)
+        .contains("chooses the edges from the shapes' eigenvalues"));
     let v = run(
         d,
         &[

@@ -100,6 +100,38 @@ pub fn print_repairs(engine: &Engine) {
     }
 }
 
+/// A k-nearest graph is chosen from the shapes' eigenvalues, so before their eigenbases are
+/// stored its edges are not known (`status` and `graph` then show the shapes' stages only).
+#[derive(Debug, thiserror::Error)]
+#[error("graph.kind = \"knn\" needs the eigenbasis of {shape:?}, which is not in the cache yet: `cycomatch run` computes the eigenbases first")]
+pub struct GraphNeedsEigenbases {
+    pub shape: String,
+}
+
+/// The graph's edges for commands that only look (`status`, `graph`): none yet, with a note on
+/// stderr, while a k-nearest graph waits for the eigenbases it is chosen from.
+pub fn edges_known_so_far(
+    p: &Pipeline,
+    c: &Collection,
+    overlay: Option<&std::path::Path>,
+) -> anyhow::Result<Vec<(usize, usize)>> {
+    match graph_edges(p, c, overlay) {
+        Err(e) if e.downcast_ref::<GraphNeedsEigenbases>().is_some() => {
+            let shape = &e
+                .downcast_ref::<GraphNeedsEigenbases>()
+                .expect("checked")
+                .shape;
+            eprintln!(
+                "note: graph.kind = \"knn\" chooses the edges from the shapes' eigenvalues, and the \
+                 eigenbasis of {shape:?} is not in the cache yet: only the per-shape stages are listed \
+                 (a run computes the eigenbases first, then the edges)"
+            );
+            Ok(Vec::new())
+        }
+        r => r,
+    }
+}
+
 /// The directed edges of the pipeline's graph. `kind = "knn"` reads every shape's eigenvalues
 /// from the cache (a run computes the eigenbases before it asks; `status`, `graph` and `cache`
 /// report the missing ones instead of computing them).
@@ -121,10 +153,12 @@ pub fn graph_edges(
                     cycomatch_cache::Lookup::Hit(m) => {
                         values.push(crate::engine::EigenArtifact::open(&store, &m)?)
                     }
-                    cycomatch_cache::Lookup::Miss(_) => anyhow::bail!(
-                        "graph.kind = \"knn\" needs the eigenbasis of {:?}, which is not in the cache yet: `cycomatch run` computes the eigenbases first",
-                        s.name
-                    ),
+                    cycomatch_cache::Lookup::Miss(_) => {
+                        return Err(GraphNeedsEigenbases {
+                            shape: s.name.clone(),
+                        }
+                        .into())
+                    }
                 }
             }
             let spectra: Vec<&[f64]> = values.iter().map(|e| e.spectrum().values).collect();

@@ -31,7 +31,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
     let collection = load_collection(&pipeline)?;
     let overlay = a.overlay.dir();
-    let edges = super::run::graph_edges(&pipeline, &collection, overlay.as_deref())?;
+    let edges = super::run::edges_known_so_far(&pipeline, &collection, overlay.as_deref())?;
     let store = crate::engine::open_store_with(
         &pipeline.store_dir(),
         overlay.as_deref(),
