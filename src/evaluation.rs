@@ -7,7 +7,7 @@ use crate::collection::Collection;
 use crate::engine::{GeodesicArtifact, MapArtifact};
 use crate::stages::cycles::{self, ShapeGraph};
 use crate::stages::eval;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, OnceLock};
 
@@ -15,12 +15,13 @@ use std::sync::{Arc, OnceLock};
 pub const PAIRWISE: &str = "pairwise";
 
 /// One method's point maps, one per edge in the edge order.
+#[derive(Clone)]
 pub struct MethodMaps {
     pub name: String,
     pub maps: Vec<Arc<MapArtifact>>,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct EdgeEvaluation {
     pub source: String,
     pub target: String,
@@ -29,7 +30,7 @@ pub struct EdgeEvaluation {
     pub flip_rate: Option<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct MethodEvaluation {
     pub mean_error_diameter: Option<f64>,
     pub mean_error_sqrt_area: Option<f64>,
@@ -58,7 +59,7 @@ pub struct MethodEvaluation {
 /// A collection stage should repair the edges that need it and leave good ones alone; the
 /// mean error alone hides a method that improves bad edges while spending accuracy on good
 /// ones, so the counts are reported beside it.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct EdgeComparison {
     /// Mean error lower than the pairwise map's by more than [`EdgeComparison::TOLERANCE`].
     pub better: usize,
@@ -103,7 +104,7 @@ impl EdgeComparison {
 }
 
 /// The composite map around one cycle of the basis.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct BasisCycleEvaluation {
     /// The shapes in the order the cycle visits them (it returns to the first).
     pub shapes: Vec<String>,
@@ -111,7 +112,7 @@ pub struct BasisCycleEvaluation {
 }
 
 /// The composite map around one directed 3-cycle.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct CycleEvaluation {
     /// The shapes in the order the cycle visits them (it returns to the first).
     pub shapes: [String; 3],
@@ -168,102 +169,48 @@ pub fn directed_triangles(edges: &[(usize, usize)]) -> Vec<[usize; 3]> {
     out
 }
 
+/// The shapes whose geodesic matrices the evaluation of any method reads: every edge's target
+/// when there is ground truth, and the first shape of every 3-cycle and basis cycle.
+pub fn geodesics_read(collection: &Collection, edges: &[(usize, usize)]) -> Vec<usize> {
+    let mut out: Vec<usize> = Vec::new();
+    if collection.truth.is_known() {
+        out.extend(edges.iter().map(|&(_, j)| j));
+    }
+    out.extend(directed_triangles(edges).iter().map(|t| edges[t[0]].0));
+    out.extend(
+        basis_cycles(collection.shapes.len(), edges)
+            .iter()
+            .filter_map(|c| c.first().map(|&e| edges[e].0)),
+    );
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// Evaluates every method (uncached: [`evaluate_method`] for each, then each against
+/// `pairwise`). `Engine::evaluation` caches the per-method part, and [`assemble`] finishes it.
 pub fn evaluate(
     collection: &Collection,
     edges: &[(usize, usize)],
     methods: &[MethodMaps],
     geodesics: &[OnceLock<Arc<GeodesicArtifact>>],
 ) -> Result<RunEvaluation, eval::EvalError> {
-    let geo = |i: usize| geodesics[i].get();
-    let triangles = directed_triangles(edges);
-    let basis = basis_cycles(collection.shapes.len(), edges);
-    let thresholds = cqc_thresholds();
-    let mut out = BTreeMap::new();
+    let geo = |i: usize| geodesics[i].get().map(|g| g.as_ref());
+    let mut out = Vec::with_capacity(methods.len());
     for m in methods {
-        let mut per_edge = Vec::with_capacity(edges.len());
-        let mut pooled: Vec<f64> = Vec::new();
-        for (e, &(i, j)) in edges.iter().enumerate() {
-            let (si, sj) = (&collection.shapes[i], &collection.shapes[j]);
-            let mut ev = EdgeEvaluation {
-                source: si.name.clone(),
-                target: sj.name.clone(),
-                mean_error_diameter: None,
-                mean_error_sqrt_area: None,
-                flip_rate: None,
-            };
-            if let (Some(pairs), Some(g)) = (collection.truth.pairs(i, j), geo(j)) {
-                let area = sj.mesh.total_area();
-                let err = eval::geodesic_error(
-                    m.maps[e].map(),
-                    &pairs,
-                    si.mesh.n_vertices(),
-                    g.matrix(),
-                    g.diameter,
-                    area,
-                )?;
-                ev.mean_error_diameter = Some(err.mean_error_diameter);
-                pooled.extend(err.per_point.iter().copied());
-                ev.mean_error_sqrt_area = Some(err.mean_error_sqrt_area);
-                if let Some(sym) = collection.symmetric_pairs(i, j) {
-                    let s = eval::geodesic_error(
-                        m.maps[e].map(),
-                        &sym,
-                        si.mesh.n_vertices(),
-                        g.matrix(),
-                        g.diameter,
-                        area,
-                    )?;
-                    ev.flip_rate = Some(eval::flip_rate(&err.per_point, &s.per_point));
-                }
-            }
-            per_edge.push(ev);
-        }
-        let cycle_errors: Vec<CycleEvaluation> = triangles
-            .iter()
-            .filter_map(|t| {
-                let first = edges[t[0]].0;
-                let g = geo(first)?;
-                let maps: Vec<&[u32]> = t.iter().map(|&e| m.maps[e].map()).collect();
-                let (error, _) = eval::cycle_error(&maps, g.matrix(), g.diameter).ok()?;
-                let name = |e: usize| collection.shapes[edges[e].0].name.clone();
-                Some(CycleEvaluation {
-                    shapes: [name(t[0]), name(t[1]), name(t[2])],
-                    error,
-                })
-            })
-            .collect();
-        let basis_cycle_errors: Vec<BasisCycleEvaluation> = basis
-            .iter()
-            .filter_map(|c| {
-                let g = geo(edges[c[0]].0)?;
-                let maps: Vec<&[u32]> = c.iter().map(|&e| m.maps[e].map()).collect();
-                let (error, _) = eval::cycle_error(&maps, g.matrix(), g.diameter).ok()?;
-                Some(BasisCycleEvaluation {
-                    shapes: c
-                        .iter()
-                        .map(|&e| collection.shapes[edges[e].0].name.clone())
-                        .collect(),
-                    error,
-                })
-            })
-            .collect();
-        out.insert(
+        let maps: Vec<&[u32]> = m.maps.iter().map(|a| a.map()).collect();
+        out.push((
             m.name.clone(),
-            MethodEvaluation {
-                mean_error_diameter: mean(per_edge.iter().filter_map(|e| e.mean_error_diameter)),
-                mean_error_sqrt_area: mean(per_edge.iter().filter_map(|e| e.mean_error_sqrt_area)),
-                flip_rate: mean(per_edge.iter().filter_map(|e| e.flip_rate)),
-                cycle_error: mean(cycle_errors.iter().map(|c| c.error)),
-                cycles: cycle_errors.len(),
-                cqc: (!pooled.is_empty()).then(|| eval::cqc_curve(&pooled, &thresholds)),
-                edges: per_edge,
-                cycle_errors,
-                basis_cycle_error: mean(basis_cycle_errors.iter().map(|c| c.error)),
-                basis_cycle_errors,
-                versus_pairwise: None,
-            },
-        );
+            evaluate_method(collection, edges, &maps, &geo)?,
+        ));
     }
+    Ok(assemble(out))
+}
+
+/// The run's evaluation from each method's: the CQC radii and each method edge by edge
+/// against `pairwise`.
+pub fn assemble(methods: Vec<(String, MethodEvaluation)>) -> RunEvaluation {
+    let mut out: BTreeMap<String, MethodEvaluation> = methods.into_iter().collect();
     if let Some(pairwise) = out.get(PAIRWISE).map(|p| p.edges.clone()) {
         for (name, m) in out.iter_mut() {
             if name != PAIRWISE {
@@ -271,8 +218,101 @@ pub fn evaluate(
             }
         }
     }
-    Ok(RunEvaluation {
-        cqc_thresholds: thresholds,
+    RunEvaluation {
+        cqc_thresholds: cqc_thresholds(),
         methods: out,
+    }
+}
+
+/// One method's evaluation (`versus_pairwise` left empty: [`assemble`] fills it), from its
+/// point maps (one per edge, canonical indices) and the shapes' geodesic matrices.
+pub fn evaluate_method<'g>(
+    collection: &Collection,
+    edges: &[(usize, usize)],
+    maps: &[&[u32]],
+    geo: &dyn Fn(usize) -> Option<&'g GeodesicArtifact>,
+) -> Result<MethodEvaluation, eval::EvalError> {
+    let triangles = directed_triangles(edges);
+    let basis = basis_cycles(collection.shapes.len(), edges);
+    let thresholds = cqc_thresholds();
+    let mut per_edge = Vec::with_capacity(edges.len());
+    let mut pooled: Vec<f64> = Vec::new();
+    for (e, &(i, j)) in edges.iter().enumerate() {
+        let (si, sj) = (&collection.shapes[i], &collection.shapes[j]);
+        let mut ev = EdgeEvaluation {
+            source: si.name.clone(),
+            target: sj.name.clone(),
+            mean_error_diameter: None,
+            mean_error_sqrt_area: None,
+            flip_rate: None,
+        };
+        if let (Some(pairs), Some(g)) = (collection.truth.pairs(i, j), geo(j)) {
+            let area = sj.mesh.total_area();
+            let err = eval::geodesic_error(
+                maps[e],
+                &pairs,
+                si.mesh.n_vertices(),
+                g.matrix(),
+                g.diameter,
+                area,
+            )?;
+            ev.mean_error_diameter = Some(err.mean_error_diameter);
+            pooled.extend(err.per_point.iter().copied());
+            ev.mean_error_sqrt_area = Some(err.mean_error_sqrt_area);
+            if let Some(sym) = collection.symmetric_pairs(i, j) {
+                let s = eval::geodesic_error(
+                    maps[e],
+                    &sym,
+                    si.mesh.n_vertices(),
+                    g.matrix(),
+                    g.diameter,
+                    area,
+                )?;
+                ev.flip_rate = Some(eval::flip_rate(&err.per_point, &s.per_point));
+            }
+        }
+        per_edge.push(ev);
+    }
+    let cycle_errors: Vec<CycleEvaluation> = triangles
+        .iter()
+        .filter_map(|t| {
+            let first = edges[t[0]].0;
+            let g = geo(first)?;
+            let cycle: Vec<&[u32]> = t.iter().map(|&e| maps[e]).collect();
+            let (error, _) = eval::cycle_error(&cycle, g.matrix(), g.diameter).ok()?;
+            let name = |e: usize| collection.shapes[edges[e].0].name.clone();
+            Some(CycleEvaluation {
+                shapes: [name(t[0]), name(t[1]), name(t[2])],
+                error,
+            })
+        })
+        .collect();
+    let basis_cycle_errors: Vec<BasisCycleEvaluation> = basis
+        .iter()
+        .filter_map(|c| {
+            let g = geo(edges[c[0]].0)?;
+            let cycle: Vec<&[u32]> = c.iter().map(|&e| maps[e]).collect();
+            let (error, _) = eval::cycle_error(&cycle, g.matrix(), g.diameter).ok()?;
+            Some(BasisCycleEvaluation {
+                shapes: c
+                    .iter()
+                    .map(|&e| collection.shapes[edges[e].0].name.clone())
+                    .collect(),
+                error,
+            })
+        })
+        .collect();
+    Ok(MethodEvaluation {
+        mean_error_diameter: mean(per_edge.iter().filter_map(|e| e.mean_error_diameter)),
+        mean_error_sqrt_area: mean(per_edge.iter().filter_map(|e| e.mean_error_sqrt_area)),
+        flip_rate: mean(per_edge.iter().filter_map(|e| e.flip_rate)),
+        cycle_error: mean(cycle_errors.iter().map(|c| c.error)),
+        cycles: cycle_errors.len(),
+        cqc: (!pooled.is_empty()).then(|| eval::cqc_curve(&pooled, &thresholds)),
+        edges: per_edge,
+        cycle_errors,
+        basis_cycle_error: mean(basis_cycle_errors.iter().map(|c| c.error)),
+        basis_cycle_errors,
+        versus_pairwise: None,
     })
 }

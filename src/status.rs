@@ -184,6 +184,9 @@ pub fn status(
             .collect()
     };
     let mut pairwise: Vec<(String, Option<Digest>)> = Vec::new();
+    // Per method (as `run` names them), each edge's map digest: what the evaluation reads.
+    let mut initial_maps: Vec<Option<Digest>> = Vec::new();
+    let mut refined_maps: Vec<Vec<Option<Digest>>> = vec![Vec::new(); c.pairwise.refiners.len()];
     for &(i, j) in edges {
         let (a, b) = (&collection.shapes[i].name, &collection.shapes[j].name);
         let target = format!("{a}->{b}");
@@ -222,6 +225,7 @@ pub fn status(
             None
         };
         let initial = p.check("initial_map", &target, initial_desc, initial_waits)?;
+        initial_maps.push(initial);
         for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
             // One refinement from `start` (an initial map's digest, None while it is stale).
             let mut refine = |instance: &str, start_stage: &str, start: Option<Digest>| {
@@ -298,8 +302,10 @@ pub fn status(
             if ri == 0 {
                 pairwise.push((format!("{stage}/{target}"), d));
             }
+            refined_maps[ri].push(d);
         }
     }
+    let mut collection_maps: Vec<(&str, Vec<Option<Digest>>)> = Vec::new();
     let collection_stage = edges.len() >= 3 && collection.shapes.len() >= 3;
     if collection_stage && (c.consistency.enabled || c.consistent_zoomout.enabled) {
         let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
@@ -334,7 +340,8 @@ pub fn status(
                 )?),
                 None => None,
             };
-            p.check("consistency", "collection", desc, waiting.clone())?;
+            let d = p.check("consistency", "collection", desc.clone(), waiting.clone())?;
+            collection_maps.push(("refined", collection_map_digests(&p, desc, d, edges)?));
         }
         if c.consistent_zoomout.enabled {
             let desc = match &digests {
@@ -348,8 +355,69 @@ pub fn status(
                 )?),
                 None => None,
             };
-            p.check("consistent_zoomout", "collection", desc, waiting)?;
+            let d = p.check("consistent_zoomout", "collection", desc.clone(), waiting)?;
+            collection_maps.push((
+                "consistent_zoomout",
+                collection_map_digests(&p, desc, d, edges)?,
+            ));
+        }
+    }
+    if geodesics {
+        let mut methods = vec![("initial", initial_maps)];
+        for (ri, (r, maps)) in c.pairwise.refiners.iter().zip(refined_maps).enumerate() {
+            let name = if ri == 0 {
+                crate::evaluation::PAIRWISE
+            } else {
+                r.name()
+            };
+            methods.push((name, maps));
+        }
+        methods.extend(collection_maps);
+        let names: Vec<&str> = collection.shapes.iter().map(|s| s.name.as_str()).collect();
+        for (method, maps) in methods {
+            let mut waits: Vec<String> = names
+                .iter()
+                .zip(&geo)
+                .filter(|(_, d)| d.is_none())
+                .map(|(n, _)| format!("waits on geodesics/{n}"))
+                .collect();
+            if maps.iter().any(|d| d.is_none()) {
+                waits.push(format!("waits on the {method} maps"));
+            }
+            let desc = match waits.is_empty() {
+                true => {
+                    let maps: Vec<Digest> = maps.iter().map(|d| d.expect("fresh")).collect();
+                    Some(keys::evaluation(collection, edges, &maps, &geo)?)
+                }
+                false => None,
+            };
+            p.check("evaluation", method, desc, waits)?;
         }
     }
     Ok(p.out)
+}
+
+/// Each edge's map digest in a collection stage's entry (as `MapArtifact::open_named` gives it),
+/// when the entry is fresh.
+fn collection_map_digests(
+    p: &Probe,
+    desc: Option<KeyDescription>,
+    fresh: Option<Digest>,
+    edges: &[(usize, usize)],
+) -> Result<Vec<Option<Digest>>, EngineError> {
+    let hit = match (desc, fresh) {
+        (Some(desc), Some(_)) => p.store.lookup(&desc.key())?.hit(),
+        _ => None,
+    };
+    Ok((0..edges.len())
+        .map(|e| {
+            hit.as_ref().map(|m| {
+                crate::engine::artifacts::named_map_digest(
+                    m,
+                    &format!("map/{e}"),
+                    Some(&format!("fmap/{e}")),
+                )
+            })
+        })
+        .collect())
 }

@@ -50,6 +50,7 @@ mod params_ser;
 mod process;
 mod record;
 mod store;
+mod verified;
 mod verify;
 mod why;
 

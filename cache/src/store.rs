@@ -2,11 +2,9 @@
 //! first-writer-wins; lookups that are hits only when every output passes the cheap check;
 //! labels, runs and pins for `why` and gc.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Mutex;
-use std::time::{Instant, SystemTime};
+use std::time::SystemTime;
 
 use serde::{de::DeserializeOwned, Serialize};
 
@@ -17,41 +15,22 @@ use crate::error::{CacheError, Result};
 use crate::key::KeyDescription;
 use crate::local::secs;
 use crate::record::{seal, unseal, LabelRecord, Manifest, PinRecord, RunRecord};
+pub use crate::verified::ReadVerification;
+use crate::verified::Verified;
 use crate::why::{diff, DirtyReason};
 
 /// Reading options.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StoreOptions {
-    /// Check the full blake3 of every blob before its bytes are first used in this process (not
-    /// only its size and header): when a lookup checks an entry's outputs, or when a blob is
-    /// opened. The mapped bytes are hashed in place (in parallel for large blobs); a blob that
-    /// passed is remembered for the life of the `Store` (in memory, never on disk), and so is
-    /// every blob this `Store` wrote, so each is hashed at most once per process.
+    /// Check the full blake3 of a blob before its bytes are first used in this process (not
+    /// only its size and header): [`Store::verify_blob`] hashes, and [`Store::get_value`]
+    /// verifies before it decodes. Lookups and opening a blob check only sizes and headers, so
+    /// a hit whose outputs nothing reads is never hashed; whoever reads a blob's bytes calls
+    /// `verify_blob` first. The mapped bytes are hashed in place (in parallel for large blobs);
+    /// a blob that passed is remembered for the life of the `Store` (in memory, never on disk),
+    /// and so is every blob this `Store` wrote, so each is hashed at most once per process. A
+    /// blob that failed is remembered too: lookups then miss on the entries that name it.
     pub verify_on_read: bool,
-}
-
-/// What full verification (`verify_on_read`) has done so far in this `Store`.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
-pub struct ReadVerification {
-    /// Blobs hashed (each at most once).
-    pub blobs: u64,
-    /// Their bytes.
-    pub bytes: u64,
-    /// Wall time spent hashing, summed over threads.
-    pub seconds: f64,
-    /// Blobs that did not hash to their name (quarantined).
-    pub corrupt: u64,
-}
-
-/// The per-process memory of full verification.
-#[derive(Default)]
-struct Verified {
-    /// Digests known good: hashed here, or written by this store.
-    good: Mutex<HashSet<Digest>>,
-    blobs: AtomicU64,
-    bytes: AtomicU64,
-    nanos: AtomicU64,
-    corrupt: AtomicU64,
 }
 
 /// The result of looking up an action key.
@@ -146,49 +125,30 @@ impl<B: Backend> Store<B> {
 
     /// What full verification has hashed so far (all zero without `verify_on_read`).
     pub fn read_verification(&self) -> ReadVerification {
-        let v = &self.verified;
-        ReadVerification {
-            blobs: v.blobs.load(Ordering::Relaxed),
-            bytes: v.bytes.load(Ordering::Relaxed),
-            seconds: v.nanos.load(Ordering::Relaxed) as f64 * 1e-9,
-            corrupt: v.corrupt.load(Ordering::Relaxed),
-        }
-    }
-
-    fn known_good(&self, digest: &Digest) -> bool {
-        self.verified
-            .good
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .contains(digest)
+        self.verified.report()
     }
 
     fn remember_good(&self, digest: Digest) {
-        self.verified
-            .good
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(digest);
+        self.verified.mark_good(digest);
     }
 
-    /// Full check of mapped bytes against their name, once per digest per process.
-    fn verify_bytes(&self, r: &BlobRef, bytes: &[u8]) -> std::result::Result<(), String> {
-        if self.known_good(&r.digest) {
+    /// With `verify_on_read`, the full check of blob `r` against its name, once per process:
+    /// call it before reading a blob's bytes (opening a blob checks only its size and header).
+    /// A blob that fails is quarantined, remembered as bad (later lookups of entries naming it
+    /// miss, even where the store cannot quarantine) and reported as
+    /// [`CacheError::CorruptBlob`]. Without `verify_on_read`, nothing.
+    pub fn verify_blob(&self, r: &BlobRef) -> Result<()> {
+        if !self.options.verify_on_read || self.verified.is_good(&r.digest) {
             return Ok(());
         }
-        let started = Instant::now();
-        let actual = Digest::of_bytes(bytes);
-        let v = &self.verified;
-        v.nanos
-            .fetch_add(started.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        v.blobs.fetch_add(1, Ordering::Relaxed);
-        v.bytes.fetch_add(bytes.len() as u64, Ordering::Relaxed);
-        if actual != r.digest {
-            v.corrupt.fetch_add(1, Ordering::Relaxed);
-            return Err(format!("content hashes to {actual}, not to its name"));
+        if let Some(detail) = self.verified.bad(&r.digest) {
+            return Err(self.corrupt(r, detail));
         }
-        self.remember_good(r.digest);
-        Ok(())
+        let file = self.open_cheap(r)?;
+        let bytes: &[u8] = file.map.as_deref().unwrap_or(&[]);
+        self.verified
+            .hash(&r.digest, bytes)
+            .map_err(|detail| self.corrupt(r, detail))
     }
 
     pub fn backend(&self) -> &B {
@@ -244,10 +204,10 @@ impl<B: Backend> Store<B> {
         }
     }
 
-    /// Open a blob after the cheap check (size, and header for arrays) and, with `verify_on_read`,
-    /// the full hash (once per process). A blob that fails is quarantined and the error returned
-    /// (recompute it).
-    fn open_checked(&self, r: &BlobRef) -> Result<crate::backend::BlobFile> {
+    /// Open a blob after the cheap check (size, and header for arrays): the full hash is
+    /// [`Store::verify_blob`]'s, before the bytes are read. A blob that fails is quarantined and
+    /// the error returned (recompute it).
+    fn open_cheap(&self, r: &BlobRef) -> Result<crate::backend::BlobFile> {
         let file = self
             .backend
             .open_blob(&r.digest)?
@@ -279,17 +239,12 @@ impl<B: Backend> Store<B> {
                 Err(detail) => return Err(self.corrupt(r, detail)),
             }
         }
-        if self.options.verify_on_read {
-            if let Err(detail) = self.verify_bytes(r, bytes) {
-                return Err(self.corrupt(r, detail));
-            }
-        }
         Ok(file)
     }
 
     /// Open an array blob as a zero-copy view of its read-only map.
     pub fn open_array<T: Element>(&self, r: &BlobRef) -> Result<ArrayBlob<T>> {
-        let file = self.open_checked(r)?;
+        let file = self.open_cheap(r)?;
         let location = file.location.clone();
         let map = file.map.ok_or_else(|| CacheError::CorruptBlob {
             digest: r.digest,
@@ -301,16 +256,18 @@ impl<B: Backend> Store<B> {
 
     /// Open an opaque blob's bytes (mapped, no copy).
     pub fn open_bytes(&self, r: &BlobRef) -> Result<BytesBlob> {
-        let file = self.open_checked(r)?;
+        let file = self.open_cheap(r)?;
         Ok(BytesBlob {
             map: file.map,
             digest: r.digest,
         })
     }
 
-    /// Decode a value stored with `put_value`.
+    /// Decode a value stored with `put_value`, after [`Store::verify_blob`] (decoding reads
+    /// every byte).
     pub fn get_value<T: DeserializeOwned>(&self, r: &BlobRef) -> Result<T> {
         let blob = self.open_bytes(r)?;
+        self.verify_blob(r)?;
         let decode_err = |detail: String| CacheError::Decode {
             digest: r.digest,
             what: std::any::type_name::<T>().to_string(),
@@ -353,18 +310,26 @@ impl<B: Backend> Store<B> {
         Ok(Some(checked))
     }
 
-    /// Cheap check of every output of `m` (with `verify_on_read`, the full hash too, so no
-    /// entry with a corrupt output is a hit). Corrupt blobs are quarantined.
+    /// Cheap check of every output of `m` (size, array header; the full hash is left to whoever
+    /// reads the bytes, [`Store::verify_blob`]), and none may have failed its full check in this
+    /// process. Corrupt blobs are quarantined.
     fn check_outputs(&self, m: &Manifest) -> Result<Option<MissReason>> {
         for (output, r) in &m.outputs {
-            let cheap_only = matches!(r.kind, BlobKind::Bytes) && !self.options.verify_on_read;
+            if let Some(detail) = self.verified.bad(&r.digest) {
+                return Ok(Some(MissReason::OutputCorrupt {
+                    output: output.clone(),
+                    digest: r.digest,
+                    detail,
+                }));
+            }
+            let cheap_only = matches!(r.kind, BlobKind::Bytes);
             let bad = match cheap_only {
                 true => match self.backend.blob_size(&r.digest)? {
                     None => None,
                     Some(s) if s == r.size => continue,
                     Some(s) => Some(format!("size {s} bytes, manifest says {}", r.size)),
                 },
-                false => match self.open_checked(r) {
+                false => match self.open_cheap(r) {
                     Ok(_) => continue,
                     Err(CacheError::MissingBlob { .. }) => None,
                     Err(CacheError::CorruptBlob { detail, .. }) => Some(detail),

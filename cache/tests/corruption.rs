@@ -85,9 +85,11 @@ fn flipped_data_byte_is_found_by_verify_quarantined_and_recomputed() {
         matches!(&report.issues[0], VerifyIssue::CorruptBlob { digest, .. } if *digest == r.digest)
     );
     assert!(path.exists(), "verify without repair changes nothing");
-    match strict.open_array::<f64>(r) {
+    // Opening checks sizes and headers only; the full check is asked for before reading.
+    assert!(strict.open_array::<f64>(r).is_ok());
+    match strict.verify_blob(r) {
         Err(CacheError::CorruptBlob { digest, .. }) => assert_eq!(digest, r.digest),
-        other => panic!("expected CorruptBlob, got {:?}", other.err()),
+        other => panic!("expected CorruptBlob, got {other:?}"),
     }
     assert!(!path.exists(), "a blob failing on read is quarantined");
     assert_eq!(quarantined(dir.path()), 1);
@@ -216,11 +218,13 @@ fn strict(dir: &std::path::Path) -> Store {
     .unwrap()
 }
 
-/// With `verify_on_read`, a data flip that the cheap check cannot see makes the lookup a miss
-/// (array and opaque outputs alike): the blob is quarantined, the stage recomputes and rewrites
-/// it, and each blob is hashed at most once per `Store`.
+/// With `verify_on_read`, a lookup and opening a blob check only sizes and headers: nothing is
+/// hashed until `verify_blob` (or `get_value`) is asked before the bytes are read. A data flip
+/// that the cheap check cannot see is then found (array and opaque outputs alike): the blob is
+/// quarantined, the entry misses from then on, the stage recomputes and rewrites it, and each
+/// blob is hashed at most once per `Store`.
 #[test]
-fn verify_on_read_makes_a_flipped_data_byte_a_miss_and_hashes_each_blob_once() {
+fn verify_on_read_finds_a_flipped_data_byte_before_use_and_hashes_each_blob_once() {
     let dir = common::scratch();
     let key = desc().key();
     let filled = {
@@ -255,6 +259,19 @@ fn verify_on_read_makes_a_flipped_data_byte_a_miss_and_hashes_each_blob_once() {
             "{output}: the cheap check saw a data flip"
         );
         let store = strict(dir.path());
+        let hit = store
+            .lookup(&key)
+            .unwrap()
+            .hit()
+            .expect("a lookup does not hash");
+        assert_eq!(store.read_verification().blobs, 0);
+        match store.verify_blob(&hit.outputs[output]) {
+            Err(cycomatch_cache::CacheError::CorruptBlob { digest, detail, .. }) => {
+                assert_eq!(digest, r.digest);
+                assert!(detail.contains("hashes to"), "{detail}");
+            }
+            other => panic!("{output}: expected CorruptBlob, got {other:?}"),
+        }
         match store.lookup(&key).unwrap() {
             Lookup::Miss(MissReason::OutputCorrupt {
                 output: o,
@@ -294,9 +311,15 @@ fn verify_on_read_makes_a_flipped_data_byte_a_miss_and_hashes_each_blob_once() {
 
     // A fresh process over a clean store hashes each blob once, however often it is used.
     let store = strict(dir.path());
-    for _ in 0..3 {
+    for round in 0..3 {
         let m = store.lookup(&key).unwrap().hit().unwrap();
         store.open_array::<f64>(&m.outputs["evecs"]).unwrap();
+        if round == 0 {
+            assert_eq!(store.read_verification().blobs, 0, "opening does not hash");
+        }
+        for r in m.outputs.values() {
+            store.verify_blob(r).unwrap();
+        }
     }
     let v = store.read_verification();
     assert_eq!((v.blobs, v.corrupt), (2, 0), "{v:?}");
@@ -307,6 +330,7 @@ fn verify_on_read_makes_a_flipped_data_byte_a_miss_and_hashes_each_blob_once() {
     );
     // Without the option nothing is hashed.
     let cheap = Store::open(dir.path()).unwrap();
-    cheap.lookup(&key).unwrap().hit().unwrap();
+    let m = cheap.lookup(&key).unwrap().hit().unwrap();
+    cheap.verify_blob(&m.outputs["evecs"]).unwrap();
     assert_eq!(cheap.read_verification().blobs, 0);
 }

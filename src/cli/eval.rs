@@ -4,7 +4,7 @@
 use super::run::{execute, Executed};
 use super::table;
 use crate::engine::edge_stages::EdgeName;
-use crate::evaluation::{evaluate, MethodMaps, RunEvaluation};
+use crate::evaluation::{MethodMaps, RunEvaluation};
 use crate::io;
 use crate::report::{cqc_png, cqc_svg, CqcSeries, PlotOptions};
 use anyhow::Context;
@@ -115,25 +115,29 @@ pub struct EvalDocument<'a> {
     pub repaired: Vec<crate::engine::Repair>,
     /// How the store was opened (`read_write`, `read_only`, `overlay`; see `run --json`).
     pub store_access: cycomatch_cache::StoreAccess,
+    /// What full verification of blobs hashed before they were read (see `run --json`).
+    pub verified: cycomatch_cache::ReadVerification,
     #[serde(flatten)]
     pub evaluation: &'a RunEvaluation,
 }
 
-/// Evaluates an executed pipeline; an error when there is nothing to measure.
-pub fn evaluate_executed(x: &Executed) -> anyhow::Result<RunEvaluation> {
+/// Whether an executed pipeline has anything to evaluate (ground truth or geodesic matrices).
+pub fn can_evaluate(x: &Executed) -> bool {
+    x.collection.truth.is_known() || x.geodesics
+}
+
+/// Evaluates `methods` of an executed pipeline through the cache (`Engine::evaluate`); an
+/// error when there is nothing to measure.
+pub fn evaluate_executed(x: &Executed, methods: &[MethodMaps]) -> anyhow::Result<RunEvaluation> {
     anyhow::ensure!(
-        x.collection.truth.is_known() || x.geodesics,
+        can_evaluate(x),
         "collection {} has no ground truth and the pipeline computes no geodesic matrices \
          (they come with Algorithm 1): there is nothing to evaluate; set \
          collection.ground_truth or use refiners = [\"algorithm1\"]",
         x.collection.source
     );
-    Ok(evaluate(
-        &x.collection,
-        &x.edges,
-        &x.methods,
-        &x.outputs.geodesics,
-    )?)
+    Ok(x.engine
+        .evaluate(&x.collection, &x.edges, methods, &x.outputs.geodesics)?)
 }
 
 /// One CQC curve per method with ground truth, in the evaluation's (alphabetical) method
@@ -204,11 +208,13 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         !a.quiet && !a.json,
         overlay.as_deref(),
     )?;
-    for spec in &a.external {
-        let m = external_method(&x, spec, a.external_base)?;
-        x.methods.push(m);
-    }
-    let evaluation = evaluate_executed(&x)?;
+    let evaluation = x.with_inputs(|x| {
+        let mut methods = x.methods.clone();
+        for spec in &a.external {
+            methods.push(external_method(x, spec, a.external_base)?);
+        }
+        evaluate_executed(x, &methods)
+    })?;
     let out = a
         .out
         .clone()
@@ -222,6 +228,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         stages: x.engine.counts.snapshot(),
         repaired: x.engine.repairs.snapshot(),
         store_access: x.engine.store.access().clone(),
+        verified: x.engine.store.read_verification(),
         evaluation: &evaluation,
     };
     let written = write_files(&out, &doc)?;

@@ -43,7 +43,7 @@ pub enum What {
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let overlay = a.overlay.dir();
-    let x = super::run::execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
+    let mut x = super::run::execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
     let out = a.out.clone().unwrap_or_else(|| x.pipeline.export_dir());
     let names: Vec<&str> = x.methods.iter().map(|m| m.name.as_str()).collect();
     if let Some(m) = &a.method {
@@ -52,6 +52,15 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             "--method {m:?}: this pipeline's methods are {names:?}"
         );
     }
+    // Every point map the loop below reads (and with `fmaps` every functional map) is
+    // verified before anything is written.
+    x.with_inputs(|x| {
+        let chosen = x
+            .methods
+            .iter()
+            .filter(|m| a.method.as_ref().is_none_or(|w| *w == m.name));
+        Ok(x.verify_maps(chosen, a.what.contains(&What::Fmaps))?)
+    })?;
     let mut written = 0usize;
     let shapes = &x.collection.shapes;
     if a.what.contains(&What::Colour) {

@@ -178,133 +178,166 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
 
     let truth = ground_truth(&a, &sa, &sb)?;
-    let (ea, eb) = (
-        engine.eigenbasis(&sa, &config.eigenbasis)?,
-        engine.eigenbasis(&sb, &config.eigenbasis)?,
-    );
-    let needs_geodesics = a.refiner == RefinerArg::Algorithm1 || truth.is_some();
-    let geo = if needs_geodesics {
-        Some((
-            engine.geodesics(&sa, &config.geodesics)?,
-            engine.geodesics(&sb, &config.geodesics)?,
-        ))
-    } else {
-        None
-    };
-    let shot_map = || -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
-        let (ha, hb) = (
-            engine.shot(&sa, &config.shot)?,
-            engine.shot(&sb, &config.shot)?,
+    // A blob found damaged on the way to being read is quarantined: run the stages again
+    // (its entry then recomputes), as `run` does.
+    let attempt = || -> anyhow::Result<MatchReport> {
+        let (ea, eb) = (
+            engine.eigenbasis(&sa, &config.eigenbasis)?,
+            engine.eigenbasis(&sb, &config.eigenbasis)?,
         );
-        Ok((engine.initial_map_shot(&edge, &ha, &hb)?, ha, hb))
-    };
-    let mut alternative = None;
-    let initial: MapArtifact = match (&a.init_map, a.init) {
-        (Some(file), _) => {
-            let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
-            let map = io::read_map(
-                file,
-                base,
-                Some(sa.mesh.n_vertices()),
-                Some(sb.mesh.n_vertices()),
-            )?;
-            engine.given_map(&edge, &sa.map_from_input(&sb, &map), sb.mesh.n_vertices())?
+        let needs_geodesics = a.refiner == RefinerArg::Algorithm1 || truth.is_some();
+        let geo = if needs_geodesics {
+            Some((
+                engine.geodesics(&sa, &config.geodesics)?,
+                engine.geodesics(&sb, &config.geodesics)?,
+            ))
+        } else {
+            None
+        };
+        let shot_map = || -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
+            let (ha, hb) = (
+                engine.shot(&sa, &config.shot)?,
+                engine.shot(&sb, &config.shot)?,
+            );
+            Ok((engine.initial_map_shot(&edge, &ha, &hb)?, ha, hb))
+        };
+        let mut alternative = None;
+        let initial: MapArtifact = match (&a.init_map, a.init) {
+            (Some(file), _) => {
+                let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
+                let map = io::read_map(
+                    file,
+                    base,
+                    Some(sa.mesh.n_vertices()),
+                    Some(sb.mesh.n_vertices()),
+                )?;
+                engine.given_map(&edge, &sa.map_from_input(&sb, &map), sb.mesh.n_vertices())?
+            }
+            (None, InitArg::Shot) => shot_map()?.0,
+            (None, InitArg::DescriptorFit) => {
+                engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
+            }
+            (None, InitArg::FitAndShot) => {
+                alternative = Some(shot_map()?);
+                engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
+            }
+        };
+        let refined = match a.refiner {
+            RefinerArg::Algorithm1 => {
+                let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
+                let selection = alternative.as_ref().map(|(m, ha, hb)| {
+                    let s = crate::engine::edge_stages::Selection {
+                        criterion: config.pairwise.start_selection,
+                        shot: (ha, hb),
+                    };
+                    (m, s)
+                });
+                Some(engine.algorithm1(
+                    &edge,
+                    &initial,
+                    selection.as_ref().map(|(m, s)| (*m, s)),
+                    &ea,
+                    &eb,
+                    ga,
+                    gb,
+                    &config.refine,
+                )?)
+            }
+            RefinerArg::Zoomout => {
+                Some(engine.zoomout(&edge, &initial, &ea, &eb, &config.zoomout)?)
+            }
+            RefinerArg::None => None,
+        };
+        // What is read below: both maps, and with ground truth the target's geodesics.
+        let mut read = vec![&initial.map_provenance];
+        if let Some(r) = &refined {
+            read.push(&r.map_provenance);
         }
-        (None, InitArg::Shot) => shot_map()?.0,
-        (None, InitArg::DescriptorFit) => {
-            engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
+        if let (Some(_), Some((_, gb))) = (&truth, &geo) {
+            read.push(&gb.provenance);
         }
-        (None, InitArg::FitAndShot) => {
-            alternative = Some(shot_map()?);
-            engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
-        }
-    };
-    let refined = match a.refiner {
-        RefinerArg::Algorithm1 => {
-            let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
-            let selection = alternative.as_ref().map(|(m, ha, hb)| {
-                let s = crate::engine::edge_stages::Selection {
-                    criterion: config.pairwise.start_selection,
-                    shot: (ha, hb),
-                };
-                (m, s)
-            });
-            Some(engine.algorithm1(
-                &edge,
-                &initial,
-                selection.as_ref().map(|(m, s)| (*m, s)),
-                &ea,
-                &eb,
-                ga,
-                gb,
-                &config.refine,
-            )?)
-        }
-        RefinerArg::Zoomout => Some(engine.zoomout(&edge, &initial, &ea, &eb, &config.zoomout)?),
-        RefinerArg::None => None,
-    };
-    let final_map = refined.as_ref().unwrap_or(&initial).map();
+        engine.verify_inputs(&read)?;
+        let final_map = refined.as_ref().unwrap_or(&initial).map();
 
-    let mut report = MatchReport {
-        source: a.a.display().to_string(),
-        target: a.b.display().to_string(),
-        init: match &a.init_map {
-            Some(f) => format!("map file {}", f.display()),
-            None => format!("{:?}", a.init).to_lowercase(),
-        },
-        refiner: format!("{:?}", a.refiner).to_lowercase(),
-        mean_error_diameter: None,
-        mean_error_sqrt_area: None,
-        initial_mean_error_diameter: None,
-        flip_rate: None,
-        orientation_agreement: crate::stages::fmap::orientation_agreement::orientation_agreement(
-            &sa.mesh, &sb.mesh, final_map,
-        ),
-        map_file: None,
-        algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
-        start_choice: refined.as_ref().and_then(|r| r.start.clone()),
-        seconds: 0.0,
-        stages: Default::default(),
-        repaired: Vec::new(),
-        warnings,
-    };
-    if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
-        let area = sb.mesh.total_area();
-        let e = eval::geodesic_error(
-            final_map,
-            &truth.pairs,
-            sa.mesh.n_vertices(),
-            gb.matrix(),
-            gb.diameter,
-            area,
-        )?;
-        let e0 = eval::geodesic_error(
-            initial.map(),
-            &truth.pairs,
-            sa.mesh.n_vertices(),
-            gb.matrix(),
-            gb.diameter,
-            area,
-        )?;
-        report.mean_error_diameter = Some(e.mean_error_diameter);
-        report.mean_error_sqrt_area = Some(e.mean_error_sqrt_area);
-        report.initial_mean_error_diameter = Some(e0.mean_error_diameter);
-        if let Some(sym) = &truth.symmetric {
-            let s = eval::geodesic_error(
+        let mut report = MatchReport {
+            source: a.a.display().to_string(),
+            target: a.b.display().to_string(),
+            init: match &a.init_map {
+                Some(f) => format!("map file {}", f.display()),
+                None => format!("{:?}", a.init).to_lowercase(),
+            },
+            refiner: format!("{:?}", a.refiner).to_lowercase(),
+            mean_error_diameter: None,
+            mean_error_sqrt_area: None,
+            initial_mean_error_diameter: None,
+            flip_rate: None,
+            orientation_agreement:
+                crate::stages::fmap::orientation_agreement::orientation_agreement(
+                    &sa.mesh, &sb.mesh, final_map,
+                ),
+            map_file: None,
+            algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
+            start_choice: refined.as_ref().and_then(|r| r.start.clone()),
+            seconds: 0.0,
+            stages: Default::default(),
+            repaired: Vec::new(),
+            warnings: warnings.clone(),
+        };
+        if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
+            let area = sb.mesh.total_area();
+            let e = eval::geodesic_error(
                 final_map,
-                sym,
+                &truth.pairs,
                 sa.mesh.n_vertices(),
                 gb.matrix(),
                 gb.diameter,
                 area,
             )?;
-            report.flip_rate = Some(eval::flip_rate(&e.per_point, &s.per_point));
+            let e0 = eval::geodesic_error(
+                initial.map(),
+                &truth.pairs,
+                sa.mesh.n_vertices(),
+                gb.matrix(),
+                gb.diameter,
+                area,
+            )?;
+            report.mean_error_diameter = Some(e.mean_error_diameter);
+            report.mean_error_sqrt_area = Some(e.mean_error_sqrt_area);
+            report.initial_mean_error_diameter = Some(e0.mean_error_diameter);
+            if let Some(sym) = &truth.symmetric {
+                let s = eval::geodesic_error(
+                    final_map,
+                    sym,
+                    sa.mesh.n_vertices(),
+                    gb.matrix(),
+                    gb.diameter,
+                    area,
+                )?;
+                report.flip_rate = Some(eval::flip_rate(&e.per_point, &s.per_point));
+            }
         }
-    }
-    if let Some(out) = &a.out {
-        io::write_map(out, &sa.map_to_input(&sb, final_map), &sa.name, &sb.name)?;
-        report.map_file = Some(out.display().to_string());
-    }
+        if let Some(out) = &a.out {
+            io::write_map(out, &sa.map_to_input(&sb, final_map), &sa.name, &sb.name)?;
+            report.map_file = Some(out.display().to_string());
+        }
+        Ok(report)
+    };
+    let mut pass = 1;
+    let mut report = loop {
+        match attempt() {
+            Err(e)
+                if pass < super::run::MAX_PASSES
+                    && matches!(
+                        e.downcast_ref::<crate::engine::EngineError>(),
+                        Some(crate::engine::EngineError::InputDamaged(_))
+                    ) =>
+            {
+                pass += 1;
+                engine.counts.begin_pass();
+            }
+            other => break other?,
+        }
+    };
     report.seconds = started.elapsed().as_secs_f64();
     report.stages = engine.counts.snapshot();
     report.repaired = engine.repairs.snapshot();

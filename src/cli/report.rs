@@ -2,7 +2,7 @@
 //! looks at after a run — the evaluation tables, the CQC curves, colour-transfer pictures of a
 //! few edges and of a 3-cycle, the compute time per stage and the cache hits.
 
-use super::eval::{evaluate_executed, pipeline_label};
+use super::eval::{can_evaluate, evaluate_executed, pipeline_label};
 use super::run::{execute, Executed};
 use crate::evaluation::{directed_triangles, RunEvaluation};
 use crate::io;
@@ -261,8 +261,39 @@ fn pictured_methods(x: &Executed) -> Vec<usize> {
     out
 }
 
+/// The maps the report's pictures read: of the pictured methods, those of the first edges
+/// (colour transfer) and of the first 3-cycle.
+fn pictured_maps(x: &Executed, a: &Args) -> Vec<crate::engine::Provenance> {
+    let mut edges: Vec<usize> = first_edges(x, a);
+    if let Some(cycle) = directed_triangles(&x.edges).first() {
+        edges.extend(cycle);
+    }
+    pictured_methods(x)
+        .into_iter()
+        .flat_map(|m| {
+            edges
+                .iter()
+                .map(move |&e| x.methods[m].maps[e].map_provenance.clone())
+        })
+        .collect()
+}
+
+fn first_edges(x: &Executed, a: &Args) -> Vec<usize> {
+    (0..x.edges.len())
+        .filter(|&e| x.edges[e].0 == x.edges[0].0)
+        .take(a.pictures)
+        .collect()
+}
+
+/// The report of an executed pipeline; the blobs it reads are verified first (a damaged one
+/// is an `EngineError::InputDamaged`: run the plan again, `Executed::with_inputs`).
 pub fn build(x: &Executed, a: &Args) -> anyhow::Result<html::Report> {
-    let evaluation = evaluate_executed(x).ok();
+    let evaluation = match can_evaluate(x) {
+        true => Some(evaluate_executed(x, &x.methods)?),
+        false => None,
+    };
+    let read = pictured_maps(x, a);
+    x.engine.verify_inputs(&read.iter().collect::<Vec<_>>())?;
     let view = View::orbit(300, 380, a.azimuth, a.elevation);
     let mut sections = Vec::new();
 
@@ -297,10 +328,7 @@ pub fn build(x: &Executed, a: &Args) -> anyhow::Result<html::Report> {
 
     let methods = pictured_methods(x);
     let mut pictures = Vec::new();
-    let first_edges: Vec<usize> = (0..x.edges.len())
-        .filter(|&e| x.edges[e].0 == x.edges[0].0)
-        .take(a.pictures)
-        .collect();
+    let first_edges = first_edges(x, a);
     for &e in &first_edges {
         for &m in &methods {
             let method = &x.methods[m];
@@ -376,8 +404,8 @@ pub fn build(x: &Executed, a: &Args) -> anyhow::Result<html::Report> {
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let overlay = a.overlay.dir();
-    let x = execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
-    let report = build(&x, &a)?;
+    let mut x = execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
+    let report = x.with_inputs(|x| build(x, &a))?;
     let out = a
         .out
         .clone()

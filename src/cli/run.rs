@@ -2,7 +2,7 @@
 
 use crate::collection::{load_collection, Collection};
 use crate::engine::{Engine, MapArtifact};
-use crate::evaluation::{evaluate, MethodMaps, RunEvaluation};
+use crate::evaluation::{MethodMaps, RunEvaluation};
 use crate::io;
 use crate::pipeline::config::{GraphKind, RefinerKind};
 use crate::pipeline::Pipeline;
@@ -62,9 +62,10 @@ struct RunSummary {
     warnings: Vec<String>,
 }
 
-/// Says on stderr which entries this process found damaged and recomputed (nothing when none).
+/// Says on stderr which entries this process found damaged and recomputed since it last said
+/// (nothing when none).
 pub fn print_repairs(engine: &Engine) {
-    let repairs = engine.repairs.snapshot();
+    let repairs = engine.repairs.unprinted();
     if repairs.is_empty() {
         return;
     }
@@ -101,6 +102,10 @@ pub fn graph_edges(
                 let desc = crate::engine::keys::eigenbasis(s.digest, &p.config.eigenbasis)?;
                 match store.lookup(&desc.key())? {
                     cycomatch_cache::Lookup::Hit(m) => {
+                        // Only the eigenvalues are read, after their full check.
+                        if let Some(r) = m.outputs.get("values") {
+                            store.verify_blob(r)?;
+                        }
                         values.push(crate::engine::EigenArtifact::open(&store, &m)?)
                     }
                     cycomatch_cache::Lookup::Miss(_) => anyhow::bail!(
@@ -160,6 +165,7 @@ pub struct Executed {
     pub geodesics: bool,
     /// One line per shape whose mesh is not one manifold component, printed before the run.
     pub warnings: Vec<String>,
+    show_progress: bool,
 }
 
 /// Loads the pipeline and runs every stage through the cache (a fresh cache makes this a
@@ -184,7 +190,14 @@ pub fn execute(
         // The k-nearest graph ranks shapes by their eigenvalues: compute the eigenbases (through
         // the cache, so the scheduler then finds them) before the edges exist.
         for s in &collection.shapes {
-            engine.eigenbasis(s, &config.eigenbasis)?;
+            let e = engine.eigenbasis(s, &config.eigenbasis)?;
+            // The graph reads the eigenvalues: a damaged blob is quarantined here and its
+            // entry recomputed by the second call.
+            if let Err(crate::engine::EngineError::InputDamaged(_)) =
+                engine.verify_inputs(&[&e.provenance])
+            {
+                engine.eigenbasis(s, &config.eigenbasis)?;
+            }
         }
     }
     let edges = graph_edges(&pipeline, &collection, overlay)?;
@@ -212,20 +225,124 @@ pub fn execute(
     }
     let geodesics =
         config.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
-    let plan = Plan {
-        shapes: &collection.shapes,
-        edges: &edges,
-        config,
+    let mut x = Executed {
+        pipeline,
+        collection,
+        edges,
+        engine,
+        outputs: scheduler::Outputs::default(),
+        methods: Vec::new(),
+        store_dir,
         geodesics,
+        warnings,
+        show_progress,
     };
-    let workers = config
-        .run
-        .workers
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
-    let progress = Progress::new(show_progress);
-    let outputs = scheduler::run(&plan, &engine, workers, &progress);
-    print_repairs(&engine);
-    let outputs = outputs?;
+    x.run_plan()?;
+    Ok(x)
+}
+
+/// How many times at most the plan runs in one command: a blob found damaged when it is about
+/// to be read makes the plan run again (its entry then misses and recomputes).
+pub const MAX_PASSES: usize = 3;
+
+fn is_input_damaged(e: &anyhow::Error) -> bool {
+    matches!(
+        e.downcast_ref::<crate::engine::EngineError>(),
+        Some(crate::engine::EngineError::InputDamaged(_))
+    )
+}
+
+impl Executed {
+    /// Runs every stage through the cache (again, when called again: what a damaged input's
+    /// quarantine made miss recomputes, the rest hits), up to [`MAX_PASSES`] times while a
+    /// stage finds an input damaged; then gathers each method's maps.
+    fn run_plan(&mut self) -> anyhow::Result<()> {
+        let config = &self.pipeline.config;
+        let plan = Plan {
+            shapes: &self.collection.shapes,
+            edges: &self.edges,
+            config,
+            geodesics: self.geodesics,
+        };
+        let workers = config
+            .run
+            .workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
+        let mut pass = 1;
+        let outputs = loop {
+            let progress = Progress::new(self.show_progress);
+            match scheduler::run(&plan, &self.engine, workers, &progress) {
+                Err(crate::engine::EngineError::InputDamaged(_)) if pass < MAX_PASSES => {
+                    pass += 1;
+                    self.engine.counts.begin_pass();
+                }
+                other => break other,
+            }
+        };
+        print_repairs(&self.engine);
+        let outputs = outputs?;
+        self.methods = methods_of(&outputs);
+        self.outputs = outputs;
+        Ok(())
+    }
+
+    /// Runs `work`, which reads stored blobs (verifying them first, `Engine::verify_inputs`);
+    /// when it finds one damaged (quarantined and recorded as a repair), runs the plan again and
+    /// retries, [`MAX_PASSES`] times in all.
+    pub fn with_inputs<T>(
+        &mut self,
+        mut work: impl FnMut(&Executed) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
+        let mut pass = 1;
+        loop {
+            match work(self) {
+                Err(e) if pass < MAX_PASSES && is_input_damaged(&e) => {
+                    pass += 1;
+                    self.engine.counts.begin_pass();
+                    self.run_plan()?;
+                }
+                Err(e) => {
+                    print_repairs(&self.engine);
+                    return Err(e);
+                }
+                Ok(t) => return Ok(t),
+            }
+        }
+    }
+
+    /// The evaluation of every method, through the cache (`Engine::evaluate`).
+    pub fn evaluate(&self) -> Result<RunEvaluation, crate::engine::EngineError> {
+        self.engine.evaluate(
+            &self.collection,
+            &self.edges,
+            &self.methods,
+            &self.outputs.geodesics,
+        )
+    }
+
+    /// Verifies the point maps (and with `fmaps` the functional maps) of `methods` before
+    /// they are read.
+    pub fn verify_maps<'a>(
+        &self,
+        methods: impl IntoIterator<Item = &'a MethodMaps>,
+        fmaps: bool,
+    ) -> Result<(), crate::engine::EngineError> {
+        let mut read = Vec::new();
+        for m in methods {
+            for a in &m.maps {
+                read.push(&a.map_provenance);
+                if fmaps {
+                    read.push(&a.fmap_provenance);
+                }
+            }
+        }
+        self.engine.verify_inputs(&read)
+    }
+}
+
+/// `initial`, then `pairwise` (the first refiner), then the other refiners, then the collection
+/// stages' maps.
+fn methods_of(outputs: &scheduler::Outputs) -> Vec<MethodMaps> {
     let finished = |slots: &[std::sync::OnceLock<Arc<MapArtifact>>]| -> Vec<Arc<MapArtifact>> {
         slots
             .iter()
@@ -259,61 +376,50 @@ pub fn execute(
             maps: maps.clone(),
         });
     }
-    Ok(Executed {
-        pipeline,
-        collection,
-        edges,
-        engine,
-        outputs,
-        methods,
-        store_dir,
-        geodesics,
-        warnings,
-    })
+    methods
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let started = std::time::Instant::now();
     let overlay = a.overlay.dir();
-    let x = execute(
+    let mut x = execute(
         a.pipeline.as_deref(),
         &a.set,
         !a.quiet && !a.json,
         overlay.as_deref(),
     )?;
+    let out_dir = x.pipeline.export_dir();
+    let evaluation = x.with_inputs(|x| {
+        let evaluation = match x.collection.truth.is_known() || x.geodesics {
+            true => Some(x.evaluate()?),
+            false => None,
+        };
+        if x.pipeline.config.export.maps {
+            x.verify_maps(&x.methods, false)?;
+            for m in &x.methods {
+                let dir = out_dir.join("maps").join(&m.name);
+                for (e, &(i, j)) in x.edges.iter().enumerate() {
+                    let (s, t) = (&x.collection.shapes[i], &x.collection.shapes[j]);
+                    io::write_map(
+                        dir.join(io::groundtruth::map_file_name(&s.name, &t.name)),
+                        &s.map_to_input(t, m.maps[e].map()),
+                        &s.name,
+                        &t.name,
+                    )?;
+                }
+            }
+        }
+        Ok(evaluation)
+    })?;
     let Executed {
         pipeline,
         collection,
         edges,
         engine,
-        outputs,
-        methods,
         store_dir,
-        geodesics,
         warnings,
+        ..
     } = &x;
-    let config = &pipeline.config;
-    let evaluation = if collection.truth.is_known() || *geodesics {
-        Some(evaluate(collection, edges, methods, &outputs.geodesics)?)
-    } else {
-        None
-    };
-
-    let out_dir = pipeline.export_dir();
-    if config.export.maps {
-        for m in methods {
-            let dir = out_dir.join("maps").join(&m.name);
-            for (e, &(i, j)) in edges.iter().enumerate() {
-                let (s, t) = (&collection.shapes[i], &collection.shapes[j]);
-                io::write_map(
-                    dir.join(io::groundtruth::map_file_name(&s.name, &t.name)),
-                    &s.map_to_input(t, m.maps[e].map()),
-                    &s.name,
-                    &t.name,
-                )?;
-            }
-        }
-    }
     engine.record_run(&pipeline.name)?;
     let summary = RunSummary {
         pipeline: pipeline

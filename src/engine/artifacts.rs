@@ -11,8 +11,13 @@
 //! source's vertex count, every entry below the target's), so a corrupt value is an
 //! [`ArtifactError::Corrupt`] — which `Engine::cached` turns into a quarantine and a recompute —
 //! and never an out-of-bounds panic in a stage, the evaluation or an export.
+//!
+//! Opening checks sizes, headers and index ranges only. Each artifact keeps the references of
+//! the blobs it reads ([`Provenance`]); whoever is about to read their bytes — a stage on its
+//! miss path, a command writing maps — has them fully verified first (`Engine::verify_inputs`),
+//! so a hit that nothing reads is never hashed.
 
-use cycomatch_cache::{ArrayBlob, Digest, Manifest, Store};
+use cycomatch_cache::{ActionKey, ArrayBlob, BlobRef, Digest, Manifest, Store};
 use cycomatch_stages::fmap::{DistanceMatrix, Spectrum};
 use faer::MatRef;
 
@@ -42,6 +47,33 @@ pub enum ArtifactError {
         shape: Vec<usize>,
         expected: String,
     },
+}
+
+/// The blobs an artifact reads and the entry that made them: what is verified before they are
+/// read, and what is reported (and recomputed) when one fails.
+#[derive(Debug, Clone)]
+pub struct Provenance {
+    pub key: ActionKey,
+    pub stage: String,
+    /// The entry's label as its manifest records it (`eigenbasis/tr_reg_000`).
+    pub label: String,
+    /// (output name, blob).
+    pub blobs: Vec<(String, BlobRef)>,
+}
+
+impl Provenance {
+    /// The outputs `names` of entry `m` (those it has).
+    fn of(m: &Manifest, names: &[&str]) -> Provenance {
+        Provenance {
+            key: m.key,
+            stage: m.description.stage.clone(),
+            label: m.label.clone(),
+            blobs: names
+                .iter()
+                .filter_map(|n| m.outputs.get(*n).map(|r| (n.to_string(), r.clone())))
+                .collect(),
+        }
+    }
 }
 
 fn output<T: cycomatch_cache::Element>(
@@ -88,6 +120,7 @@ pub fn outputs_digest(m: &Manifest) -> Digest {
 
 pub struct EigenArtifact {
     pub digest: Digest,
+    pub provenance: Provenance,
     values: ArrayBlob<f64>,
     vectors: ArrayBlob<f64>,
     mass: ArrayBlob<f64>,
@@ -113,6 +146,7 @@ impl EigenArtifact {
         }
         Ok(EigenArtifact {
             digest: outputs_digest(m),
+            provenance: Provenance::of(m, &["values", "vectors", "mass"]),
             values,
             vectors,
             mass,
@@ -141,6 +175,7 @@ impl EigenArtifact {
 
 pub struct GeodesicArtifact {
     pub digest: Digest,
+    pub provenance: Provenance,
     distances: ArrayBlob<f32>,
     pub diameter: f64,
     n: usize,
@@ -168,6 +203,7 @@ impl GeodesicArtifact {
         }
         Ok(GeodesicArtifact {
             digest: outputs_digest(m),
+            provenance: Provenance::of(m, &["distances", "diameter"]),
             diameter: diameter[0],
             distances,
             n,
@@ -181,6 +217,7 @@ impl GeodesicArtifact {
 
 pub struct ShotArtifact {
     pub digest: Digest,
+    pub provenance: Provenance,
     descriptors: ArrayBlob<f32>,
     n: usize,
     dim: usize,
@@ -199,6 +236,7 @@ impl ShotArtifact {
         };
         Ok(ShotArtifact {
             digest: outputs_digest(m),
+            provenance: Provenance::of(m, &["descriptors"]),
             descriptors,
             n,
             dim,
@@ -249,6 +287,9 @@ fn check_map(
 /// A point map, and the functional map behind it when there is one.
 pub struct MapArtifact {
     pub digest: Digest,
+    /// The point map's blob alone (what most readers read) and the functional map's.
+    pub map_provenance: Provenance,
+    pub fmap_provenance: Provenance,
     map: ArrayBlob<u32>,
     fmap: Option<ArrayBlob<f64>>,
     /// What each outer iteration of Algorithm 1 did (landmarks, dimension), when it made this map.
@@ -282,6 +323,8 @@ impl MapArtifact {
         };
         Ok(MapArtifact {
             digest: outputs_digest(m),
+            map_provenance: Provenance::of(m, &["map"]),
+            fmap_provenance: Provenance::of(m, &["fmap"]),
             map,
             fmap,
             rounds,
@@ -304,12 +347,10 @@ impl MapArtifact {
             Some(f) => Some(output::<f64>(store, m, f)?),
             None => None,
         };
-        let mut bytes = map.digest().to_hex().into_bytes();
-        if let Some(f) = &fmap {
-            bytes.extend_from_slice(f.digest().to_hex().as_bytes());
-        }
         Ok(MapArtifact {
-            digest: Digest::of_bytes(&bytes),
+            digest: named_map_digest(m, map_name, fmap_name),
+            map_provenance: Provenance::of(m, &[map_name]),
+            fmap_provenance: Provenance::of(m, fmap_name.as_slice()),
             map,
             fmap,
             rounds: None,
@@ -321,6 +362,13 @@ impl MapArtifact {
         self.map.as_slice()
     }
 
+    /// The point map's blob and, when there is one, the functional map's.
+    pub fn provenance(&self) -> Provenance {
+        let mut p = self.map_provenance.clone();
+        p.blobs.extend(self.fmap_provenance.blobs.iter().cloned());
+        p
+    }
+
     /// The functional map as a k_i × k_j view (stored row-major, so viewed transposed-free by rows).
     pub fn fmap(&self) -> Option<MatRef<'_, f64>> {
         self.fmap.as_ref().map(|f| {
@@ -328,6 +376,22 @@ impl MapArtifact {
             MatRef::from_row_major_slice(f.as_slice(), s[0], s[1])
         })
     }
+}
+
+/// The digest of one map of a collection entry (`map/{e}`, with `fmap/{e}`), as
+/// [`MapArtifact::open_named`] gives it and `status` derives it: of those outputs' digests.
+pub fn named_map_digest(m: &Manifest, map_name: &str, fmap_name: Option<&str>) -> Digest {
+    let hex = |n: &str| {
+        m.outputs
+            .get(n)
+            .map(|r| r.digest.to_hex())
+            .unwrap_or_default()
+    };
+    let mut bytes = hex(map_name).into_bytes();
+    if let Some(f) = fmap_name {
+        bytes.extend_from_slice(hex(f).as_bytes());
+    }
+    Digest::of_bytes(&bytes)
 }
 
 /// A faer matrix as row-major data for `put_array` with shape [rows, cols].

@@ -76,6 +76,8 @@ impl Engine {
             params,
         )?;
         self.cached(stage, "consistency/collection", &desc, |store| {
+            let maps: Vec<_> = pairwise.iter().map(|p| p.provenance()).collect();
+            self.verify_inputs(&maps.iter().chain(eigen.iter().map(|e| &e.provenance)).collect::<Vec<_>>())?;
             let fail = |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
             let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;
             let set = cycles::weighted_cycles(&graph, cycle_params).map_err(|e| fail(&e))?;
@@ -159,6 +161,12 @@ impl Engine {
             "consistent_zoomout/collection",
             &desc,
             |store| {
+                let read: Vec<_> = pairwise
+                    .iter()
+                    .map(|p| &p.map_provenance)
+                    .chain(eigen.iter().map(|e| &e.provenance))
+                    .collect();
+                self.verify_inputs(&read)?;
                 let fail =
                     |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
                 let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;

@@ -110,6 +110,7 @@ impl Engine {
             &format!("{stage}/{edge}"),
             &desc,
             |store| {
+                self.verify_inputs(&[&source.provenance, &target.provenance])?;
                 let map = knn::nearest_neighbors(source.matrix(), target.matrix())
                     .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?;
                 map_outputs(store, &map, None)
@@ -165,6 +166,7 @@ impl Engine {
             &format!("{stage}/{edge}"),
             &desc,
             |store| {
+                self.verify_inputs(&[&source.provenance, &target.provenance])?;
                 let (c, map) = fmap::descriptor_fit(
                     &fmap::FitShape {
                         spectrum: source.spectrum(),
@@ -251,6 +253,13 @@ impl Engine {
             &format!("{stage}/{edge}{suffix}"),
             &desc,
             |store| {
+                self.verify_inputs(&[
+                    &initial.map_provenance,
+                    &source.provenance,
+                    &target.provenance,
+                    &source_geo.provenance,
+                    &target_geo.provenance,
+                ])?;
                 let (s, t) = (source.spectrum(), target.spectrum());
                 let (sd, td) = (source_geo.matrix(), target_geo.matrix());
                 let r = fmap::refine(&s, &t, sd, td, initial.map(), params)
@@ -281,6 +290,29 @@ impl Engine {
             &format!("{stage}/{edge}"),
             &desc,
             |store| {
+                let (p1, p2) = (first.provenance(), second.provenance());
+                let mut read = vec![
+                    &p1,
+                    &p2,
+                    &inputs.source.provenance,
+                    &inputs.target.provenance,
+                ];
+                if matches!(
+                    criterion,
+                    StartSelection::Distortion | StartSelection::Combined
+                ) {
+                    read.extend([&inputs.source_geo.provenance, &inputs.target_geo.provenance]);
+                }
+                if matches!(
+                    criterion,
+                    StartSelection::ShotAgreement | StartSelection::Combined
+                ) {
+                    read.extend([
+                        &inputs.source_shot.provenance,
+                        &inputs.target_shot.provenance,
+                    ]);
+                }
+                self.verify_inputs(&read)?;
                 let fail = |e| EngineError::stage(stage, &edge.to_string(), e);
                 let (s, t) = (inputs.source.spectrum(), inputs.target.spectrum());
                 let maps = [first, second];
@@ -364,6 +396,11 @@ impl Engine {
             &format!("{stage}/{edge}"),
             &desc,
             |store| {
+                self.verify_inputs(&[
+                    &initial.map_provenance,
+                    &source.provenance,
+                    &target.provenance,
+                ])?;
                 let (c, map) = fmap::zoomout(
                     &source.spectrum(),
                     &target.spectrum(),

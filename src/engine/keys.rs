@@ -335,3 +335,50 @@ pub fn consistent_zoomout_from_digests(
     }
     Ok(d)
 }
+
+/// The evaluation of one method's maps (`evaluation_stage.rs`): the shapes and edges, and as
+/// inputs each edge's map (`maps`, the digests `MapArtifact` and `status` give) and the digests
+/// of its ground-truth pairs (and symmetric pairs), each shape's mesh (vertex count and area)
+/// and, where computed, its geodesic outputs (matrix and diameter).
+pub fn evaluation(
+    collection: &crate::collection::Collection,
+    edges: &[(usize, usize)],
+    maps: &[Digest],
+    geodesics: &[Option<Digest>],
+) -> Result<KeyDescription, EngineError> {
+    use cycomatch_stages::eval::{EvaluationParams, EvaluationStage};
+    let params = EvaluationParams {
+        shapes: collection.shapes.iter().map(|s| s.name.clone()).collect(),
+        edges: edges.iter().map(|&(i, j)| [i, j]).collect(),
+    };
+    let pairs_digest = |pairs: &[(u32, u32)]| {
+        let mut bytes = Vec::with_capacity(8 + pairs.len() * 8);
+        bytes.extend_from_slice(&(pairs.len() as u64).to_le_bytes());
+        for &(a, b) in pairs {
+            bytes.extend_from_slice(&a.to_le_bytes());
+            bytes.extend_from_slice(&b.to_le_bytes());
+        }
+        Digest::of_bytes(&bytes)
+    };
+    let mut d = describe::<EvaluationStage>(&params)?;
+    for (e, &(i, j)) in edges.iter().enumerate() {
+        let edge = format!(
+            "{}->{}",
+            collection.shapes[i].name, collection.shapes[j].name
+        );
+        d = d.input(&format!("map/{edge}"), maps[e]);
+        if let Some(p) = collection.truth.pairs(i, j) {
+            d = d.input(&format!("truth/{edge}"), pairs_digest(&p));
+        }
+        if let Some(p) = collection.symmetric_pairs(i, j) {
+            d = d.input(&format!("symmetric/{edge}"), pairs_digest(&p));
+        }
+    }
+    for (s, g) in collection.shapes.iter().zip(geodesics) {
+        d = d.input(&format!("mesh/{}", s.name), s.digest);
+        if let Some(g) = g {
+            d = d.input(&format!("geodesics/{}", s.name), *g);
+        }
+    }
+    Ok(d)
+}

@@ -10,17 +10,27 @@
 //! | counting what ran and what was reused | `counters.rs` |
 //! | entries found damaged and recomputed | `repairs.rs` |
 //! | opening the store (full verification, read-only stores, overlays) | `store_access.rs` |
+//! | the evaluation of each method's maps | `evaluation_stage.rs` |
+//!
+//! A hit is opened with cheap checks only (sizes, headers, index ranges). A stage that misses
+//! verifies the blobs of the inputs it reads (full hash, once per process: `verify_inputs`)
+//! before it computes; so do the commands before they read maps. A blob that fails is
+//! quarantined, the repair recorded, and `EngineError::InputDamaged` returned: the caller runs
+//! the plan again, where the damaged entry misses and recomputes.
 
 pub mod artifacts;
 pub mod collection_stages;
 pub mod counters;
 pub mod edge_stages;
+pub mod evaluation_stage;
 pub mod keys;
 pub mod repairs;
 pub mod shape_stages;
 pub mod store_access;
 
-pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
+pub use artifacts::{
+    ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, Provenance, ShotArtifact,
+};
 pub use counters::{StageCounts, StageEvent};
 pub use repairs::{Repair, Repairs};
 pub use store_access::{open_store, open_store_with};
@@ -51,6 +61,10 @@ pub enum EngineError {
         missing: Vec<String>,
         waiting: usize,
     },
+    /// A blob about to be read failed its full check: it is quarantined and the repair recorded;
+    /// running the plan again recomputes the entry that made it (`Executed::with_inputs`).
+    #[error("{0}; it is recomputed when the plan runs again")]
+    InputDamaged(Box<Repair>),
 }
 
 impl EngineError {
@@ -206,7 +220,7 @@ impl Engine {
         let damage = match self.store.lookup(&key)? {
             Lookup::Hit(m) => match open(&self.store, &m) {
                 Ok(t) => {
-                    self.counts.record(stage, StageEvent::Cached);
+                    self.counts.record(stage, &key, StageEvent::Cached);
                     return Ok(t);
                 }
                 Err(e) => match repairs::from_open(&e) {
@@ -260,12 +274,47 @@ impl Engine {
             outputs,
             Some(elapsed.as_secs_f64()),
         )?;
-        self.counts.record(stage, StageEvent::Computed(elapsed));
+        self.counts
+            .record(stage, &key, StageEvent::Computed(elapsed));
         Ok(open(&self.store, &manifest)?)
     }
 }
 
 impl Engine {
+    /// Full verification (once per process) of every blob `inputs` name, before they are read.
+    /// The first that fails is quarantined, recorded in `repairs` as the entry that made it,
+    /// and returned as [`EngineError::InputDamaged`].
+    pub fn verify_inputs(&self, inputs: &[&Provenance]) -> Result<(), EngineError> {
+        for p in inputs {
+            for (output, r) in &p.blobs {
+                match self.store.verify_blob(r) {
+                    Ok(()) => {}
+                    Err(e @ cycomatch_cache::CacheError::CorruptBlob { .. })
+                    | Err(e @ cycomatch_cache::CacheError::MissingBlob { .. }) => {
+                        let problem = match &e {
+                            cycomatch_cache::CacheError::CorruptBlob { detail, .. } => {
+                                detail.clone()
+                            }
+                            _ => "blob missing".to_string(),
+                        };
+                        let repair = Repair {
+                            label: p.label.clone(),
+                            stage: p.stage.clone(),
+                            key: p.key.to_hex(),
+                            output: Some(output.clone()),
+                            blob: Some(r.digest.to_hex()),
+                            problem,
+                        };
+                        self.repairs.push(repair.clone());
+                        return Err(EngineError::InputDamaged(Box::new(repair)));
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Records this run's entries as the pipeline's gc roots, unless the store is read-only
     /// (nothing may be written to it; with an overlay the record goes to the overlay).
     pub fn record_run(&self, pipeline: &str) -> Result<(), EngineError> {

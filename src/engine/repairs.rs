@@ -2,12 +2,13 @@
 //! what `run`, `eval`, `export`, `report` and `match` print on stderr and report in `--json` as
 //! `repaired`.
 //!
-//! A lookup that finds an entry whose manifest is corrupt, or one of whose outputs is missing,
-//! has the wrong size or header, or (with full verification, the default) does not hash to its
-//! name, quarantines what was bad and misses; so does a hit whose point map holds a vertex the
-//! target does not have (`artifacts.rs`). The stage then recomputes, and since stages are
-//! deterministic the rewritten outputs have the digests the entry named, so nothing downstream
-//! changes key.
+//! A lookup that finds an entry whose manifest is corrupt, or one of whose outputs is missing
+//! or has the wrong size or header, quarantines what was bad and misses; so does a hit whose
+//! point map holds a vertex the target does not have (`artifacts.rs`). A blob that does not
+//! hash to its name (full verification, the default) is found when something is about to read
+//! it (`Engine::verify_inputs`): it is quarantined and recorded here, and the plan runs again,
+//! where its entry misses. The stage then recomputes, and since stages are deterministic the
+//! rewritten outputs have the digests the entry named, so nothing downstream changes key.
 
 use cycomatch_cache::{CacheError, MissReason};
 use serde::Serialize;
@@ -108,11 +109,31 @@ pub(super) fn from_open(e: &ArtifactError) -> Option<(Option<String>, Option<Str
 #[derive(Debug, Default)]
 pub struct Repairs {
     inner: Mutex<Vec<Repair>>,
+    /// How many of them have been printed (`unprinted`).
+    printed: Mutex<usize>,
 }
 
 impl Repairs {
+    /// Records `r`, unless the same entry's same blob is already recorded: a blob found
+    /// damaged on the way to being read is recorded then, and found missing (quarantined) when
+    /// the plan runs again to recompute it.
     pub(super) fn push(&self, r: Repair) {
-        self.inner.lock().unwrap_or_else(|p| p.into_inner()).push(r);
+        let mut v = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+        let seen = v
+            .iter()
+            .any(|o| o.key == r.key && o.blob.is_some() && o.blob == r.blob);
+        if !seen {
+            v.push(r);
+        }
+    }
+
+    /// The repairs not yet returned by this method (for printing each once).
+    pub fn unprinted(&self) -> Vec<Repair> {
+        let all = self.snapshot();
+        let mut printed = self.printed.lock().unwrap_or_else(|p| p.into_inner());
+        let new = all[(*printed).min(all.len())..].to_vec();
+        *printed = all.len();
+        new
     }
 
     pub fn snapshot(&self) -> Vec<Repair> {

@@ -62,6 +62,7 @@ pub struct Plan<'a> {
 }
 
 /// Everything the run produced, by shape and by edge.
+#[derive(Default)]
 pub struct Outputs {
     pub eigen: Vec<OnceLock<Arc<EigenArtifact>>>,
     pub geodesics: Vec<OnceLock<Arc<GeodesicArtifact>>>,

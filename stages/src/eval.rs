@@ -22,6 +22,27 @@ pub enum EvalError {
     ShortCycle,
 }
 
+/// The evaluation of one method's point maps over a collection (geodesic errors per edge,
+/// symmetric flips, cycle errors, CQC curve) as a cached stage: its key names the shapes and
+/// edges, and as inputs the digests of what it reads (each edge's map and ground-truth pairs,
+/// each shape's mesh and geodesic matrix with its diameter). Bump `VERSION` when the figures
+/// it stores, or how they are computed, change.
+pub struct EvaluationStage;
+
+/// What names an evaluation besides its inputs: the shapes (their names appear in the figures)
+/// and the directed edges, as shape indices.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct EvaluationParams {
+    pub shapes: Vec<String>,
+    pub edges: Vec<[usize; 2]>,
+}
+
+impl crate::Stage for EvaluationStage {
+    const NAME: &'static str = "evaluation";
+    const VERSION: u32 = 1;
+    type Params = EvaluationParams;
+}
+
 /// Per-point errors and their means under both normalisations.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ErrorSummary {

@@ -208,8 +208,8 @@ fn a_read_only_store_serves_hits_and_refuses_every_write() {
     assert_eq!(snapshot(base.path()), before, "the read-only store changed");
 }
 
-/// A corrupt blob in the read-only base is a miss (not moved to quarantine: the base is not
-/// touched); recomputed into the overlay, the entry is a hit from the overlay's good copy.
+/// A corrupt blob in the read-only base, once found, is a miss (not moved to quarantine: the
+/// base is not touched); recomputed into the overlay, the entry is a hit from the overlay's good copy.
 #[test]
 fn a_corrupt_base_blob_is_recomputed_into_the_overlay_and_left_in_place() {
     let base = filled_base();
@@ -229,6 +229,10 @@ fn a_corrupt_base_blob_is_recomputed_into_the_overlay_and_left_in_place() {
     let before = snapshot(base.path());
 
     let store = Store::open_layered(base.path(), Some(top.path()), true, verifying()).unwrap();
+    // A lookup checks sizes only; the full check before the bytes are read finds the damage,
+    // and from then on the entry misses.
+    let hit = store.lookup(&desc(1).key()).unwrap().hit().unwrap();
+    assert!(store.verify_blob(&hit.outputs["x"]).is_err());
     assert!(matches!(
         store.lookup(&desc(1).key()).unwrap(),
         Lookup::Miss(MissReason::OutputCorrupt { .. })
