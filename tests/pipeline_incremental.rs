@@ -70,14 +70,23 @@ fn reruns_only_what_changed() {
         1,
         "the collection stage depends on every edge"
     );
-    assert_eq!(total_computed(&alpha), 21, "{}", alpha["stages"]);
+    // The evaluation of the two methods whose maps changed (pairwise, refined), not of the
+    // initial maps.
+    assert_eq!(computed(&alpha, "evaluation"), 2, "{}", alpha["stages"]);
+    assert_eq!(total_computed(&alpha), 23, "{}", alpha["stages"]);
 
     // A consistency parameter: only the collection stage reruns.
     let mu = run(d, &["--set", &shapes(5), "--set", "consistency.mu=2.0"]);
     assert_eq!(computed(&mu, "consistency"), 1);
     assert_eq!(
-        total_computed(&mu),
+        computed(&mu, "evaluation"),
         1,
+        "refined only: {}",
+        mu["stages"]
+    );
+    assert_eq!(
+        total_computed(&mu),
+        2,
         "no per-shape or per-edge stage reruns: {}",
         mu["stages"]
     );

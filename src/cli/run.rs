@@ -242,8 +242,9 @@ pub fn execute(
 }
 
 /// How many times at most the plan runs in one command: a blob found damaged when it is about
-/// to be read makes the plan run again (its entry then misses and recomputes).
-pub const MAX_PASSES: usize = 3;
+/// to be read makes the plan run again (its entry then misses and recomputes). Each pass that
+/// fails so has quarantined at least one more blob, so the passes end; this bounds them.
+pub const MAX_PASSES: usize = 5;
 
 fn is_input_damaged(e: &anyhow::Error) -> bool {
     matches!(

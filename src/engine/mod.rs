@@ -223,7 +223,7 @@ impl Engine {
                     self.counts.record(stage, &key, StageEvent::Cached);
                     return Ok(t);
                 }
-                Err(e) => match repairs::from_open(&e) {
+                Err(e) => match repairs::from_open(&e).map(|d| repairs::name_output(d, &m)) {
                     Some(d) => {
                         // The store quarantines what fails its own checks; what only the engine
                         // can judge (index ranges, decoding) is quarantined here.
@@ -282,9 +282,10 @@ impl Engine {
 
 impl Engine {
     /// Full verification (once per process) of every blob `inputs` name, before they are read.
-    /// The first that fails is quarantined, recorded in `repairs` as the entry that made it,
-    /// and returned as [`EngineError::InputDamaged`].
+    /// Each that fails is quarantined and recorded in `repairs` as the entry that made it; the
+    /// first is returned as [`EngineError::InputDamaged`].
     pub fn verify_inputs(&self, inputs: &[&Provenance]) -> Result<(), EngineError> {
+        let mut first = None;
         for p in inputs {
             for (output, r) in &p.blobs {
                 match self.store.verify_blob(r) {
@@ -306,13 +307,16 @@ impl Engine {
                             problem,
                         };
                         self.repairs.push(repair.clone());
-                        return Err(EngineError::InputDamaged(Box::new(repair)));
+                        first.get_or_insert(repair);
                     }
                     Err(e) => return Err(e.into()),
                 }
             }
         }
-        Ok(())
+        match first {
+            Some(repair) => Err(EngineError::InputDamaged(Box::new(repair))),
+            None => Ok(()),
+        }
     }
 
     /// Records this run's entries as the pipeline's gc roots, unless the store is read-only

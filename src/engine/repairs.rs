@@ -105,6 +105,21 @@ pub(super) fn from_open(e: &ArtifactError) -> Option<(Option<String>, Option<Str
     }
 }
 
+/// Names the output of `m` that a damaged blob was, when opening only knew its digest.
+pub(super) fn name_output(
+    d: (Option<String>, Option<String>, String),
+    m: &cycomatch_cache::Manifest,
+) -> (Option<String>, Option<String>, String) {
+    let output = d.0.or_else(|| {
+        let hex = d.1.as_deref()?;
+        m.outputs
+            .iter()
+            .find(|(_, r)| r.digest.to_hex() == hex)
+            .map(|(name, _)| name.clone())
+    });
+    (output, d.1, d.2)
+}
+
 /// The repairs of one engine, in the order they happened.
 #[derive(Debug, Default)]
 pub struct Repairs {
