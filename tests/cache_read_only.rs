@@ -80,8 +80,10 @@ fn snapshot(root: &Path) -> Snapshot {
     out
 }
 
+/// `v` without `key`, nor `verified` (what this invocation hashed, and how fast).
 fn without(mut v: Value, key: &str) -> Value {
     v.as_object_mut().unwrap().remove(key);
+    v.as_object_mut().unwrap().remove("verified");
     v
 }
 
@@ -174,9 +176,16 @@ fn a_read_only_store_serves_hits_and_an_overlay_takes_the_misses() {
         .map(|e| e["stage"].as_str().unwrap())
         .collect();
     stages.sort();
+    // The changed maps, and the evaluation of the two methods made from them (pairwise,
+    // refined; the initial maps did not change).
     assert_eq!(
         stages,
-        [["algorithm1"; 6].as_slice(), &["consistency"]].concat()
+        [
+            ["algorithm1"; 6].as_slice(),
+            &["consistency"],
+            &["evaluation"; 2]
+        ]
+        .concat()
     );
 
     // A rerun with the overlay (named by the environment this time) is a full hit.

@@ -115,8 +115,10 @@ pub struct EvalDocument<'a> {
     pub repaired: Vec<crate::engine::Repair>,
     /// How the store was opened (`read_write`, `read_only`, `overlay`; see `run --json`).
     pub store_access: cycomatch_cache::StoreAccess,
-    /// What full verification of blobs hashed before they were read (see `run --json`).
-    pub verified: cycomatch_cache::ReadVerification,
+    /// What full verification of blobs hashed before they were read (see `run --json`); in
+    /// `eval --json` only, not in `evaluation.json` (it varies from one invocation to the next).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub verified: Option<cycomatch_cache::ReadVerification>,
     #[serde(flatten)]
     pub evaluation: &'a RunEvaluation,
 }
@@ -219,7 +221,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| x.pipeline.export_dir().join("eval"));
-    let doc = EvalDocument {
+    let mut doc = EvalDocument {
         pipeline: pipeline_label(&x),
         collection: &x.collection.source,
         shapes: x.collection.shapes.len(),
@@ -228,11 +230,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         stages: x.engine.counts.snapshot(),
         repaired: x.engine.repairs.snapshot(),
         store_access: x.engine.store.access().clone(),
-        verified: x.engine.store.read_verification(),
+        verified: None,
         evaluation: &evaluation,
     };
     let written = write_files(&out, &doc)?;
     x.engine.record_run(&x.pipeline.name)?;
+    doc.verified = Some(x.engine.store.read_verification());
     if a.json {
         println!("{}", serde_json::to_string_pretty(&doc)?);
     } else {

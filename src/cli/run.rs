@@ -205,14 +205,16 @@ pub fn execute(
         // Name every instance the read-only store lacks now, rather than the first one the
         // scheduler happens to reach.
         let st = crate::status::status(&pipeline, &collection, &edges, &engine.store)?;
+        // The evaluation is computed without being stored when the store cannot take it
+        // (`Engine::evaluation`).
         let missing: Vec<String> = st
             .iter()
-            .filter(|t| t.state == crate::status::State::Stale)
+            .filter(|t| t.state == crate::status::State::Stale && t.stage != "evaluation")
             .map(|t| format!("{}: {}", t.label, t.reasons.join("; ")))
             .collect();
         let waiting = st
             .iter()
-            .filter(|t| t.state == crate::status::State::Waiting)
+            .filter(|t| t.state == crate::status::State::Waiting && t.stage != "evaluation")
             .count();
         if !missing.is_empty() {
             return Err(crate::engine::EngineError::ReadOnlyMiss {

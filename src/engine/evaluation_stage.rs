@@ -30,42 +30,60 @@ impl Engine {
             .map(|g| g.get().map(|g| g.digest))
             .collect();
         let desc = keys::evaluation(collection, edges, &digests, &geo_digests)?;
+        let figures = || {
+            let read: Vec<&Provenance> = method
+                .maps
+                .iter()
+                .map(|m| &m.map_provenance)
+                .chain(
+                    geodesics_read(collection, edges)
+                        .into_iter()
+                        .filter_map(|i| geodesics[i].get().map(|g| &g.provenance)),
+                )
+                .collect();
+            self.verify_inputs(&read)?;
+            let maps: Vec<&[u32]> = method.maps.iter().map(|m| m.map()).collect();
+            let geo = |i: usize| geodesics[i].get().map(|g| g.as_ref());
+            evaluate_method(collection, edges, &maps, &geo)
+                .map_err(|e| EngineError::stage(stage, &method.name, e))
+        };
+        let open = |store: &cycomatch_cache::Store, m: &cycomatch_cache::Manifest| {
+            let r = m
+                .outputs
+                .get("figures")
+                .ok_or_else(|| ArtifactError::MissingOutput {
+                    key: m.key.to_hex(),
+                    stage: m.description.stage.clone(),
+                    output: "figures".into(),
+                })?;
+            Ok(store.get_value::<MethodEvaluation>(r)?)
+        };
+        if super::store_access::unwritable_store(self.store.access()).is_some() {
+            // A read-only store without an overlay (filled before the evaluation was a stage):
+            // its stored figures when it has them, else computed here and not stored.
+            if let cycomatch_cache::Lookup::Hit(m) = self.store.lookup(&desc.key())? {
+                if let Ok(f) = open(&self.store, &m) {
+                    self.counts.record(stage, &desc.key(), super::StageEvent::Cached);
+                    return Ok(f);
+                }
+            }
+            let started = std::time::Instant::now();
+            let f = figures()?;
+            let event = super::StageEvent::Computed(started.elapsed());
+            self.counts.record(stage, &desc.key(), event);
+            return Ok(f);
+        }
         self.cached(
             stage,
             &format!("{stage}/{}", method.name),
             &desc,
             |store| {
-                let read: Vec<&Provenance> = method
-                    .maps
-                    .iter()
-                    .map(|m| &m.map_provenance)
-                    .chain(
-                        geodesics_read(collection, edges)
-                            .into_iter()
-                            .filter_map(|i| geodesics[i].get().map(|g| &g.provenance)),
-                    )
-                    .collect();
-                self.verify_inputs(&read)?;
-                let maps: Vec<&[u32]> = method.maps.iter().map(|m| m.map()).collect();
-                let geo = |i: usize| geodesics[i].get().map(|g| g.as_ref());
-                let figures = evaluate_method(collection, edges, &maps, &geo)
-                    .map_err(|e| EngineError::stage(stage, &method.name, e))?;
                 Ok(BTreeMap::from([(
                     "figures".to_string(),
-                    store.put_value(&figures)?,
+                    store.put_value(&figures()?)?,
                 )]))
             },
-            |store, m| {
-                let r = m
-                    .outputs
-                    .get("figures")
-                    .ok_or_else(|| ArtifactError::MissingOutput {
-                        key: m.key.to_hex(),
-                        stage: m.description.stage.clone(),
-                        output: "figures".into(),
-                    })?;
-                Ok(store.get_value::<MethodEvaluation>(r)?)
-            },
+            open,
         )
     }
 
