@@ -76,7 +76,9 @@ fn consistent_zoomout_is_cached_and_reruns_alone() {
         &[&four[..], &["--set", "consistent_zoomout.step=2"]].concat(),
     );
     assert_eq!(computed(&changed, "consistent_zoomout"), 1);
-    assert_eq!(total_computed(&changed), 1, "{}", changed["stages"]);
+    // and the evaluation of its maps.
+    assert_eq!(computed(&changed, "evaluation"), 1, "{}", changed["stages"]);
+    assert_eq!(total_computed(&changed), 2, "{}", changed["stages"]);
 
     // A consistency parameter reruns the other collection stage only.
     let pairwise = run(
@@ -84,7 +86,13 @@ fn consistent_zoomout_is_cached_and_reruns_alone() {
         &[&four[..], &["--set", "consistency.point_maps=\"pairwise\""]].concat(),
     );
     assert_eq!(computed(&pairwise, "consistency"), 1);
-    assert_eq!(total_computed(&pairwise), 1, "{}", pairwise["stages"]);
+    assert_eq!(
+        computed(&pairwise, "evaluation"),
+        1,
+        "{}",
+        pairwise["stages"]
+    );
+    assert_eq!(total_computed(&pairwise), 2, "{}", pairwise["stages"]);
 }
 
 #[test]

@@ -123,6 +123,47 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             let _ = writeln!(dot, "  \"eigenbasis/{}\" -> \"{node}\";", s.name);
         }
     }
+    // The evaluation of each method: its maps and the geodesic matrices.
+    if geodesics {
+        let mut methods: Vec<(String, Vec<String>)> = Vec::new();
+        let per_edge = |stage: &str| -> Vec<String> {
+            edges
+                .iter()
+                .map(|&(i, j)| {
+                    let (x, y) = (&collection.shapes[i].name, &collection.shapes[j].name);
+                    format!("{stage}/{x}->{y}")
+                })
+                .collect()
+        };
+        methods.push(("initial".into(), per_edge("initial_map")));
+        for (k, r) in c.pairwise.refiners.iter().enumerate() {
+            match k {
+                0 => methods.push((crate::evaluation::PAIRWISE.into(), per_edge(first))),
+                _ => methods.push((r.name().into(), per_edge(r.name()))),
+            }
+        }
+        for (enabled, method, node) in [
+            (c.consistency.enabled, "refined", "consistency/collection"),
+            (
+                c.consistent_zoomout.enabled,
+                "consistent_zoomout",
+                "consistent_zoomout/collection",
+            ),
+        ] {
+            if enabled && collection_stage {
+                methods.push((method.into(), vec![node.to_string()]));
+            }
+        }
+        for (method, inputs) in methods {
+            let node = format!("evaluation/{method}");
+            for input in inputs {
+                let _ = writeln!(dot, "  {} -> {};", quoted(&input), quoted(&node));
+            }
+            for s in &collection.shapes {
+                let _ = writeln!(dot, "  \"geodesics/{}\" -> {};", s.name, quoted(&node));
+            }
+        }
+    }
     dot.push_str("}\n");
     print!("{dot}");
     Ok(ExitCode::SUCCESS)

@@ -63,7 +63,8 @@ impl Engine {
             // its stored figures when it has them, else computed here and not stored.
             if let cycomatch_cache::Lookup::Hit(m) = self.store.lookup(&desc.key())? {
                 if let Ok(f) = open(&self.store, &m) {
-                    self.counts.record(stage, &desc.key(), super::StageEvent::Cached);
+                    self.counts
+                        .record(stage, &desc.key(), super::StageEvent::Cached);
                     return Ok(f);
                 }
             }
