@@ -143,10 +143,11 @@ fn faust_r_subject_incremental() {
     // A refinement parameter: only the refiner reruns.
     let alpha = run(&ten, &["--set", "refine.alpha=0.4"]);
     assert_eq!(computed(&alpha, "algorithm1"), 90);
+    assert_eq!(computed(&alpha, "evaluation"), 2, "pairwise and refined");
     assert_eq!(
         total_computed(&alpha),
-        91,
-        "the refiner and the collection stage only: {}",
+        93,
+        "the refiner, the collection stage and their evaluation only: {}",
         alpha["stages"]
     );
 
@@ -155,11 +156,13 @@ fn faust_r_subject_incremental() {
         &ten,
         &["--set", "refine.alpha=0.4", "--set", "consistency.mu=2.0"],
     );
-    assert_eq!(total_computed(&mu), 1, "{}", mu["stages"]);
+    assert_eq!(total_computed(&mu), 2, "{}", mu["stages"]);
     assert_eq!(computed(&mu, "consistency"), 1);
+    assert_eq!(computed(&mu, "evaluation"), 1, "refined only");
 
     // An eigenbasis parameter of one shape (a per-shape override): that shape's eigenbasis,
-    // its 2(n − 1) = 18 refined edges and the collection stage; nothing else (the SHOT
+    // its 2(n − 1) = 18 refined edges, the collection stage and the evaluation of the two
+    // methods whose maps changed; nothing else (the SHOT
     // initial maps do not use the eigenbases).
     let started = std::time::Instant::now();
     let one = run(
@@ -180,7 +183,8 @@ fn faust_r_subject_incremental() {
     assert_eq!(computed(&one, "eigenbasis"), 1, "{}", one["stages"]);
     assert_eq!(computed(&one, "algorithm1"), 18);
     assert_eq!(computed(&one, "consistency"), 1);
-    assert_eq!(total_computed(&one), 20, "{}", one["stages"]);
+    assert_eq!(computed(&one, "evaluation"), 2, "pairwise and refined");
+    assert_eq!(total_computed(&one), 22, "{}", one["stages"]);
 
     // The report of this collection, from the cache: opens in Chromium with its tables,
     // CQC plot and colour-transfer pictures of real shapes.
