@@ -200,10 +200,13 @@ impl Engine {
     /// `label`, and opens what it stored.
     ///
     /// A hit that fails on the way to use — a corrupt manifest, a missing blob, one that fails
-    /// its size, header or full hash (the store quarantines it and misses), or one that `open`
-    /// finds unusable (a point map naming a vertex the target lacks, a value that does not
-    /// decode: quarantined here) — is recomputed like a miss and recorded in `repairs`. If the
-    /// recomputed outputs fail `open` as well, that is an error naming the blob, never a panic.
+    /// its size or header or has failed its full hash in this process (the store quarantines it
+    /// and misses), or one that `open` finds unusable (a point map naming a vertex the target
+    /// lacks, a decoded value that fails its hash or does not decode: quarantined here) — is
+    /// recomputed like a miss and recorded in `repairs`. If the recomputed outputs fail `open` as
+    /// well, that is an error naming the blob, never a panic. `open` does not hash array blobs:
+    /// `compute` verifies the inputs it reads first (`verify_inputs`), and whoever reads the
+    /// returned artifact's bytes outside a stage does too.
     pub fn cached<T>(
         &self,
         stage: &'static str,
