@@ -178,154 +178,188 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
 
     let truth = ground_truth(&a, &sa, &sb)?;
-    // The per-shape stages first, all of them even when one fails on a read-only store, so that
-    // the error names every missing entry, not only the first.
-    let mut misses = ReadOnlyMisses::default();
-    let (ea, eb) = (
-        misses.note(engine.eigenbasis(&sa, &config.eigenbasis))?,
-        misses.note(engine.eigenbasis(&sb, &config.eigenbasis))?,
-    );
-    let needs_geodesics = a.refiner == RefinerArg::Algorithm1 || truth.is_some();
-    let geo = if needs_geodesics {
-        Some((
-            misses.note(engine.geodesics(&sa, &config.geodesics))?,
-            misses.note(engine.geodesics(&sb, &config.geodesics))?,
-        ))
-    } else {
-        None
-    };
-    let needs_shot = a.init_map.is_none() && matches!(a.init, InitArg::Shot | InitArg::FitAndShot);
-    let shots = if needs_shot {
-        Some((
-            misses.note(engine.shot(&sa, &config.shot))?,
-            misses.note(engine.shot(&sb, &config.shot))?,
-        ))
-    } else {
-        None
-    };
-    // The edge stages wait on these: the initial map(s), and the refiner with its choice.
-    let edge_stages = 1
-        + usize::from(matches!(a.init, InitArg::FitAndShot))
-        + match (a.refiner, a.init) {
-            (RefinerArg::None, _) => 0,
-            (RefinerArg::Algorithm1, InitArg::FitAndShot) => 3,
-            _ => 1,
+    // A blob found damaged on the way to being read is quarantined: run the stages again
+    // (its entry then recomputes), as `run` does.
+    let attempt = || -> anyhow::Result<MatchReport> {
+        // The per-shape stages first, all of them even when one fails on a read-only store, so that
+        // the error names every missing entry, not only the first.
+        let mut misses = ReadOnlyMisses::default();
+        let (ea, eb) = (
+            misses.note(engine.eigenbasis(&sa, &config.eigenbasis))?,
+            misses.note(engine.eigenbasis(&sb, &config.eigenbasis))?,
+        );
+        let needs_geodesics = a.refiner == RefinerArg::Algorithm1 || truth.is_some();
+        let geo = if needs_geodesics {
+            Some((
+                misses.note(engine.geodesics(&sa, &config.geodesics))?,
+                misses.note(engine.geodesics(&sb, &config.geodesics))?,
+            ))
+        } else {
+            None
         };
-    misses.finish(edge_stages)?;
-    let (ea, eb) = (ea.expect("present"), eb.expect("present"));
-    let geo = geo.map(|(ga, gb)| (ga.expect("present"), gb.expect("present")));
-    let shots = shots.map(|(ha, hb)| (ha.expect("present"), hb.expect("present")));
-    let shot_map = |shots: Option<(ShotArtifact, ShotArtifact)>| -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
-        let (ha, hb) = shots.expect("SHOT computed for a SHOT initial map");
-        Ok((engine.initial_map_shot(&edge, &ha, &hb)?, ha, hb))
-    };
-    let mut alternative = None;
-    let initial: MapArtifact = match (&a.init_map, a.init) {
-        (Some(file), _) => {
-            let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
-            let map = io::read_map(
-                file,
-                base,
-                Some(sa.mesh.n_vertices()),
-                Some(sb.mesh.n_vertices()),
-            )?;
-            engine.given_map(&edge, &sa.map_from_input(&sb, &map), sb.mesh.n_vertices())?
+        let needs_shot =
+            a.init_map.is_none() && matches!(a.init, InitArg::Shot | InitArg::FitAndShot);
+        let shots = if needs_shot {
+            Some((
+                misses.note(engine.shot(&sa, &config.shot))?,
+                misses.note(engine.shot(&sb, &config.shot))?,
+            ))
+        } else {
+            None
+        };
+        // The edge stages wait on these: the initial map(s), and the refiner with its choice.
+        let edge_stages = 1
+            + usize::from(matches!(a.init, InitArg::FitAndShot))
+            + match (a.refiner, a.init) {
+                (RefinerArg::None, _) => 0,
+                (RefinerArg::Algorithm1, InitArg::FitAndShot) => 3,
+                _ => 1,
+            };
+        misses.finish(edge_stages)?;
+        let (ea, eb) = (ea.expect("present"), eb.expect("present"));
+        let geo = geo.map(|(ga, gb)| (ga.expect("present"), gb.expect("present")));
+        let shots = shots.map(|(ha, hb)| (ha.expect("present"), hb.expect("present")));
+        let shot_map = |shots: Option<(ShotArtifact, ShotArtifact)>| -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
+            let (ha, hb) = shots.expect("SHOT computed for a SHOT initial map");
+            Ok((engine.initial_map_shot(&edge, &ha, &hb)?, ha, hb))
+        };
+        let mut alternative = None;
+        let initial: MapArtifact = match (&a.init_map, a.init) {
+            (Some(file), _) => {
+                let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
+                let map = io::read_map(
+                    file,
+                    base,
+                    Some(sa.mesh.n_vertices()),
+                    Some(sb.mesh.n_vertices()),
+                )?;
+                engine.given_map(&edge, &sa.map_from_input(&sb, &map), sb.mesh.n_vertices())?
+            }
+            (None, InitArg::Shot) => shot_map(shots)?.0,
+            (None, InitArg::DescriptorFit) => {
+                engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
+            }
+            (None, InitArg::FitAndShot) => {
+                alternative = Some(shot_map(shots)?);
+                engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
+            }
+        };
+        let refined = match a.refiner {
+            RefinerArg::Algorithm1 => {
+                let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
+                let selection = alternative.as_ref().map(|(m, ha, hb)| {
+                    let s = crate::engine::edge_stages::Selection {
+                        criterion: config.pairwise.start_selection,
+                        shot: (ha, hb),
+                    };
+                    (m, s)
+                });
+                Some(engine.algorithm1(
+                    &edge,
+                    &initial,
+                    selection.as_ref().map(|(m, s)| (*m, s)),
+                    &ea,
+                    &eb,
+                    ga,
+                    gb,
+                    &config.refine,
+                )?)
+            }
+            RefinerArg::Zoomout => {
+                Some(engine.zoomout(&edge, &initial, &ea, &eb, &config.zoomout)?)
+            }
+            RefinerArg::None => None,
+        };
+        // What is read below: both maps, and with ground truth the target's geodesics.
+        let mut read = vec![&initial.map_provenance];
+        if let Some(r) = &refined {
+            read.push(&r.map_provenance);
         }
-        (None, InitArg::Shot) => shot_map(shots)?.0,
-        (None, InitArg::DescriptorFit) => {
-            engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
+        if let (Some(_), Some((_, gb))) = (&truth, &geo) {
+            read.push(&gb.provenance);
         }
-        (None, InitArg::FitAndShot) => {
-            alternative = Some(shot_map(shots)?);
-            engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
-        }
-    };
-    let refined = match a.refiner {
-        RefinerArg::Algorithm1 => {
-            let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
-            let selection = alternative.as_ref().map(|(m, ha, hb)| {
-                let s = crate::engine::edge_stages::Selection {
-                    criterion: config.pairwise.start_selection,
-                    shot: (ha, hb),
-                };
-                (m, s)
-            });
-            Some(engine.algorithm1(
-                &edge,
-                &initial,
-                selection.as_ref().map(|(m, s)| (*m, s)),
-                &ea,
-                &eb,
-                ga,
-                gb,
-                &config.refine,
-            )?)
-        }
-        RefinerArg::Zoomout => Some(engine.zoomout(&edge, &initial, &ea, &eb, &config.zoomout)?),
-        RefinerArg::None => None,
-    };
-    let final_map = refined.as_ref().unwrap_or(&initial).map();
+        engine.verify_inputs(&read)?;
+        let final_map = refined.as_ref().unwrap_or(&initial).map();
 
-    let mut report = MatchReport {
-        source: a.a.display().to_string(),
-        target: a.b.display().to_string(),
-        init: match &a.init_map {
-            Some(f) => format!("map file {}", f.display()),
-            None => format!("{:?}", a.init).to_lowercase(),
-        },
-        refiner: format!("{:?}", a.refiner).to_lowercase(),
-        mean_error_diameter: None,
-        mean_error_sqrt_area: None,
-        initial_mean_error_diameter: None,
-        flip_rate: None,
-        orientation_agreement: crate::stages::fmap::orientation_agreement::orientation_agreement(
-            &sa.mesh, &sb.mesh, final_map,
-        ),
-        map_file: None,
-        algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
-        start_choice: refined.as_ref().and_then(|r| r.start.clone()),
-        seconds: 0.0,
-        stages: Default::default(),
-        repaired: Vec::new(),
-        warnings,
-    };
-    if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
-        let area = sb.mesh.total_area();
-        let e = eval::geodesic_error(
-            final_map,
-            &truth.pairs,
-            sa.mesh.n_vertices(),
-            gb.matrix(),
-            gb.diameter,
-            area,
-        )?;
-        let e0 = eval::geodesic_error(
-            initial.map(),
-            &truth.pairs,
-            sa.mesh.n_vertices(),
-            gb.matrix(),
-            gb.diameter,
-            area,
-        )?;
-        report.mean_error_diameter = Some(e.mean_error_diameter);
-        report.mean_error_sqrt_area = Some(e.mean_error_sqrt_area);
-        report.initial_mean_error_diameter = Some(e0.mean_error_diameter);
-        if let Some(sym) = &truth.symmetric {
-            let s = eval::geodesic_error(
+        let mut report = MatchReport {
+            source: a.a.display().to_string(),
+            target: a.b.display().to_string(),
+            init: match &a.init_map {
+                Some(f) => format!("map file {}", f.display()),
+                None => format!("{:?}", a.init).to_lowercase(),
+            },
+            refiner: format!("{:?}", a.refiner).to_lowercase(),
+            mean_error_diameter: None,
+            mean_error_sqrt_area: None,
+            initial_mean_error_diameter: None,
+            flip_rate: None,
+            orientation_agreement:
+                crate::stages::fmap::orientation_agreement::orientation_agreement(
+                    &sa.mesh, &sb.mesh, final_map,
+                ),
+            map_file: None,
+            algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
+            start_choice: refined.as_ref().and_then(|r| r.start.clone()),
+            seconds: 0.0,
+            stages: Default::default(),
+            repaired: Vec::new(),
+            warnings: warnings.clone(),
+        };
+        if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
+            let area = sb.mesh.total_area();
+            let e = eval::geodesic_error(
                 final_map,
-                sym,
+                &truth.pairs,
                 sa.mesh.n_vertices(),
                 gb.matrix(),
                 gb.diameter,
                 area,
             )?;
-            report.flip_rate = Some(eval::flip_rate(&e.per_point, &s.per_point));
+            let e0 = eval::geodesic_error(
+                initial.map(),
+                &truth.pairs,
+                sa.mesh.n_vertices(),
+                gb.matrix(),
+                gb.diameter,
+                area,
+            )?;
+            report.mean_error_diameter = Some(e.mean_error_diameter);
+            report.mean_error_sqrt_area = Some(e.mean_error_sqrt_area);
+            report.initial_mean_error_diameter = Some(e0.mean_error_diameter);
+            if let Some(sym) = &truth.symmetric {
+                let s = eval::geodesic_error(
+                    final_map,
+                    sym,
+                    sa.mesh.n_vertices(),
+                    gb.matrix(),
+                    gb.diameter,
+                    area,
+                )?;
+                report.flip_rate = Some(eval::flip_rate(&e.per_point, &s.per_point));
+            }
         }
-    }
-    if let Some(out) = &a.out {
-        io::write_map(out, &sa.map_to_input(&sb, final_map), &sa.name, &sb.name)?;
-        report.map_file = Some(out.display().to_string());
-    }
+        if let Some(out) = &a.out {
+            io::write_map(out, &sa.map_to_input(&sb, final_map), &sa.name, &sb.name)?;
+            report.map_file = Some(out.display().to_string());
+        }
+        Ok(report)
+    };
+    let mut pass = 1;
+    let mut report = loop {
+        match attempt() {
+            Err(e)
+                if pass < super::run::MAX_PASSES
+                    && matches!(
+                        e.downcast_ref::<crate::engine::EngineError>(),
+                        Some(crate::engine::EngineError::InputDamaged(_))
+                    ) =>
+            {
+                pass += 1;
+                engine.counts.begin_pass();
+            }
+            other => break other?,
+        }
+    };
     report.seconds = started.elapsed().as_secs_f64();
     report.stages = engine.counts.snapshot();
     report.repaired = engine.repairs.snapshot();

@@ -86,7 +86,19 @@ pub fn run(a: &super::run::Args, shard: Shard) -> anyhow::Result<ExitCode> {
                 strict: a.phase.is_some(),
             }),
         };
-        let outcome = scheduler::run(&plan, &engine, workers, &progress);
+        // A blob found damaged when about to be read is quarantined and the phase run again:
+        // its entry then misses and recomputes, the rest hits (as `run` does).
+        let mut pass = 1;
+        let outcome = loop {
+            match scheduler::run(&plan, &engine, workers, &progress) {
+                Err(crate::engine::EngineError::InputDamaged(_))
+                    if pass < super::run::MAX_PASSES =>
+                {
+                    pass += 1;
+                }
+                other => break other,
+            }
+        };
         super::run::print_repairs(&engine);
         outcome?;
     }

@@ -11,18 +11,28 @@
 //! | entries found damaged and recomputed | `repairs.rs` |
 //! | opening the store (full verification, read-only stores, overlays) | `store_access.rs` |
 //! | claims: sharing work with other processes on the store | `sharing.rs` |
+//! | the evaluation of each method's maps | `evaluation_stage.rs` |
+//!
+//! A hit is opened with cheap checks only (sizes, headers, index ranges). A stage that misses
+//! verifies the blobs of the inputs it reads (full hash, once per process: `verify_inputs`)
+//! before it computes; so do the commands before they read maps. A blob that fails is
+//! quarantined, the repair recorded, and `EngineError::InputDamaged` returned: the caller runs
+//! the plan again, where the damaged entry misses and recomputes.
 
 pub mod artifacts;
 pub mod collection_stages;
 pub mod counters;
 pub mod edge_stages;
+pub mod evaluation_stage;
 pub mod keys;
 pub mod repairs;
 pub mod shape_stages;
 pub mod sharing;
 pub mod store_access;
 
-pub use artifacts::{ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
+pub use artifacts::{
+    ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, Provenance, ShotArtifact,
+};
 pub use counters::{StageCounts, StageEvent};
 pub use repairs::{Repair, Repairs};
 pub use sharing::{ClaimActivity, ClaimMode, MissPolicy};
@@ -67,6 +77,10 @@ pub enum EngineError {
     /// A sharded run of one phase needs an entry an earlier phase should have stored.
     #[error("{label} is not in the cache: run the {phase} phase first (cycomatch run --shard I/N --phase {phase}, every shard)")]
     EarlierPhaseMissing { label: String, phase: &'static str },
+    /// A blob about to be read failed its full check: it is quarantined and the repair recorded;
+    /// running the plan again recomputes the entry that made it (`Executed::with_inputs`).
+    #[error("{0}; it is recomputed when the plan runs again")]
+    InputDamaged(Box<Repair>),
 }
 
 impl EngineError {
@@ -199,8 +213,6 @@ pub struct Engine {
     pub computed: std::sync::Mutex<Vec<String>>,
     /// Where each computed entry is also appended as a line, if anywhere (`run --log-computed`).
     computed_log: std::sync::Mutex<Option<(std::path::PathBuf, std::fs::File)>>,
-    /// The entries counted so far (hits, and what this engine computed).
-    hits: std::sync::Mutex<std::collections::HashSet<cycomatch_cache::ActionKey>>,
     /// `true` while a scheduler runs the stages ([`ClaimMode::Defer`]), else [`ClaimMode::Wait`].
     defer_claimed: std::sync::atomic::AtomicBool,
 }
@@ -213,7 +225,6 @@ impl Engine {
             repairs: Repairs::default(),
             used: Default::default(),
             sharing: Default::default(),
-            hits: Default::default(),
             computed: Default::default(),
             computed_log: Default::default(),
             defer_claimed: Default::default(),
@@ -255,19 +266,6 @@ impl Engine {
         }
     }
 
-    /// Counts a hit once per entry: a task put aside while another process computes one of its
-    /// entries looks its other entries up again when it is retried.
-    fn count_hit(&self, stage: &'static str, key: &cycomatch_cache::ActionKey) {
-        let first = self
-            .hits
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(*key);
-        if first {
-            self.counts.record(stage, StageEvent::Cached);
-        }
-    }
-
     fn claim_mode(&self) -> ClaimMode {
         match self
             .defer_claimed
@@ -283,10 +281,13 @@ impl Engine {
     /// `label`, and opens what it stored.
     ///
     /// A hit that fails on the way to use — a corrupt manifest, a missing blob, one that fails
-    /// its size, header or full hash (the store quarantines it and misses), or one that `open`
-    /// finds unusable (a point map naming a vertex the target lacks, a value that does not
-    /// decode: quarantined here) — is recomputed like a miss and recorded in `repairs`. If the
-    /// recomputed outputs fail `open` as well, that is an error naming the blob, never a panic.
+    /// its size or header or has failed its full hash in this process (the store quarantines it
+    /// and misses), or one that `open` finds unusable (a point map naming a vertex the target
+    /// lacks, a decoded value that fails its hash or does not decode: quarantined here) — is
+    /// recomputed like a miss and recorded in `repairs`. If the recomputed outputs fail `open` as
+    /// well, that is an error naming the blob, never a panic. `open` does not hash array blobs:
+    /// `compute` verifies the inputs it reads first (`verify_inputs`), and whoever reads the
+    /// returned artifact's bytes outside a stage does too.
     ///
     /// A miss is claimed before it is computed (`sharing.rs`): when another live process holds
     /// the claim, this waits for its result ([`ClaimMode::Wait`]) or returns
@@ -332,10 +333,10 @@ impl Engine {
         let damage = match self.store.lookup(&key)? {
             Lookup::Hit(m) => match open(&self.store, &m) {
                 Ok(t) => {
-                    self.count_hit(stage, &key);
+                    self.counts.record(stage, &key, StageEvent::Cached);
                     return Ok(Some(t));
                 }
-                Err(e) => match repairs::from_open(&e) {
+                Err(e) => match repairs::from_open(&e).map(|d| repairs::name_output(d, &m)) {
                     Some(d) => {
                         // The store quarantines what fails its own checks; what only the engine
                         // can judge (index ranges, decoding) is quarantined here.
@@ -406,7 +407,7 @@ impl Engine {
         if damage.is_none() {
             if let Lookup::Hit(m) = self.store.lookup(&key)? {
                 if let Ok(t) = open(&self.store, &m) {
-                    self.count_hit(stage, &key);
+                    self.counts.record(stage, &key, StageEvent::Cached);
                     return Ok(Some(t));
                 }
             }
@@ -433,23 +434,57 @@ impl Engine {
             outputs,
             Some(elapsed.as_secs_f64()),
         )?;
-        self.counts.record(stage, StageEvent::Computed(elapsed));
+        self.counts
+            .record(stage, &key, StageEvent::Computed(elapsed));
         self.computed
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .push(label.to_string());
         self.log_computed(label, &key);
-        // A later hit on what this engine computed is not a second instance.
-        self.hits
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .insert(key);
         drop(claim);
         Ok(Some(open(&self.store, &manifest)?))
     }
 }
 
 impl Engine {
+    /// Full verification (once per process) of every blob `inputs` name, before they are read.
+    /// Each that fails is quarantined and recorded in `repairs` as the entry that made it; the
+    /// first is returned as [`EngineError::InputDamaged`].
+    pub fn verify_inputs(&self, inputs: &[&Provenance]) -> Result<(), EngineError> {
+        let mut first = None;
+        for p in inputs {
+            for (output, r) in &p.blobs {
+                match self.store.verify_blob(r) {
+                    Ok(()) => {}
+                    Err(e @ cycomatch_cache::CacheError::CorruptBlob { .. })
+                    | Err(e @ cycomatch_cache::CacheError::MissingBlob { .. }) => {
+                        let problem = match &e {
+                            cycomatch_cache::CacheError::CorruptBlob { detail, .. } => {
+                                detail.clone()
+                            }
+                            _ => "blob missing".to_string(),
+                        };
+                        let repair = Repair {
+                            label: p.label.clone(),
+                            stage: p.stage.clone(),
+                            key: p.key.to_hex(),
+                            output: Some(output.clone()),
+                            blob: Some(r.digest.to_hex()),
+                            problem,
+                        };
+                        self.repairs.push(repair.clone());
+                        first.get_or_insert(repair);
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+        }
+        match first {
+            Some(repair) => Err(EngineError::InputDamaged(Box::new(repair))),
+            None => Ok(()),
+        }
+    }
+
     /// Records this run's entries as the pipeline's gc roots, unless the store is read-only
     /// (nothing may be written to it; with an overlay the record goes to the overlay).
     pub fn record_run(&self, pipeline: &str) -> Result<(), EngineError> {
