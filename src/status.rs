@@ -340,19 +340,50 @@ pub fn status(
         });
         let meshes: Vec<Digest> = collection.shapes.iter().map(|s| s.digest).collect();
         if c.consistency.enabled {
-            let desc = match &digests {
-                Some((pw, eg)) => Some(keys::consistency_from_digests(
-                    edges,
-                    &names,
-                    pw,
-                    eg,
-                    &meshes,
-                    &c.cycles,
-                    &c.consistency.params(),
-                )?),
-                None => None,
+            // Three stages in a row (engine/consistency_stages.rs): the cycle basis needs only
+            // the graph; the solve the basis and the pairwise maps; the point maps both.
+            let (no_pw, no_eg) = (Vec::new(), Vec::new());
+            let (pw, eg) = digests
+                .as_ref()
+                .map_or((&no_pw, &no_eg), |(pw, eg)| (pw, eg));
+            let cd = keys::CollectionDigests {
+                edges,
+                names: &names,
+                pairwise: pw,
+                eigen: eg,
+                meshes: &meshes,
             };
-            let d = p.check("consistency", "collection", desc.clone(), waiting.clone())?;
+            let basis = p.check(
+                "cycle_basis",
+                "collection",
+                Some(keys::cycle_basis(&cd, &c.cycles)?),
+                Vec::new(),
+            )?;
+            let params = c.consistency.params();
+            let solve_desc = match (&digests, basis) {
+                (Some(_), Some(b)) => Some(keys::consistency_solve(&cd, b, &params)?),
+                _ => None,
+            };
+            let mut solve_waits = waiting.clone();
+            if basis.is_none() {
+                solve_waits.push("waits on cycle_basis/collection".into());
+            }
+            let solved = p.check("consistency", "collection", solve_desc, solve_waits.clone())?;
+            let desc = match (&digests, basis, solved) {
+                (Some(_), Some(b), Some(s)) => {
+                    Some(keys::consistent_pointmaps(&cd, b, s, &params)?)
+                }
+                _ => None,
+            };
+            if solved.is_none() {
+                solve_waits.push("waits on consistency/collection".into());
+            }
+            let d = p.check(
+                "consistent_pointmaps",
+                "collection",
+                desc.clone(),
+                solve_waits,
+            )?;
             collection_maps.push(("refined", collection_map_digests(&p, desc, d, edges)?));
         }
         if c.consistent_zoomout.enabled {
@@ -374,7 +405,8 @@ pub fn status(
             ));
         }
     }
-    if geodesics {
+    // No edge yet (a k-nearest graph before its eigenbases): nothing to evaluate.
+    if geodesics && !edges.is_empty() {
         let mut methods = vec![("initial", initial_maps)];
         for (ri, (r, maps)) in c.pairwise.refiners.iter().zip(refined_maps).enumerate() {
             let name = if ri == 0 {

@@ -151,14 +151,29 @@ const KINDS: &[Kind] = &[
     kind(SELECTION_01_02, "start", Readers::All, None),
     kind(ZOOMOUT_23, "map", Readers::All, Some("evaluation/zoomout")),
     kind(ZOOMOUT_23, "fmap", Readers::Export, None),
+    // The consistency refinement's three entries: the cycle set and the solve's report are
+    // decoded (so verified) whenever their entries are opened; the refined functional maps
+    // are the same blobs in the solve's entry and the point maps' (content-addressed).
+    kind("cycle_basis/collection", "cycles", Readers::All, None),
+    kind("consistency/collection", "solve", Readers::All, None),
     kind(
-        "consistency/collection",
+        "consistent_pointmaps/collection",
         "map/3",
         Readers::All,
         Some("evaluation/refined"),
     ),
-    kind("consistency/collection", "fmap/3", Readers::Export, None),
-    kind("consistency/collection", "summary", Readers::Nobody, None),
+    kind(
+        "consistent_pointmaps/collection",
+        "fmap/3",
+        Readers::Export,
+        None,
+    ),
+    kind(
+        "consistent_pointmaps/collection",
+        "summary",
+        Readers::Nobody,
+        None,
+    ),
     kind(
         "consistent_zoomout/collection",
         "map/5",
@@ -267,8 +282,9 @@ fn clean() -> &'static Clean {
         assert_eq!(
             total_computed(&run),
             // per shape 3; per edge 2 initial maps, 2 Algorithm 1 runs, the choice, ZoomOut;
-            // the collection stages; the evaluation of each method
-            4 * 3 + 12 * 6 + 2 + METHODS,
+            // the collection stages (the cycle basis, the solve and its point maps; Consistent
+            // ZoomOut); the evaluation of each method
+            4 * 3 + 12 * 6 + 4 + METHODS,
             "{}",
             run["stages"]
         );
@@ -712,7 +728,7 @@ fn without_verification_flips_change_results_but_index_ranges_are_still_checked(
     // An in-range point-map change: served silently. The point map is a refined (collection)
     // map, which is always exported; an Algorithm 1 map may be the start that
     // `start_selection` did not keep.
-    let served = kind_of("consistency/collection", "map/3");
+    let served = kind_of("consistent_pointmaps/collection", "map/3");
     flip_data(&store, served);
     let (v, _) = run(false);
     assert_eq!(v["repaired"], serde_json::json!([]));

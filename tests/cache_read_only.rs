@@ -182,7 +182,7 @@ fn a_read_only_store_serves_hits_and_an_overlay_takes_the_misses() {
         stages,
         [
             ["algorithm1"; 6].as_slice(),
-            &["consistency"],
+            &["consistency", "consistent_pointmaps"],
             &["evaluation"; 2]
         ]
         .concat()

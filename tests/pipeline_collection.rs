@@ -80,12 +80,21 @@ fn consistent_zoomout_is_cached_and_reruns_alone() {
     assert_eq!(computed(&changed, "evaluation"), 1, "{}", changed["stages"]);
     assert_eq!(total_computed(&changed), 2, "{}", changed["stages"]);
 
-    // A consistency parameter reruns the other collection stage only.
+    // A point-map parameter of the consistency refinement reruns its point maps only (not the
+    // solve, not the other collection stage).
     let pairwise = run(
         d,
         &[&four[..], &["--set", "consistency.point_maps=\"pairwise\""]].concat(),
     );
-    assert_eq!(computed(&pairwise, "consistency"), 1);
+    assert_eq!(
+        (
+            computed(&pairwise, "consistency"),
+            computed(&pairwise, "consistent_pointmaps")
+        ),
+        (0, 1),
+        "{}",
+        pairwise["stages"]
+    );
     assert_eq!(
         computed(&pairwise, "evaluation"),
         1,

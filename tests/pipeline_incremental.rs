@@ -73,7 +73,10 @@ fn reruns_only_what_changed() {
     // The evaluation of the two methods whose maps changed (pairwise, refined), not of the
     // initial maps.
     assert_eq!(computed(&alpha, "evaluation"), 2, "{}", alpha["stages"]);
-    assert_eq!(total_computed(&alpha), 23, "{}", alpha["stages"]);
+    // The cycle basis depends on the graph alone; the solve and its point maps on every edge.
+    assert_eq!(computed(&alpha, "cycle_basis"), 0);
+    assert_eq!(computed(&alpha, "consistent_pointmaps"), 1);
+    assert_eq!(total_computed(&alpha), 24, "{}", alpha["stages"]);
 
     // A consistency parameter: only the collection stage reruns.
     let mu = run(d, &["--set", &shapes(5), "--set", "consistency.mu=2.0"]);
@@ -85,10 +88,41 @@ fn reruns_only_what_changed() {
         mu["stages"]
     );
     assert_eq!(
+        (
+            computed(&mu, "cycle_basis"),
+            computed(&mu, "consistent_pointmaps")
+        ),
+        (0, 1),
+        "the solve and what follows it, not the cycle basis: {}",
+        mu["stages"]
+    );
+    assert_eq!(
         total_computed(&mu),
-        2,
+        3,
         "no per-shape or per-edge stage reruns: {}",
         mu["stages"]
+    );
+    // A point-map parameter: the point maps (and their evaluation), not the solve.
+    let repair = run(
+        d,
+        &[
+            "--set",
+            &shapes(5),
+            "--set",
+            "consistency.mu=2.0",
+            "--set",
+            "consistency.repair_threshold=0.05",
+        ],
+    );
+    assert_eq!(
+        (
+            computed(&repair, "cycle_basis"),
+            computed(&repair, "consistency"),
+            computed(&repair, "consistent_pointmaps"),
+        ),
+        (0, 0, 1),
+        "{}",
+        repair["stages"]
     );
     let m = &mu["evaluation"]["methods"];
     assert!(

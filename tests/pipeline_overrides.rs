@@ -236,7 +236,8 @@ fn one_shapes_eigenbasis_override_reruns_only_what_depends_on_it() {
     assert_eq!(computed(&one, "eigenbasis"), 1, "{}", one["stages"]);
     assert_eq!(computed(&one, "algorithm1"), 6, "its 2(n − 1) edges");
     assert_eq!(computed(&one, "consistency"), 1);
-    assert_eq!(total_computed(&one), 8, "nothing else: {}", one["stages"]);
+    assert_eq!(computed(&one, "consistent_pointmaps"), 1);
+    assert_eq!(total_computed(&one), 9, "nothing else: {}", one["stages"]);
 
     // An override equal to the global value is the same key: nothing reruns.
     let same = run(&["shapes.synth_01.eigenbasis.k=40"]);
@@ -256,5 +257,6 @@ fn one_shapes_eigenbasis_override_reruns_only_what_depends_on_it() {
     assert_eq!(computed(&one_fit, "initial_map"), 6);
     assert_eq!(computed(&one_fit, "algorithm1"), 6);
     assert_eq!(computed(&one_fit, "consistency"), 1);
-    assert_eq!(total_computed(&one_fit), 14, "{}", one_fit["stages"]);
+    assert_eq!(computed(&one_fit, "consistent_pointmaps"), 1);
+    assert_eq!(total_computed(&one_fit), 15, "{}", one_fit["stages"]);
 }

@@ -146,7 +146,7 @@ fn faust_r_subject_incremental() {
     assert_eq!(computed(&alpha, "evaluation"), 2, "pairwise and refined");
     assert_eq!(
         total_computed(&alpha),
-        93,
+        94,
         "the refiner, the collection stage and their evaluation only: {}",
         alpha["stages"]
     );
@@ -156,8 +156,9 @@ fn faust_r_subject_incremental() {
         &ten,
         &["--set", "refine.alpha=0.4", "--set", "consistency.mu=2.0"],
     );
-    assert_eq!(total_computed(&mu), 2, "{}", mu["stages"]);
+    assert_eq!(total_computed(&mu), 3, "{}", mu["stages"]);
     assert_eq!(computed(&mu, "consistency"), 1);
+    assert_eq!(computed(&mu, "consistent_pointmaps"), 1);
     assert_eq!(computed(&mu, "evaluation"), 1, "refined only");
 
     // An eigenbasis parameter of one shape (a per-shape override): that shape's eigenbasis,
@@ -184,7 +185,7 @@ fn faust_r_subject_incremental() {
     assert_eq!(computed(&one, "algorithm1"), 18);
     assert_eq!(computed(&one, "consistency"), 1);
     assert_eq!(computed(&one, "evaluation"), 2, "pairwise and refined");
-    assert_eq!(total_computed(&one), 22, "{}", one["stages"]);
+    assert_eq!(total_computed(&one), 23, "{}", one["stages"]);
 
     // The report of this collection, from the cache: opens in Chromium with its tables,
     // CQC plot and colour-transfer pictures of real shapes.

@@ -123,6 +123,22 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             let _ = writeln!(dot, "  \"eigenbasis/{}\" -> \"{node}\";", s.name);
         }
     }
+    // The consistency refinement is three stages in a row (engine/consistency_stages.rs): the
+    // cycle basis feeds the solve, and both feed the point maps, which also read every pairwise
+    // map, eigenbasis and mesh.
+    if c.consistency.enabled && collection_stage {
+        let (basis, points) = ("cycle_basis/collection", "consistent_pointmaps/collection");
+        let _ = writeln!(dot, "  \"{basis}\" -> \"consistency/collection\";");
+        let _ = writeln!(dot, "  \"{basis}\" -> \"{points}\";");
+        let _ = writeln!(dot, "  \"consistency/collection\" -> \"{points}\";");
+        for &(i, j) in &edges {
+            let (x, y) = (&collection.shapes[i].name, &collection.shapes[j].name);
+            let _ = writeln!(dot, "  \"{first}/{x}->{y}\" -> \"{points}\";");
+        }
+        for s in &collection.shapes {
+            let _ = writeln!(dot, "  \"eigenbasis/{}\" -> \"{points}\";", s.name);
+        }
+    }
     // The evaluation of each method: its maps and the geodesic matrices.
     if geodesics {
         let mut methods: Vec<(String, Vec<String>)> = Vec::new();
@@ -143,7 +159,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             }
         }
         for (enabled, method, node) in [
-            (c.consistency.enabled, "refined", "consistency/collection"),
+            (
+                c.consistency.enabled,
+                "refined",
+                "consistent_pointmaps/collection",
+            ),
             (
                 c.consistent_zoomout.enabled,
                 "consistent_zoomout",

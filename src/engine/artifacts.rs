@@ -63,7 +63,7 @@ pub struct Provenance {
 
 impl Provenance {
     /// The outputs `names` of entry `m` (those it has).
-    fn of(m: &Manifest, names: &[&str]) -> Provenance {
+    pub(crate) fn of(m: &Manifest, names: &[&str]) -> Provenance {
         Provenance {
             key: m.key,
             stage: m.description.stage.clone(),
@@ -76,7 +76,7 @@ impl Provenance {
     }
 }
 
-fn output<T: cycomatch_cache::Element>(
+pub(crate) fn output<T: cycomatch_cache::Element>(
     store: &Store,
     m: &Manifest,
     name: &str,

@@ -1,25 +1,17 @@
-//! The collection stage: cycle basis, cycle weights, sampling and the consistency refinement
-//! of Eq. 12, over every edge's pairwise functional map; then the point maps of the refined
-//! functional maps, by default all through one set of consistent latent bases of their leading
-//! `latent_k` block (`cycles::latent`; `point_maps = "pairwise"` extracts each edge alone,
-//! which throws most of the refinement's consistency away at the nearest-neighbour step).
+//! The collection stages' shared pieces, and Consistent ZoomOut.
 //!
-//! One cache entry for the whole collection: its inputs are every edge's pairwise output and
-//! every shape's eigenbasis, so adding a shape or changing one edge reruns it, while changing
-//! only its own parameters reruns nothing upstream.
+//! The consistency refinement (cycle basis, the Eq. 12 solve, the point maps) is three stages
+//! of its own (`consistency_stages.rs`); its last entry and Consistent ZoomOut's store their
+//! per-edge maps alike (`put_edge_maps`, `open_edge_maps`).
 //!
-//! The second collection stage, Consistent ZoomOut (`cycles::consistent_zoomout`), has the same
-//! inputs (the pairwise point maps, the eigenbases) plus the meshes for its farthest-point
-//! subsamples, and its own cache entry.
+//! Consistent ZoomOut (`cycles::consistent_zoomout`) has as inputs the pairwise point maps, the
+//! eigenbases and the meshes for its farthest-point subsamples, and one cache entry for the
+//! whole collection.
 
 use super::artifacts::{row_major, ArtifactError, EigenArtifact, MapArtifact};
 use super::{keys, Engine, EngineError};
 use cycomatch_cache::BlobRef;
-use cycomatch_stages::cycles::{
-    self, ConsistencyParams, ConsistentZoomOutParams, CycleBasisParams, PointMapExtraction,
-    ShapeGraph,
-};
-use cycomatch_stages::fmap;
+use cycomatch_stages::cycles::{self, ConsistentZoomOutParams, ShapeGraph};
 use faer::Mat;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -50,96 +42,6 @@ pub struct ConsistencySummary {
 pub struct ConsistentZoomOutSummary {
     pub sizes: Vec<usize>,
     pub latent_residual: Vec<f64>,
-}
-
-impl Engine {
-    /// Refines the pairwise maps of all `edges` (shape indices) jointly.
-    pub fn consistency(
-        &self,
-        shapes: &[super::ShapeInput],
-        edges: &[(usize, usize)],
-        pairwise: &[Arc<MapArtifact>],
-        eigen: &[Arc<EigenArtifact>],
-        cycle_params: &CycleBasisParams,
-        params: &ConsistencyParams,
-    ) -> Result<Vec<MapArtifact>, EngineError> {
-        let stage = "consistency";
-        let names: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
-        let meshes: Vec<_> = shapes.iter().map(|s| s.digest).collect();
-        let desc = keys::consistency(
-            edges,
-            &names,
-            pairwise,
-            eigen,
-            &meshes,
-            cycle_params,
-            params,
-        )?;
-        self.cached(stage, "consistency/collection", &desc, |store| {
-            let maps: Vec<_> = pairwise.iter().map(|p| p.provenance()).collect();
-            self.verify_inputs(&maps.iter().chain(eigen.iter().map(|e| &e.provenance)).collect::<Vec<_>>())?;
-            let fail = |e: &dyn std::fmt::Display| EngineError::stage(stage, "the collection", e);
-            let graph = ShapeGraph::new(names.len(), edges.to_vec()).map_err(|e| fail(&e))?;
-            let set = cycles::weighted_cycles(&graph, cycle_params).map_err(|e| fail(&e))?;
-            let maps: Vec<Mat<f64>> = pairwise
-                .iter()
-                .enumerate()
-                .map(|(e, p)| p.fmap().map(|c| c.to_owned()).ok_or_else(|| fail(&format!("edge {e} has no functional map: use a refiner (algorithm1 or zoomout) before the consistency stage"))))
-                .collect::<Result<_, _>>()?;
-            let areas: Vec<f64> = eigen.iter().map(|e| e.spectrum().mass.iter().sum()).collect();
-            let report = cycles::refine_consistency_at_unit_area(&graph, &maps, &areas, &set.cycles, params).map_err(|e| fail(&e))?;
-            let mut repaired = None;
-            let (point_maps, latent) = match params.point_maps {
-                PointMapExtraction::Pairwise => (
-                    edges
-                        .par_iter()
-                        .zip(report.maps.par_iter())
-                        .map(|(&(i, j), c)| fmap::fmap_to_pointmap(&eigen[i].spectrum(), &eigen[j].spectrum(), c.as_ref(), None))
-                        .collect::<Result<Vec<Vec<u32>>, _>>()
-                        .map_err(|e| fail(&e))?,
-                    None,
-                ),
-                PointMapExtraction::Latent => {
-                    let full = report.maps.iter().map(|c| c.nrows().min(c.ncols())).min().unwrap_or(0);
-                    let k = if params.latent_k == 0 { full } else { params.latent_k.min(full) };
-                    let m = ((params.latent_ratio * k as f64).floor() as usize).max(1);
-                    let refs: Vec<_> = report.maps.iter().map(|c| c.as_ref()).collect();
-                    let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
-                    let consistent = cycles::consistent_pointmaps(&graph, &refs, &spectra, k, m).map_err(|e| fail(&e))?;
-                    let mesh_areas: Vec<f64> = shapes.iter().map(|s| s.mesh.total_area()).collect();
-                    let inputs: Vec<cycles::EdgeMaps> = edges
-                        .iter()
-                        .zip(pairwise)
-                        .zip(&consistent)
-                        .map(|((&(_, j), p), c)| cycles::EdgeMaps {
-                            pairwise: p.map(),
-                            consistent: c,
-                            target_vertices: shapes[j].mesh.vertices(),
-                            target_area: mesh_areas[j],
-                        })
-                        .collect();
-                    let (t, r) = cycles::repair_pointmaps(&inputs, params.repair_threshold).map_err(|e| fail(&e))?;
-                    repaired = Some(r.repaired_fraction);
-                    (t, Some((k, m)))
-                }
-            };
-            let mut out = put_edge_maps(store, &report.maps, &point_maps)?;
-            let summary = ConsistencySummary {
-                cycles: set.cycles.len(),
-                block: report.block,
-                iterations: report.iterations,
-                converged: report.converged,
-                objective_history: report.objective_history.clone(),
-                initial_cycle_residual: report.initial_cycle_residual,
-                final_cycle_residual: report.final_cycle_residual,
-                weight_spread: set.weights.spread,
-                latent: latent.map(|(k, m)| [k, m]),
-                repaired_fraction: repaired,
-            };
-            out.insert("summary".to_string(), store.put_value(&summary)?);
-            Ok(out)
-        }, |store, m| open_edge_maps(store, m, shapes, edges))
-    }
 }
 
 impl Engine {
@@ -200,7 +102,7 @@ impl Engine {
 }
 
 /// A collection stage's per-edge outputs: `fmap/{e}` and `map/{e}` for every edge `e`.
-fn put_edge_maps(
+pub(super) fn put_edge_maps(
     store: &cycomatch_cache::Store,
     fmaps: &[Mat<f64>],
     point_maps: &[Vec<u32>],
@@ -218,7 +120,7 @@ fn put_edge_maps(
 
 /// The per-edge maps of a collection stage's entry, as [`put_edge_maps`] stored them,
 /// range-checked against the shapes of each edge.
-fn open_edge_maps(
+pub(super) fn open_edge_maps(
     store: &cycomatch_cache::Store,
     m: &cycomatch_cache::Manifest,
     shapes: &[super::ShapeInput],

@@ -11,7 +11,9 @@
 //! | initial_map (fit) | method, `[descriptor_fit]` | both shapes' eigenbasis outputs and mesh digests |
 //! | algorithm1 | `[refine]` | initial map (and the alternative one with `init = "fit_and_shot"`), both eigenbases, both geodesic matrices |
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
-//! | consistency | `[consistency]`, `[cycles]`, the edge list | every edge's pairwise map, every eigenbasis |
+//! | cycle_basis | `[cycles]`, the edge list | – |
+//! | consistency (the Eq. 12 solve) | `[consistency]` `k beta mu max_iterations tolerance gradient_tolerance memory`, the edge list | the cycle basis, every edge's pairwise map, every eigenbasis |
+//! | consistent_pointmaps | `[consistency]` `point_maps latent_k latent_ratio repair_threshold`, the edge list | the cycle basis, the solve, every edge's pairwise map, every eigenbasis, every mesh |
 //! | consistent_zoomout | `[consistent_zoomout]`, the edge list | every edge's pairwise map, every eigenbasis, every mesh |
 //!
 //! A shape's parameters come from `PipelineConfig::shape_params` (the global section with its
@@ -200,79 +202,165 @@ pub fn zoomout(d: &PairDigests, p: &ZoomOutParams) -> Result<KeyDescription, Eng
         .input("target_eigen", d.target_eigen))
 }
 
-/// The collection stage: parameters include the graph (shape names and edge list), inputs
-/// every edge's pairwise output, every shape's eigenbasis and every mesh (the repair step
-/// measures disagreements on the target's vertices).
-#[allow(clippy::too_many_arguments)]
-pub fn consistency(
-    edges: &[(usize, usize)],
-    names: &[String],
-    pairwise: &[std::sync::Arc<super::MapArtifact>],
-    eigen: &[std::sync::Arc<super::EigenArtifact>],
-    meshes: &[Digest],
-    cycles: &cycomatch_stages::cycles::CycleBasisParams,
-    p: &cycomatch_stages::cycles::ConsistencyParams,
-) -> Result<KeyDescription, EngineError> {
-    consistency_from_digests(
-        edges,
-        names,
-        &pairwise.iter().map(|m| m.digest).collect::<Vec<_>>(),
-        &eigen.iter().map(|e| e.digest).collect::<Vec<_>>(),
-        meshes,
-        cycles,
-        p,
-    )
+/// What the collection stages read, as digests: the graph (shape names, edge list), every
+/// edge's pairwise output, every shape's eigenbasis output and mesh.
+pub struct CollectionDigests<'a> {
+    pub edges: &'a [(usize, usize)],
+    pub names: &'a [String],
+    pub pairwise: &'a [Digest],
+    pub eigen: &'a [Digest],
+    pub meshes: &'a [Digest],
 }
 
-pub fn consistency_from_digests(
-    edges: &[(usize, usize)],
-    names: &[String],
-    pairwise: &[Digest],
-    eigen: &[Digest],
-    meshes: &[Digest],
-    cycles: &cycomatch_stages::cycles::CycleBasisParams,
-    p: &cycomatch_stages::cycles::ConsistencyParams,
+impl CollectionDigests<'_> {
+    fn edge_list(&self) -> Vec<[usize; 2]> {
+        self.edges.iter().map(|&(i, j)| [i, j]).collect()
+    }
+
+    fn with_pairwise(&self, mut d: KeyDescription) -> KeyDescription {
+        for (e, digest) in self.pairwise.iter().enumerate() {
+            let (i, j) = self.edges[e];
+            d = d.input(
+                &format!("pairwise/{}->{}", self.names[i], self.names[j]),
+                *digest,
+            );
+        }
+        d
+    }
+
+    fn with_eigen(&self, mut d: KeyDescription) -> KeyDescription {
+        for (i, digest) in self.eigen.iter().enumerate() {
+            d = d.input(&format!("eigenbasis/{}", self.names[i]), *digest);
+        }
+        d
+    }
+
+    fn with_meshes(&self, mut d: KeyDescription) -> KeyDescription {
+        for (i, digest) in self.meshes.iter().enumerate() {
+            d = d.input(&format!("mesh/{}", self.names[i]), *digest);
+        }
+        d
+    }
+}
+
+fn collection_key<S: cycomatch_stages::Stage>(
+    params: &impl serde::Serialize,
 ) -> Result<KeyDescription, EngineError> {
-    use cycomatch_stages::cycles::CycleBasisStage;
+    KeyDescription::from_serialize(S::NAME, S::VERSION, params)
+        .map_err(|e| EngineError::stage(S::NAME, "parameters", e))
+}
+
+/// The cycle basis, its weights and sampling: `[cycles]` and the graph; no input (it does not
+/// look at the maps).
+pub fn cycle_basis(
+    c: &CollectionDigests,
+    cycles: &cycomatch_stages::cycles::CycleBasisParams,
+) -> Result<KeyDescription, EngineError> {
     #[derive(serde::Serialize)]
     struct Params<'a> {
-        consistency: &'a cycomatch_stages::cycles::ConsistencyParams,
         cycles: &'a cycomatch_stages::cycles::CycleBasisParams,
-        /// The cycle basis, weights and sampling run inside this stage: their step's own
-        /// name and version, so that bumping it reruns the stage.
-        cycle_basis_step: (&'static str, u32),
         shapes: &'a [String],
         edges: Vec<[usize; 2]>,
     }
-    let params = Params {
-        consistency: p,
+    collection_key::<cycomatch_stages::cycles::CycleBasisStage>(&Params {
         cycles,
-        cycle_basis_step: (
-            <CycleBasisStage as cycomatch_stages::Stage>::NAME,
-            <CycleBasisStage as cycomatch_stages::Stage>::VERSION,
-        ),
-        shapes: names,
-        edges: edges.iter().map(|&(i, j)| [i, j]).collect(),
-    };
-    let mut d = KeyDescription::from_serialize(
-        <cycomatch_stages::cycles::ConsistencyStage as cycomatch_stages::Stage>::NAME,
-        <cycomatch_stages::cycles::ConsistencyStage as cycomatch_stages::Stage>::VERSION,
-        &params,
-    )
-    .map_err(|e| EngineError::stage("consistency", "parameters", e))?;
-    for (e, digest) in pairwise.iter().enumerate() {
-        d = d.input(
-            &format!("pairwise/{}->{}", names[edges[e].0], names[edges[e].1]),
-            *digest,
-        );
+        shapes: c.names,
+        edges: c.edge_list(),
+    })
+}
+
+/// The parameters of the Eq. 12 solve (`consistency` minus the point-map extraction's).
+#[derive(serde::Serialize)]
+struct SolveParams {
+    k: usize,
+    beta: f64,
+    mu: f64,
+    max_iterations: usize,
+    tolerance: f64,
+    gradient_tolerance: f64,
+    memory: usize,
+}
+
+impl SolveParams {
+    fn of(p: &cycomatch_stages::cycles::ConsistencyParams) -> Self {
+        SolveParams {
+            k: p.k,
+            beta: p.beta,
+            mu: p.mu,
+            max_iterations: p.max_iterations,
+            tolerance: p.tolerance,
+            gradient_tolerance: p.gradient_tolerance,
+            memory: p.memory,
+        }
     }
-    for (i, digest) in eigen.iter().enumerate() {
-        d = d.input(&format!("eigenbasis/{}", names[i]), *digest);
+}
+
+/// The parameters of the point-map extraction (`consistency` minus the solve's).
+#[derive(serde::Serialize)]
+struct ExtractionParams {
+    point_maps: cycomatch_stages::cycles::PointMapExtraction,
+    latent_k: usize,
+    latent_ratio: f64,
+    repair_threshold: f64,
+}
+
+impl ExtractionParams {
+    fn of(p: &cycomatch_stages::cycles::ConsistencyParams) -> Self {
+        ExtractionParams {
+            point_maps: p.point_maps,
+            latent_k: p.latent_k,
+            latent_ratio: p.latent_ratio,
+            repair_threshold: p.repair_threshold,
+        }
     }
-    for (i, digest) in meshes.iter().enumerate() {
-        d = d.input(&format!("mesh/{}", names[i]), *digest);
+}
+
+/// The Eq. 12 solve: its parameters of `[consistency]` and the graph; inputs the cycle basis
+/// stage's output, every pairwise map, every eigenbasis (for the areas).
+pub fn consistency_solve(
+    c: &CollectionDigests,
+    cycle_basis: Digest,
+    p: &cycomatch_stages::cycles::ConsistencyParams,
+) -> Result<KeyDescription, EngineError> {
+    #[derive(serde::Serialize)]
+    struct Params<'a> {
+        consistency: SolveParams,
+        shapes: &'a [String],
+        edges: Vec<[usize; 2]>,
     }
-    Ok(d)
+    let d = collection_key::<cycomatch_stages::cycles::ConsistencyStage>(&Params {
+        consistency: SolveParams::of(p),
+        shapes: c.names,
+        edges: c.edge_list(),
+    })?
+    .input("cycle_basis", cycle_basis);
+    Ok(c.with_eigen(c.with_pairwise(d)))
+}
+
+/// The point maps of the refined functional maps: the extraction's parameters of
+/// `[consistency]` and the graph; inputs the solve's and the cycle basis's outputs, every
+/// pairwise map (the repair keeps their images where the collection agrees), every eigenbasis
+/// and every mesh (the repair measures on the target's vertices).
+pub fn consistent_pointmaps(
+    c: &CollectionDigests,
+    cycle_basis: Digest,
+    solve: Digest,
+    p: &cycomatch_stages::cycles::ConsistencyParams,
+) -> Result<KeyDescription, EngineError> {
+    #[derive(serde::Serialize)]
+    struct Params<'a> {
+        consistency: ExtractionParams,
+        shapes: &'a [String],
+        edges: Vec<[usize; 2]>,
+    }
+    let d = collection_key::<cycomatch_stages::cycles::ConsistentPointMapsStage>(&Params {
+        consistency: ExtractionParams::of(p),
+        shapes: c.names,
+        edges: c.edge_list(),
+    })?
+    .input("cycle_basis", cycle_basis)
+    .input("consistency", solve);
+    Ok(c.with_meshes(c.with_eigen(c.with_pairwise(d))))
 }
 
 /// Consistent ZoomOut: parameters include the graph, inputs every edge's pairwise output, every
@@ -381,4 +469,28 @@ pub fn evaluation(
         }
     }
     Ok(d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every field of `[consistency]` enters exactly one of the solve's and the point maps'
+    /// keys: a field added to `ConsistencyParams` and to neither would change no key.
+    #[test]
+    fn the_consistency_parameters_are_split_between_the_two_stages() {
+        let p = cycomatch_stages::cycles::ConsistencyParams::default();
+        let fields = |v: serde_json::Value| -> Vec<String> {
+            let mut f: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+            f.sort();
+            f
+        };
+        let all = fields(serde_json::to_value(&p).unwrap());
+        let mut split = fields(serde_json::to_value(SolveParams::of(&p)).unwrap());
+        let extraction = fields(serde_json::to_value(ExtractionParams::of(&p)).unwrap());
+        assert!(split.iter().all(|f| !extraction.contains(f)));
+        split.extend(extraction);
+        split.sort();
+        assert_eq!(split, all);
+    }
 }

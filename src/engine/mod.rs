@@ -21,6 +21,7 @@
 
 pub mod artifacts;
 pub mod collection_stages;
+pub mod consistency_stages;
 pub mod counters;
 pub mod edge_stages;
 pub mod evaluation_stage;

@@ -136,7 +136,7 @@ pub fn cycle_basis(graph: &ShapeGraph) -> CycleBasis {
 }
 
 /// A cycle in one direction along the directed graph, with its weight in Eq. 12.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WeightedCycle {
     /// `(v0, …, v_{m−1})`: the product is `C_{v0 v1} C_{v1 v2} ⋯ C_{v_{m−1} v0}`.
     pub vertices: Vec<usize>,

@@ -163,14 +163,15 @@ pub fn weighted_cycles(
     })
 }
 
-/// Step marker: cycle basis, weights and sampling ([`weighted_cycles`]). Not a cached stage of
-/// its own: it runs inside the consistency stage, whose key names this marker's version. (The
-/// shape graph has no marker: it is not cached, and the edge list it gives enters every
-/// collection key.)
+/// Stage marker: cycle basis, weights and sampling ([`weighted_cycles`]), cached on its own:
+/// it depends on the graph and its parameters only, so tuning the refinement or the point-map
+/// extraction does not redo it. (The shape graph has no marker: it is not cached, and the edge
+/// list it gives enters every collection key.)
 pub struct CycleBasisStage;
 impl crate::Stage for CycleBasisStage {
     const NAME: &'static str = "cycle_basis";
-    const VERSION: u32 = 1;
+    // 2: a cached stage of its own (it ran inside the consistency stage).
+    const VERSION: u32 = 2;
     type Params = CycleBasisParams;
 }
 
@@ -178,11 +179,22 @@ impl crate::Stage for CycleBasisStage {
 pub struct ConsistencyStage;
 impl crate::Stage for ConsistencyStage {
     const NAME: &'static str = "consistency";
+    // 5: the solve alone; the cycle basis and the point maps are stages of their own.
     // 4: the refinement runs on the unit-area maps (`area_frame.rs`), and the pairwise
     // maps' point maps come from the scale-aware extraction (`fmap::convert::adjoint_scale`).
     // 3: latent point maps repaired edge by edge (`repair_threshold`, `repair.rs`), so the
     // stage reads the meshes. 2: point maps through the latent bases of the refined maps
     // (`point_maps`, `latent_*`).
-    const VERSION: u32 = 4;
+    const VERSION: u32 = 5;
+    type Params = ConsistencyParams;
+}
+
+/// Stage marker: the point maps of the refined functional maps, through consistent latent
+/// bases or edge by edge, with the repair step (`latent.rs`, `repair.rs`): the parameters
+/// `point_maps`, `latent_k`, `latent_ratio`, `repair_threshold` of [`ConsistencyParams`].
+pub struct ConsistentPointMapsStage;
+impl crate::Stage for ConsistentPointMapsStage {
+    const NAME: &'static str = "consistent_pointmaps";
+    const VERSION: u32 = 1;
     type Params = ConsistencyParams;
 }
