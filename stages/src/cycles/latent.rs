@@ -33,11 +33,19 @@
 //! alike and leaves all nearest neighbours, hence all point maps, unchanged, so it is not
 //! computed here.
 //!
+//! # Solvers
+//!
+//! Up to [`DENSE_MAX_NK`] unknowns (`n · k`) `M` is formed and diagonalised completely (exact to
+//! rounding and fast at that size); above, the `m` smallest eigenpairs come from the matrix-free
+//! LOBPCG of `latent_lobpcg.rs`, which never forms `M` (memory `O(n k m)` instead of
+//! `O((nk)²)`). [`LatentSolver`] forces either.
+//!
 //! # Point maps
 //!
 //! `T_ij(x)` = the nearest row of `Φ_j Y_j` to row `x` of `Φ_i Y_i` (exact kNN, `knn`).
 
 use super::graph::ShapeGraph;
+use super::latent_lobpcg::{self, IterativeParams, LatentOperator};
 use super::CyclesError;
 use crate::fmap::convert::gather_rows;
 use crate::fmap::Spectrum;
@@ -52,16 +60,50 @@ pub struct LatentBases {
     /// The `m` smallest eigenvalues of `M`, ascending: `Σ_e w_e ‖C_ij y_j − y_i‖²` of each latent
     /// direction (before the `√n` scaling), zero for an exactly consistent collection.
     pub eigenvalues: Vec<f64>,
+    /// LOBPCG iterations (0 for the dense solver, or when the start already met the tolerance).
+    pub iterations: usize,
+}
+
+/// Largest `n · k` solved densely by [`LatentSolver::Auto`]. Measured (BENCHMARKS.md, "Latent
+/// bases: dense vs iterative"): below it the complete dense eigendecomposition is about as fast
+/// as LOBPCG and exact to rounding; the default collection of 10 shapes with `latent_k = 200`
+/// (`n · k = 2000`) stays on the dense path, bit for bit as before.
+pub const DENSE_MAX_NK: usize = 4000;
+
+/// How [`latent_bases_with`] finds the smallest eigenpairs of `M`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum LatentSolver {
+    /// Dense up to [`DENSE_MAX_NK`] unknowns, LOBPCG with default parameters above (and dense
+    /// whenever the LOBPCG block would be more than a quarter of `n · k`).
+    #[default]
+    Auto,
+    /// Form `M` and diagonalise it completely.
+    Dense,
+    /// Matrix-free LOBPCG (`latent_lobpcg.rs`).
+    Iterative(IterativeParams),
 }
 
 /// The latent bases of the leading `k × k` blocks of `maps` (one per directed edge of `graph`, in
-/// its edge order), `m` latent functions, optional per-edge weights (default 1).
+/// its edge order), `m` latent functions, optional per-edge weights (default 1), solved by
+/// [`LatentSolver::Auto`].
 pub fn latent_bases(
     graph: &ShapeGraph,
     maps: &[MatRef<'_, f64>],
     k: usize,
     m: usize,
     weights: Option<&[f64]>,
+) -> Result<LatentBases, CyclesError> {
+    latent_bases_with(graph, maps, k, m, weights, LatentSolver::Auto)
+}
+
+/// [`latent_bases`] with the choice of eigensolver.
+pub fn latent_bases_with(
+    graph: &ShapeGraph,
+    maps: &[MatRef<'_, f64>],
+    k: usize,
+    m: usize,
+    weights: Option<&[f64]>,
+    solver: LatentSolver,
 ) -> Result<LatentBases, CyclesError> {
     let edges = graph.edges();
     if maps.len() != edges.len() {
@@ -118,6 +160,56 @@ pub fn latent_bases(
             }
         }
     }
+    if let LatentSolver::Iterative(p) = solver {
+        if !(p.tolerance > 0.0 && p.tolerance < 1.0) {
+            return Err(CyclesError::Parameter {
+                name: "latent solver tolerance",
+                value: p.tolerance.to_string(),
+                expected: "in (0, 1)",
+            });
+        }
+    }
+    let b = latent_lobpcg::block_size(m);
+    let fits = 4 * b <= n * k;
+    let params = match solver {
+        LatentSolver::Dense => None,
+        LatentSolver::Auto if n * k <= DENSE_MAX_NK || !fits => None,
+        LatentSolver::Auto => Some(IterativeParams::default()),
+        LatentSolver::Iterative(_) if !fits => {
+            return Err(CyclesError::Parameter {
+                name: "latent dimension m",
+                value: m.to_string(),
+                expected: "small enough for the iterative solver: 4 (m + guard) ≤ shapes × k",
+            })
+        }
+        LatentSolver::Iterative(p) => Some(p),
+    };
+    match params {
+        None => dense(graph, maps, k, m, weights),
+        Some(p) => {
+            let op = LatentOperator::new(graph, maps, k, weights);
+            let start = latent_lobpcg::start_block(graph, maps, k, b);
+            let eig = latent_lobpcg::lobpcg(&op, start, m, &p)?;
+            let scale = (n as f64).sqrt();
+            Ok(LatentBases {
+                bases: eig.vectors.iter().map(|v| v * faer::Scale(scale)).collect(),
+                eigenvalues: eig.values,
+                iterations: eig.iterations,
+            })
+        }
+    }
+}
+
+/// The dense solver: `M` formed and diagonalised completely.
+fn dense(
+    graph: &ShapeGraph,
+    maps: &[MatRef<'_, f64>],
+    k: usize,
+    m: usize,
+    weights: Option<&[f64]>,
+) -> Result<LatentBases, CyclesError> {
+    let edges = graph.edges();
+    let n = graph.n();
     // CᵀC per edge in parallel (the only k³ work besides the eigensolver).
     let gram: Vec<Mat<f64>> = maps
         .par_iter()
@@ -155,6 +247,7 @@ pub fn latent_bases(
     Ok(LatentBases {
         bases,
         eigenvalues: (0..m).map(|c| s[c]).collect(),
+        iterations: 0,
     })
 }
 

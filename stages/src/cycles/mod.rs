@@ -28,12 +28,15 @@ pub mod basis;
 pub mod consistent_zoomout;
 pub mod graph;
 pub mod latent;
+pub mod latent_lobpcg;
 pub mod refine;
 pub mod repair;
 pub mod residual;
 pub mod sampling;
 pub mod weights;
 
+#[cfg(test)]
+mod latent_lobpcg_tests;
 #[cfg(test)]
 mod latent_tests;
 #[cfg(test)]
@@ -47,9 +50,10 @@ pub use consistent_zoomout::{
 };
 pub use graph::{shape_dna_distance, GraphKind, GraphParams, ShapeGraph};
 pub use latent::{
-    consistent_pointmaps, latent_bases, latent_embeddings, latent_maps, latent_pointmaps,
-    LatentBases,
+    consistent_pointmaps, latent_bases, latent_bases_with, latent_embeddings, latent_maps,
+    latent_pointmaps, LatentBases, LatentSolver, DENSE_MAX_NK,
 };
+pub use latent_lobpcg::IterativeParams;
 pub use refine::{refine_consistency, ConsistencyParams, ConsistencyReport, PointMapExtraction};
 pub use repair::{repair_pointmaps, EdgeMaps, RepairReport};
 pub use residual::cycle_residuals;
@@ -117,6 +121,12 @@ pub enum CyclesError {
     Rank { rank: usize, expected: usize },
     #[error("symmetric eigendecomposition failed to converge")]
     Eigen,
+    #[error("the iterative latent-basis eigensolver did not converge in {iterations} iterations: relative residual {residual:e} > tolerance {tolerance:e}")]
+    LatentNotConverged {
+        iterations: usize,
+        residual: f64,
+        tolerance: f64,
+    },
     #[error(transparent)]
     Fmap(#[from] crate::fmap::FmapError),
     #[error("nearest-neighbour search: {0}")]
