@@ -45,7 +45,7 @@
 //! `T_ij(x)` = the nearest row of `Φ_j Y_j` to row `x` of `Φ_i Y_i` (exact kNN, `knn`).
 
 use super::graph::ShapeGraph;
-use super::latent_lobpcg::{self, IterativeParams, LatentOperator};
+use super::latent_lobpcg::{self, IterativeParams, LatentOperator, Preconditioner};
 use super::CyclesError;
 use crate::fmap::convert::gather_rows;
 use crate::fmap::Spectrum;
@@ -169,7 +169,11 @@ pub fn latent_bases_with(
             });
         }
     }
-    let b = latent_lobpcg::block_size(m);
+    let guard = match solver {
+        LatentSolver::Iterative(p) => p.guard,
+        _ => IterativeParams::default().guard,
+    };
+    let b = latent_lobpcg::block_size(m, guard);
     let fits = 4 * b <= n * k;
     let params = match solver {
         LatentSolver::Dense => None,
@@ -188,8 +192,9 @@ pub fn latent_bases_with(
         None => dense(graph, maps, k, m, weights),
         Some(p) => {
             let op = LatentOperator::new(graph, maps, k, weights);
+            let pre = Preconditioner::new(p.preconditioner, &op, graph, maps, weights)?;
             let start = latent_lobpcg::start_block(graph, maps, k, b);
-            let eig = latent_lobpcg::lobpcg(&op, start, m, &p)?;
+            let eig = latent_lobpcg::lobpcg(&op, &pre, start, m, &p)?;
             let scale = (n as f64).sqrt();
             Ok(LatentBases {
                 bases: eig.vectors.iter().map(|v| v * faer::Scale(scale)).collect(),

@@ -41,6 +41,11 @@
 //! the number of rayon threads, so results are bit-identical for any thread count.
 
 use super::graph::ShapeGraph;
+use super::latent_blocks::{
+    col_norms, columns, eigh_seq, gram, hcat, orthonormalise, project_out, sub_times, times,
+};
+use super::latent_precond::tree_frames;
+pub use super::latent_precond::{Preconditioner, PreconditionerKind};
 use super::CyclesError;
 use crate::synth::SplitMix64;
 use faer::linalg::matmul::matmul;
@@ -51,9 +56,6 @@ use rayon::prelude::*;
 /// implicitly updated products).
 pub const REFRESH: usize = 20;
 
-/// Shapes per partial sum of an inner product: fixed, so the reduction order is fixed.
-const CHUNK: usize = 4;
-
 /// Knobs of the iterative solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IterativeParams {
@@ -61,6 +63,12 @@ pub struct IterativeParams {
     pub tolerance: f64,
     /// LOBPCG iterations before giving up with [`CyclesError::LatentNotConverged`].
     pub max_iterations: usize,
+    /// Guard vectors as a fraction of `m` (at least 4): the last wanted eigenpairs converge at a
+    /// rate set by the gap between `λ_m` and `λ_{b+1}`, so more guards mean fewer, dearer
+    /// iterations.
+    pub guard: f64,
+    /// The preconditioner (`latent_precond.rs`).
+    pub preconditioner: PreconditionerKind,
 }
 
 impl Default for IterativeParams {
@@ -68,6 +76,8 @@ impl Default for IterativeParams {
         IterativeParams {
             tolerance: 1e-9,
             max_iterations: 1000,
+            guard: 0.1,
+            preconditioner: PreconditionerKind::default(),
         }
     }
 }
@@ -82,22 +92,24 @@ pub struct IterativeEigen {
     pub iterations: usize,
     /// Largest `‖M x − θ x‖ / ‖M‖₂` over the wanted columns, from an explicit product.
     pub residual: f64,
+    /// That residual at every iteration (for benchmarks and diagnosis).
+    pub history: Vec<f64>,
 }
 
-/// The block size for `m` wanted eigenpairs: `m` plus guard vectors.
-pub fn block_size(m: usize) -> usize {
-    m + (m / 10).max(4)
+/// The block size for `m` wanted eigenpairs: `m` plus `guard · m` (at least 4) guard vectors.
+pub fn block_size(m: usize, guard: f64) -> usize {
+    m + ((guard.max(0.0) * m as f64).ceil() as usize).max(4)
 }
 
 /// `M` as an operator on block vectors (`n` blocks of `k × c`).
 pub struct LatentOperator<'a> {
-    k: usize,
+    pub(super) k: usize,
     maps: Vec<MatRef<'a, f64>>,
     weights: Vec<f64>,
     /// Per shape, its off-diagonal terms in edge order: (edge, other shape, whether the shape is
     /// the edge's target, i.e. the term is `−w C_eᵀ y_other` rather than `−w C_e y_other`).
     coupling: Vec<Vec<(usize, usize, bool)>>,
-    diag: Vec<Mat<f64>>,
+    pub(super) diag: Vec<Mat<f64>>,
 }
 
 impl<'a> LatentOperator<'a> {
@@ -185,37 +197,6 @@ impl<'a> LatentOperator<'a> {
             .collect()
     }
 
-    /// The diagonal blocks' inverses (shifted by `1e-6` of the mean diagonal so that a shape
-    /// whose block is singular still gets a bounded preconditioner).
-    fn preconditioner(&self) -> Result<Vec<Mat<f64>>, CyclesError> {
-        let n = self.shapes();
-        let trace: f64 = self
-            .diag
-            .iter()
-            .map(|d| (0..self.k).map(|a| d[(a, a)]).sum::<f64>())
-            .sum();
-        let shift = 1e-6 * trace / (n * self.k) as f64;
-        self.diag
-            .par_iter()
-            .map(|d| {
-                let (vals, vecs) = eigh_seq(d.as_ref())?;
-                let scaled = Mat::from_fn(self.k, self.k, |a, c| {
-                    vecs[(a, c)] / (vals[c].max(0.0) + shift)
-                });
-                let mut inv = Mat::zeros(self.k, self.k);
-                matmul(
-                    &mut inv,
-                    Accum::Replace,
-                    &scaled,
-                    vecs.transpose(),
-                    1.0,
-                    Par::Seq,
-                );
-                Ok(inv)
-            })
-            .collect()
-    }
-
     /// `‖M‖₂` from 30 power iterations on a fixed start (a lower bound within a few percent;
     /// only used to make the tolerance relative).
     fn norm_estimate(&self) -> f64 {
@@ -239,179 +220,6 @@ impl<'a> LatentOperator<'a> {
     }
 }
 
-/// Symmetric eigendecomposition, ascending, sequential (bit-identical for any thread count).
-pub fn eigh_seq(a: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>), CyclesError> {
-    use faer::dyn_stack::{MemBuffer, MemStack};
-    use faer::linalg::evd;
-    let n = a.nrows();
-    let mut u = Mat::zeros(n, n);
-    let mut s = faer::diag::Diag::zeros(n);
-    let scratch = evd::self_adjoint_evd_scratch::<f64>(
-        n,
-        evd::ComputeEigenvectors::Yes,
-        Par::Seq,
-        Default::default(),
-    );
-    evd::self_adjoint_evd(
-        a,
-        s.as_mut(),
-        Some(u.as_mut()),
-        Par::Seq,
-        MemStack::new(&mut MemBuffer::new(scratch)),
-        Default::default(),
-    )
-    .map_err(|_| CyclesError::Eigen)?;
-    Ok(((0..n).map(|i| s[i]).collect(), u))
-}
-
-// ---------------------------------------------------------------------------------------------
-// Block vectors: `n` blocks of `k × c`, one per shape.
-
-/// `Σ_i a_iᵀ b_i` (`ca × cb`), reduced over fixed chunks in index order.
-fn gram(a: &[Mat<f64>], b: &[Mat<f64>]) -> Mat<f64> {
-    let (ca, cb) = (a[0].ncols(), b[0].ncols());
-    let partial: Vec<Mat<f64>> = a
-        .par_chunks(CHUNK)
-        .zip(b.par_chunks(CHUNK))
-        .map(|(xa, xb)| {
-            let mut g = Mat::zeros(ca, cb);
-            for (p, q) in xa.iter().zip(xb) {
-                matmul(&mut g, Accum::Add, p.transpose(), q, 1.0, Par::Seq);
-            }
-            g
-        })
-        .collect();
-    let mut g = Mat::zeros(ca, cb);
-    for p in &partial {
-        g += p;
-    }
-    g
-}
-
-/// Column norms of a block vector.
-fn col_norms(a: &[Mat<f64>]) -> Vec<f64> {
-    let c = a[0].ncols();
-    let partial: Vec<Vec<f64>> = a
-        .par_chunks(CHUNK)
-        .map(|blocks| {
-            let mut s = vec![0.0; c];
-            for b in blocks {
-                for (j, sj) in s.iter_mut().enumerate() {
-                    *sj += b.col(j).squared_norm_l2();
-                }
-            }
-            s
-        })
-        .collect();
-    let mut s = vec![0.0; c];
-    for p in &partial {
-        for (x, y) in s.iter_mut().zip(p) {
-            *x += y;
-        }
-    }
-    s.into_iter().map(f64::sqrt).collect()
-}
-
-/// `a_i q` per shape.
-fn times(a: &[Mat<f64>], q: MatRef<'_, f64>) -> Vec<Mat<f64>> {
-    a.par_iter()
-        .map(|b| {
-            let mut o = Mat::zeros(b.nrows(), q.ncols());
-            matmul(&mut o, Accum::Replace, b, q, 1.0, Par::Seq);
-            o
-        })
-        .collect()
-}
-
-/// `a_i −= x_i q` per shape.
-fn sub_times(a: &mut [Mat<f64>], x: &[Mat<f64>], q: MatRef<'_, f64>) {
-    a.par_iter_mut().zip(x).for_each(|(b, xb)| {
-        matmul(b, Accum::Add, xb, q, -1.0, Par::Seq);
-    });
-}
-
-/// The listed columns of each block.
-fn columns(a: &[Mat<f64>], cols: &[usize]) -> Vec<Mat<f64>> {
-    a.iter()
-        .map(|b| Mat::from_fn(b.nrows(), cols.len(), |r, c| b[(r, cols[c])]))
-        .collect()
-}
-
-/// Blocks side by side.
-fn hcat(parts: &[&[Mat<f64>]]) -> Vec<Mat<f64>> {
-    let n = parts[0].len();
-    (0..n)
-        .map(|i| {
-            let rows = parts[0][i].nrows();
-            let cols: usize = parts.iter().map(|p| p[i].ncols()).sum();
-            let mut o = Mat::zeros(rows, cols);
-            let mut at = 0;
-            for p in parts {
-                let w = p[i].ncols();
-                o.as_mut().submatrix_mut(0, at, rows, w).copy_from(&p[i]);
-                at += w;
-            }
-            o
-        })
-        .collect()
-}
-
-/// SVQB: the `c × c'` matrix `Q` with `Zᵀ Z = I` for `Z ← Z Q`, dropping directions whose
-/// relative squared singular value is below `1e-12` (numerically dependent columns).
-fn svqb(z: &[Mat<f64>]) -> Result<Mat<f64>, CyclesError> {
-    let g = gram(z, z);
-    let c = g.ncols();
-    let d: Vec<f64> = (0..c)
-        .map(|j| {
-            let v = g[(j, j)];
-            if v > 0.0 {
-                1.0 / v.sqrt()
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let scaled = Mat::from_fn(c, c, |a, b| 0.5 * (g[(a, b)] + g[(b, a)]) * d[a] * d[b]);
-    let (vals, vecs) = eigh_seq(scaled.as_ref())?;
-    let top = vals.last().copied().unwrap_or(0.0);
-    let keep: Vec<usize> = (0..c).filter(|&j| vals[j] > 1e-12 * top).collect();
-    Ok(Mat::from_fn(c, keep.len(), |a, b| {
-        d[a] * vecs[(a, keep[b])] / vals[keep[b]].sqrt()
-    }))
-}
-
-/// Orthonormalise `z` (and transform `az = M z` alike) by two SVQB passes.
-fn orthonormalise(
-    z: &mut Vec<Mat<f64>>,
-    mut az: Option<&mut Vec<Mat<f64>>>,
-) -> Result<(), CyclesError> {
-    for _ in 0..2 {
-        if z[0].ncols() == 0 {
-            return Ok(());
-        }
-        let q = svqb(z)?;
-        *z = times(z, q.as_ref());
-        if let Some(az) = az.as_deref_mut() {
-            *az = times(az, q.as_ref());
-        }
-    }
-    Ok(())
-}
-
-/// Remove from `z` (and `az`) its components along the orthonormal `x` (with `ax = M x`).
-fn project_out(
-    z: &mut [Mat<f64>],
-    az: Option<&mut [Mat<f64>]>,
-    x: &[Mat<f64>],
-    ax: Option<&[Mat<f64>]>,
-) {
-    let h = gram(x, z);
-    sub_times(z, x, h.as_ref());
-    if let (Some(az), Some(ax)) = (az, ax) {
-        sub_times(az, ax, h.as_ref());
-    }
-}
-
 /// The deterministic start: the first `b` latent directions propagated from shape 0 along a
 /// breadth-first spanning tree (`Y_j = C_ji Y_i`, or `C_ijᵀ Y_i` where only `i → j` exists), which
 /// is close to the answer for a nearly consistent collection, plus seeded Gaussian noise of
@@ -422,33 +230,10 @@ pub fn start_block(
     k: usize,
     b: usize,
 ) -> Vec<Mat<f64>> {
-    let n = graph.n();
-    let mut y: Vec<Option<Mat<f64>>> = vec![None; n];
-    y[0] = Some(Mat::from_fn(k, b, |r, c| if r == c { 1.0 } else { 0.0 }));
-    let mut queue = std::collections::VecDeque::from([0usize]);
-    while let Some(i) = queue.pop_front() {
-        for &j in graph.neighbours(i) {
-            if y[j].is_some() {
-                continue;
-            }
-            let yi = y[i].as_ref().expect("visited");
-            let mut yj = Mat::zeros(k, b);
-            if let Some(e) = graph.edge_index(j, i) {
-                let c = maps[e].submatrix(0, 0, k, k);
-                matmul(&mut yj, Accum::Replace, c, yi, 1.0, Par::Seq);
-            } else {
-                let e = graph.edge_index(i, j).expect("neighbours share an edge");
-                let c = maps[e].submatrix(0, 0, k, k);
-                matmul(&mut yj, Accum::Replace, c.transpose(), yi, 1.0, Par::Seq);
-            }
-            y[j] = Some(yj);
-            queue.push_back(j);
-        }
-    }
+    let y = tree_frames(graph, maps, k, b);
     let mut rng = SplitMix64::new(0x5eed_1a7e);
     y.into_iter()
         .map(|yi| {
-            let yi = yi.expect("the graph is connected");
             Mat::from_fn(k, b, |r, c| {
                 let noise = normal(&mut rng);
                 if c < k {
@@ -479,6 +264,7 @@ fn rayleigh_ritz(s: &[Mat<f64>], as_: &[Mat<f64>]) -> Result<(Vec<f64>, Mat<f64>
 /// The `m` smallest eigenpairs of `op` by LOBPCG from `start` (`b ≥ m` columns per block).
 pub fn lobpcg(
     op: &LatentOperator<'_>,
+    pre: &Preconditioner,
     start: Vec<Mat<f64>>,
     m: usize,
     params: &IterativeParams,
@@ -497,6 +283,7 @@ pub fn lobpcg(
             vectors: columns(&x, &(0..m).collect::<Vec<_>>()),
             iterations: 0,
             residual: 0.0,
+            history: Vec::new(),
         });
     }
     let threshold = params.tolerance * norm;
@@ -506,15 +293,16 @@ pub fn lobpcg(
     ax = times(&ax, v.as_ref());
     let b = b.min(x[0].ncols());
     let mut p: Option<(Vec<Mat<f64>>, Vec<Mat<f64>>)> = None;
-    let pre = op.preconditioner()?;
     let mut since_refresh = 0usize;
     let mut worst = f64::INFINITY;
+    let mut history = Vec::new();
     for iteration in 0..params.max_iterations {
         let mut r = ax.clone();
         let diag = Mat::from_fn(b, b, |a, c| if a == c { theta[a] } else { 0.0 });
         sub_times(&mut r, &x, diag.as_ref());
         let res = col_norms(&r);
         worst = res[..m].iter().fold(0.0f64, |w, &v| w.max(v));
+        history.push(worst / norm);
         if worst <= threshold || since_refresh >= REFRESH {
             if since_refresh > 0 {
                 // Accept only on an explicit product; this also bounds the drift of the
@@ -537,22 +325,14 @@ pub fn lobpcg(
                     vectors: columns(&x, &(0..m).collect::<Vec<_>>()),
                     iterations: iteration,
                     residual: worst / norm,
+                    history,
                 });
             }
         }
         since_refresh += 1;
         let active: Vec<usize> = (0..b).filter(|&c| res[c] > threshold).collect();
         // Preconditioned residuals of the active columns.
-        let r_active = columns(&r, &active);
-        let mut w: Vec<Mat<f64>> = r_active
-            .par_iter()
-            .zip(pre.par_iter())
-            .map(|(rb, t)| {
-                let mut o = Mat::zeros(rb.nrows(), rb.ncols());
-                matmul(&mut o, Accum::Replace, t, rb, 1.0, Par::Seq);
-                o
-            })
-            .collect();
+        let mut w = pre.apply(&columns(&r, &active));
         if let Some((pp, ap)) = p.as_mut() {
             for _ in 0..2 {
                 project_out(pp, Some(ap), &x, Some(&ax));

@@ -267,6 +267,7 @@ fn iterative_errors() {
     let capped = LatentSolver::Iterative(IterativeParams {
         tolerance: 1e-12,
         max_iterations: 2,
+        ..Default::default()
     });
     match latent_bases_with(&g, &r, k, k, None, capped) {
         Err(CyclesError::LatentNotConverged {
@@ -288,4 +289,49 @@ fn iterative_errors() {
         latent_bases_with(&g, &r, k, 100, None, iterative(1e-9)),
         Err(CyclesError::Parameter { .. })
     ));
+}
+
+#[test]
+fn both_preconditioners_match_dense_also_on_inconsistent_maps() {
+    // Random Gaussian maps: no consistent frames at all, so the connection preconditioner's
+    // frames are poor; it must still converge to the dense answer (only more slowly).
+    let k = 6;
+    let g = knn_like(15, 3, 31);
+    let mut rng = SplitMix64::new(77);
+    let maps: Vec<Mat<f64>> = g
+        .edges()
+        .iter()
+        .map(|_| Mat::from_fn(k, k, |_, _| normal(&mut rng) / (k as f64).sqrt()))
+        .collect();
+    let r = refs(&maps);
+    let norm = full_norm(&g, &r, k, None);
+    let d = latent_bases_with(&g, &r, k, k, None, LatentSolver::Dense).unwrap();
+    for kind in [
+        PreconditionerKind::Connection,
+        PreconditionerKind::BlockJacobi,
+    ] {
+        let solver = LatentSolver::Iterative(IterativeParams {
+            tolerance: 1e-10,
+            preconditioner: kind,
+            ..Default::default()
+        });
+        let it = latent_bases_with(&g, &r, k, k, None, solver).unwrap();
+        let worst = d
+            .eigenvalues
+            .iter()
+            .zip(&it.eigenvalues)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let sine = subspace_sine(&d, &it);
+        eprintln!(
+            "{kind:?}: {} iterations, |Δλ| / ‖M‖ = {:.1e}, sin θ = {sine:.1e}",
+            it.iterations,
+            worst / norm
+        );
+        assert!(
+            worst <= 1e-12 * norm,
+            "{kind:?}: eigenvalues differ by {worst}"
+        );
+        assert!(sine < 1e-6, "{kind:?}: sin θ = {sine}");
+    }
 }

@@ -28,7 +28,9 @@ pub mod basis;
 pub mod consistent_zoomout;
 pub mod graph;
 pub mod latent;
+mod latent_blocks;
 pub mod latent_lobpcg;
+pub mod latent_precond;
 pub mod refine;
 pub mod repair;
 pub mod residual;
@@ -54,6 +56,7 @@ pub use latent::{
     latent_pointmaps, LatentBases, LatentSolver, DENSE_MAX_NK,
 };
 pub use latent_lobpcg::IterativeParams;
+pub use latent_precond::PreconditionerKind;
 pub use refine::{refine_consistency, ConsistencyParams, ConsistencyReport, PointMapExtraction};
 pub use repair::{repair_pointmaps, EdgeMaps, RepairReport};
 pub use residual::cycle_residuals;
