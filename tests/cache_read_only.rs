@@ -217,7 +217,15 @@ fn match_on_a_read_only_store_names_every_missing_entry() {
     let synth = cycomatch(
         d,
         &[],
-        &["synth", "--shapes", "2", "--subdivisions", "2", "--out", "s"],
+        &[
+            "synth",
+            "--shapes",
+            "2",
+            "--subdivisions",
+            "2",
+            "--out",
+            "s",
+        ],
     );
     assert!(synth.status.success(), "{}", stderr(&synth));
     // An empty store: made by a command that opens it writable, then served read-only.

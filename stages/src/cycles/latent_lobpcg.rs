@@ -23,10 +23,10 @@
 //! explicitly every [`REFRESH`] iterations and before convergence is accepted, so the reported
 //! residuals are those of the returned vectors.
 //!
-//! The preconditioner `T` is the inverse of the diagonal blocks of `M`, `D_i = Σ_{i→j} w I +
-//! Σ_{l→i} w C_liᵀ C_li` (block Jacobi, with a tiny shift): for orthogonal maps `D_i` is the
-//! weighted degree of shape i, so `T M` is the normalised connection Laplacian, whose spectrum
-//! does not depend on the degree spread of a kNN graph.
+//! The preconditioner `T` (`latent_precond.rs`) is by default the shifted inverse of the
+//! connection Laplacian the maps would give if they were exactly consistent, built from frames
+//! propagated along a spanning tree; block Jacobi (the inverse diagonal blocks of `M`) is the
+//! alternative. Both are SPD for any maps, so a poor preconditioner only costs iterations.
 //!
 //! Convergence: every wanted column has `‖M x − θ x‖ ≤ tolerance · ‖M‖₂` (‖M‖₂ from a short power
 //! iteration). Not converging within the iteration cap is [`CyclesError::LatentNotConverged`],
