@@ -56,6 +56,9 @@ use rayon::prelude::*;
 /// implicitly updated products).
 pub const REFRESH: usize = 20;
 
+/// A block vector: `n` blocks of `k × c`, one per shape.
+type Blocks = Vec<Mat<f64>>;
+
 /// Knobs of the iterative solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IterativeParams {
@@ -292,7 +295,8 @@ pub fn lobpcg(
     x = times(&x, v.as_ref());
     ax = times(&ax, v.as_ref());
     let b = b.min(x[0].ncols());
-    let mut p: Option<(Vec<Mat<f64>>, Vec<Mat<f64>>)> = None;
+    // The search directions and M times them.
+    let mut p: Option<(Blocks, Blocks)> = None;
     let mut since_refresh = 0usize;
     let mut worst = f64::INFINITY;
     let mut history = Vec::new();

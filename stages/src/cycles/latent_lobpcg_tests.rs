@@ -335,3 +335,19 @@ fn both_preconditioners_match_dense_also_on_inconsistent_maps() {
         assert!(sine < 1e-6, "{kind:?}: sin θ = {sine}");
     }
 }
+
+#[test]
+fn auto_is_the_iterative_solver_above_the_cutoff() {
+    // 41 shapes × k = 100 = 4100 > DENSE_MAX_NK unknowns; m = k: the whole near-null cluster, so
+    // the gap at m is wide and LOBPCG quick.
+    let (n, k, m) = (41, 100, 100);
+    assert!(n * k > DENSE_MAX_NK);
+    let g = knn_like(n, 3, 4);
+    let maps = noisy_consistent(&g, k, 0.01, 2);
+    let r = refs(&maps);
+    let auto = latent_bases(&g, &r, k, m, None).unwrap();
+    let it = latent_bases_with(&g, &r, k, m, None, iterative(1e-9)).unwrap();
+    assert!(auto.iterations > 0);
+    assert_eq!(auto.eigenvalues, it.eigenvalues);
+    assert!(auto.bases.iter().zip(&it.bases).all(|(a, b)| a == b));
+}
