@@ -34,13 +34,26 @@ fn json(o: Output) -> Value {
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
+/// The stage instances a run used, apart from the evaluation (which shards leave to the plain
+/// run that follows them).
 fn instances(v: &Value) -> u64 {
     v["stages"]
         .as_object()
         .unwrap()
-        .values()
-        .map(|c| c["computed"].as_u64().unwrap() + c["cached"].as_u64().unwrap())
+        .iter()
+        .filter(|(stage, _)| *stage != "evaluation")
+        .map(|(_, c)| c["computed"].as_u64().unwrap() + c["cached"].as_u64().unwrap())
         .sum()
+}
+
+/// What a plain run after the shards computed: the evaluation of each method, nothing else.
+fn only_the_evaluation(after: &Value) {
+    assert_eq!(
+        common::total_computed(after),
+        common::computed(after, "evaluation"),
+        "{}",
+        after["stages"]
+    );
 }
 
 /// How often each label was computed over the shards' summaries.
@@ -94,7 +107,7 @@ fn concurrent_shards_compute_each_instance_once() {
             .output()
             .unwrap(),
     );
-    assert_eq!(common::total_computed(&after), 0);
+    only_the_evaluation(&after);
     assert_eq!(after["evaluation"], alone["evaluation"]);
 }
 
@@ -131,6 +144,6 @@ fn phases_run_in_order_and_a_phase_too_early_names_the_one_it_needs() {
             .output()
             .unwrap(),
     );
-    assert_eq!(common::total_computed(&after), 0);
+    only_the_evaluation(&after);
     assert_eq!(labels.len() as u64, instances(&after));
 }

@@ -285,10 +285,12 @@ fn a_pipeline_runs_as_slurm_job_arrays_and_survives_a_preempted_shard() {
         }),
     )
     .unwrap();
+    // The shards computed every stage; the final run evaluates (a shard does not).
     assert_eq!(
         common::total_computed(&final_run),
-        0,
-        "the shards computed everything"
+        common::computed(&final_run, "evaluation"),
+        "the shards computed everything: {}",
+        final_run["stages"]
     );
 
     // Who computed what: every instance once over all shards and attempts.
@@ -310,10 +312,19 @@ fn a_pipeline_runs_as_slurm_job_arrays_and_survives_a_preempted_shard() {
     let instances: u64 = final_run["stages"]
         .as_object()
         .unwrap()
-        .values()
-        .map(|c| c["cached"].as_u64().unwrap())
+        .iter()
+        .filter(|(stage, _)| *stage != "evaluation")
+        .map(|(_, c)| c["cached"].as_u64().unwrap())
         .sum();
-    assert_eq!(counts.len() as u64, instances, "{counts:?}");
+    // Each instance recorded once, except that the pre-empted attempt may have been killed
+    // between storing an entry and recording it (one line fewer); none twice, since the
+    // requeued attempt finds that entry stored.
+    let missing = instances.saturating_sub(counts.len() as u64);
+    assert!(
+        counts.len() as u64 <= instances && missing <= 1,
+        "{} recorded for {instances} instances: {counts:?}",
+        counts.len()
+    );
     assert!(counts.values().all(|&n| n == 1), "{counts:?}");
     let requeued = cluster.sh(&format!("scontrol show job {victim}")).1;
     assert!(requeued.contains("Restarts=1"), "{requeued}");
