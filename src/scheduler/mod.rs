@@ -388,6 +388,11 @@ fn execute(
     Ok(())
 }
 
+/// How long only waiting for other processes' entries may go on before a note says so, and how
+/// often the note repeats.
+const WAIT_NOTE_AFTER: std::time::Duration = std::time::Duration::from_secs(30);
+const WAIT_NOTE_EVERY: std::time::Duration = std::time::Duration::from_secs(60);
+
 /// A one-thread rayon pool for a worker's per-edge tasks when there are several workers.
 ///
 /// The edge phase has n(n − 1) independent tasks, so the cores are best used one edge each:
@@ -486,11 +491,25 @@ pub fn run(
                 let _ = ready_tx.send(k);
             }
         }
-        // Tasks whose entry another process is computing, with when to look again.
-        let mut deferred: Vec<(usize, Instant)> = Vec::new();
+        // Tasks whose entry another process is computing, with when to look again and why.
+        let mut deferred: Vec<(usize, Instant, String)> = Vec::new();
+        // When nothing but waiting has happened for a while, say what is awaited (a shard that
+        // was never started, say, would otherwise look like a hang).
+        let (mut last_progress, mut next_note) = (Instant::now(), Instant::now());
         while in_flight > 0 || !deferred.is_empty() {
             let now = Instant::now();
-            deferred.retain(|&(k, due)| {
+            if let Some((_, _, why)) = deferred.first() {
+                if now.duration_since(last_progress) > WAIT_NOTE_AFTER && now >= next_note {
+                    eprintln!(
+                        "note: waiting for {} entr{} other processes or shards are computing, e.g. {why}",
+                        deferred.len(),
+                        if deferred.len() == 1 { "y" } else { "ies" }
+                    );
+                    next_note = now + WAIT_NOTE_EVERY;
+                }
+            }
+            deferred.retain(|(k, due, _)| {
+                let (k, due) = (*k, *due);
                 let resend = due <= now;
                 if resend {
                     in_flight += 1;
@@ -498,7 +517,7 @@ pub fn run(
                 }
                 !resend
             });
-            let next_due = deferred.iter().map(|&(_, due)| due).min();
+            let next_due = deferred.iter().map(|(_, due, _)| *due).min();
             if in_flight == 0 {
                 // Only deferred tasks are left: wait for the first to come due.
                 if let Some(due) = next_due {
@@ -516,12 +535,15 @@ pub fn run(
                 Err(RecvTimeoutError::Disconnected) => break,
             };
             in_flight -= 1;
-            if result.as_ref().is_err_and(EngineError::is_deferred) {
-                if first_error.is_none() {
-                    deferred.push((k, Instant::now() + CLAIM_POLL));
+            if let Err(e) = result.as_ref() {
+                if e.is_deferred() {
+                    if first_error.is_none() {
+                        deferred.push((k, Instant::now() + CLAIM_POLL, e.to_string()));
+                    }
+                    continue;
                 }
-                continue;
             }
+            last_progress = Instant::now();
             progress.finish_one(tasks[k].kind());
             match result {
                 Err(e) => {
