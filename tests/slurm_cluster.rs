@@ -15,19 +15,12 @@ use std::time::{Duration, Instant};
 
 mod common;
 
-/// The 8-shape synthetic collection, small enough for a test.
-const COLLECTION: &[&str] = &[
-    "--set",
-    "collection.synthetic.shapes=8",
-    "--set",
-    "collection.synthetic.subdivisions=3",
-    "--set",
-    "eigenbasis.k=40",
-    "--set",
-    "refine.k=40",
-    "--set",
-    "descriptor_fit.descriptor_k=40",
-];
+/// The built-in collection with 8 shapes, at the small demo's settings.
+fn collection() -> Vec<&'static str> {
+    let mut args = vec!["--set", "collection.synthetic.shapes=8"];
+    args.extend_from_slice(common::SMALL_DEMO);
+    args
+}
 
 fn found(program: &str) -> bool {
     Command::new("sh")
@@ -152,7 +145,7 @@ fn cycomatch(dir: &Path, store: &Path, args: &[&str]) -> Value {
     let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
         .current_dir(dir)
         .args(args)
-        .args(COLLECTION)
+        .args(collection())
         .arg("--json")
         .env("CYCOMATCH_CACHE", store)
         .output()
@@ -205,7 +198,7 @@ fn a_pipeline_runs_as_slurm_job_arrays_and_survives_a_preempted_shard() {
         let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
             .current_dir(&work)
             .args(["slurm", "--workers", "3", "--cpus-per-task", "1", "--json"])
-            .args(COLLECTION)
+            .args(collection())
             .env("CYCOMATCH_CACHE", &store)
             .env("SLURM_CONF", &cluster.conf)
             .output()
