@@ -4,36 +4,10 @@
 
 use super::latent::{latent_bases_with, latent_maps, latent_pointmaps, LatentBases, LatentSolver};
 use super::latent_lobpcg::IterativeParams;
+use super::latent_tests::{max_abs_diff, mul, normal, random_orthogonal};
 use super::*;
 use crate::synth::SplitMix64;
-use faer::{Accum, Mat, MatRef, Par};
-
-fn normal(rng: &mut SplitMix64) -> f64 {
-    let u1 = rng.uniform().max(1e-300);
-    let u2 = rng.uniform();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
-fn random_orthogonal(rng: &mut SplitMix64, k: usize) -> Mat<f64> {
-    let g = Mat::from_fn(k, k, |_, _| normal(rng));
-    g.qr().compute_Q()
-}
-
-fn mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
-    let mut c = Mat::zeros(a.nrows(), b.ncols());
-    faer::linalg::matmul::matmul(&mut c, Accum::Replace, a, b, 1.0, Par::Seq);
-    c
-}
-
-fn max_abs_diff(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
-    let mut m = 0.0f64;
-    for j in 0..a.ncols() {
-        for i in 0..a.nrows() {
-            m = m.max((a[(i, j)] - b[(i, j)]).abs());
-        }
-    }
-    m
-}
+use faer::{Mat, MatRef};
 
 /// Shapes as random points in the unit cube, each to its `k` nearest others and back: the
 /// sparse, irregular graph of a real collection's shape-DNA kNN graph.

@@ -10,24 +10,25 @@ use crate::fmap::{fmap_to_pointmap, pointmap_to_fmap, zoomout, Spectrum, ZoomOut
 use crate::synth::{synth_collection, SplitMix64, SynthParams, SynthShape};
 use faer::{Accum, Mat, MatRef, Par};
 
-fn normal(rng: &mut SplitMix64) -> f64 {
+/// A standard normal sample (Box–Muller); shared with `latent_lobpcg_tests.rs`.
+pub(super) fn normal(rng: &mut SplitMix64) -> f64 {
     let u1 = rng.uniform().max(1e-300);
     let u2 = rng.uniform();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-fn random_orthogonal(rng: &mut SplitMix64, k: usize) -> Mat<f64> {
+pub(super) fn random_orthogonal(rng: &mut SplitMix64, k: usize) -> Mat<f64> {
     let g = Mat::from_fn(k, k, |_, _| normal(rng));
     g.qr().compute_Q()
 }
 
-fn mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
+pub(super) fn mul(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Mat<f64> {
     let mut c = Mat::zeros(a.nrows(), b.ncols());
     faer::linalg::matmul::matmul(&mut c, Accum::Replace, a, b, 1.0, Par::Seq);
     c
 }
 
-fn max_abs_diff(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
+pub(super) fn max_abs_diff(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
     let mut m = 0.0f64;
     for j in 0..a.ncols() {
         for i in 0..a.nrows() {
