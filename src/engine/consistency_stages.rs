@@ -300,19 +300,38 @@ impl Engine {
                             .map_err(|e| fail(&e))?;
                         let mesh_areas: Vec<f64> =
                             shapes.iter().map(|s| s.mesh.total_area()).collect();
-                        let inputs: Vec<cycles::EdgeMaps> = edges
-                            .iter()
-                            .zip(pairwise)
-                            .zip(&consistent)
-                            .map(|((&(_, j), p), c)| cycles::EdgeMaps {
-                                pairwise: p.map(),
-                                consistent: c,
-                                target_vertices: shapes[j].mesh.vertices(),
-                                target_area: mesh_areas[j],
-                            })
-                            .collect();
-                        let (t, r) = cycles::repair_pointmaps(&inputs, params.repair_threshold)
-                            .map_err(|e| fail(&e))?;
+                        let (t, r) = match params.repair {
+                            cycles::RepairRule::Vote => {
+                                let own: Vec<&[u32]> = pairwise.iter().map(|p| p.map()).collect();
+                                let cons: Vec<&[u32]> =
+                                    consistent.iter().map(|c| c.as_slice()).collect();
+                                let vertices: Vec<&[[f64; 3]]> =
+                                    shapes.iter().map(|s| s.mesh.vertices()).collect();
+                                let input = cycles::VoteInput {
+                                    edges,
+                                    pairwise: &own,
+                                    consistent: &cons,
+                                    vertices: &vertices,
+                                    areas: &mesh_areas,
+                                };
+                                cycles::vote_pointmaps(&input, params.repair_threshold)
+                            }
+                            cycles::RepairRule::Threshold => {
+                                let inputs: Vec<cycles::EdgeMaps> = edges
+                                    .iter()
+                                    .zip(pairwise)
+                                    .zip(&consistent)
+                                    .map(|((&(_, j), p), c)| cycles::EdgeMaps {
+                                        pairwise: p.map(),
+                                        consistent: c,
+                                        target_vertices: shapes[j].mesh.vertices(),
+                                        target_area: mesh_areas[j],
+                                    })
+                                    .collect();
+                                cycles::repair_pointmaps(&inputs, params.repair_threshold)
+                            }
+                        }
+                        .map_err(|e| fail(&e))?;
                         repaired = Some(r.repaired_fraction);
                         (t, Some((k, m)))
                     }

@@ -13,7 +13,7 @@
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
 //! | cycle_basis | `[cycles]`, the edge list | – |
 //! | consistency (the Eq. 12 solve) | `[consistency]` `k beta mu max_iterations tolerance gradient_tolerance memory`, the edge list | the cycle basis, every edge's pairwise map, every eigenbasis |
-//! | consistent_pointmaps | `[consistency]` `point_maps latent_k latent_ratio repair_threshold`, the edge list | the cycle basis, the solve, every edge's pairwise map, every eigenbasis, every mesh |
+//! | consistent_pointmaps | `[consistency]` `point_maps latent_k latent_ratio repair repair_threshold`, the edge list | the cycle basis, the solve, every edge's pairwise map, every eigenbasis, every mesh |
 //! | consistent_zoomout | `[consistent_zoomout]`, the edge list | every edge's pairwise map, every eigenbasis, every mesh |
 //!
 //! A shape's parameters come from `PipelineConfig::shape_params` (the global section with its
@@ -301,6 +301,10 @@ struct ExtractionParams {
     point_maps: cycomatch_stages::cycles::PointMapExtraction,
     latent_k: usize,
     latent_ratio: f64,
+    /// Absent when "threshold" (the default, and the only rule before the vote): the keys of
+    /// stores filled before it existed still hit.
+    #[serde(skip_serializing_if = "cycomatch_stages::cycles::RepairRule::is_threshold")]
+    repair: cycomatch_stages::cycles::RepairRule,
     repair_threshold: f64,
 }
 
@@ -310,6 +314,7 @@ impl ExtractionParams {
             point_maps: p.point_maps,
             latent_k: p.latent_k,
             latent_ratio: p.latent_ratio,
+            repair: p.repair,
             repair_threshold: p.repair_threshold,
         }
     }
@@ -479,7 +484,11 @@ mod tests {
     /// keys: a field added to `ConsistencyParams` and to neither would change no key.
     #[test]
     fn the_consistency_parameters_are_split_between_the_two_stages() {
-        let p = cycomatch_stages::cycles::ConsistencyParams::default();
+        // Every optional field at a value that enters the key.
+        let p = cycomatch_stages::cycles::ConsistencyParams {
+            repair: cycomatch_stages::cycles::RepairRule::Vote,
+            ..Default::default()
+        };
         let fields = |v: serde_json::Value| -> Vec<String> {
             let mut f: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
             f.sort();
@@ -492,5 +501,19 @@ mod tests {
         split.extend(extraction);
         split.sort();
         assert_eq!(split, all);
+    }
+
+    /// The default repair rule leaves the point maps' parameters as they were before the vote
+    /// existed, so stores filled then are still hits.
+    #[test]
+    fn the_default_repair_rule_is_not_in_the_key() {
+        let p = cycomatch_stages::cycles::ConsistencyParams::default();
+        let v = serde_json::to_value(ExtractionParams::of(&p)).unwrap();
+        let mut names: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        names.sort();
+        assert_eq!(
+            names,
+            ["latent_k", "latent_ratio", "point_maps", "repair_threshold"]
+        );
     }
 }

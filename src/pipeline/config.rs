@@ -289,10 +289,20 @@ pub struct ConsistencyConfig {
     /// Latent functions as a fraction of `latent_k`.
     #[serde(default = "default_latent_ratio")]
     pub latent_ratio: f64,
+    /// How each vertex chooses between its edge's own image and the consistent one: "vote"
+    /// (the other shapes' maps decide; `cycles::repair_vote`) or "threshold" (the consistent
+    /// image wherever it is farther than `repair_threshold` from the edge's own).
+    #[serde(default = "default_repair")]
+    pub repair: crate::stages::cycles::RepairRule,
     /// Keep an edge's own point map where the consistent one is within this fraction of the
-    /// target's √area of it (0: the consistent maps everywhere; `cycles::repair`).
+    /// target's √area of it (0: the consistent maps everywhere; `cycles::repair`): the rule of
+    /// `repair = "threshold"`, and of the vote on edges whose ends share no neighbour.
     #[serde(default = "default_repair_threshold")]
     pub repair_threshold: f64,
+}
+
+fn default_repair() -> crate::stages::cycles::RepairRule {
+    crate::stages::cycles::ConsistencyParams::default().repair
 }
 
 fn default_repair_threshold() -> f64 {
@@ -335,6 +345,7 @@ impl Default for ConsistencyConfig {
             point_maps: d.point_maps,
             latent_k: d.latent_k,
             latent_ratio: d.latent_ratio,
+            repair: d.repair,
             repair_threshold: d.repair_threshold,
         }
     }
@@ -352,6 +363,7 @@ impl ConsistencyConfig {
             point_maps: self.point_maps,
             latent_k: self.latent_k,
             latent_ratio: self.latent_ratio,
+            repair: self.repair,
             repair_threshold: self.repair_threshold,
             ..Default::default()
         }

@@ -33,6 +33,7 @@ pub mod latent_lobpcg;
 pub mod latent_precond;
 pub mod refine;
 pub mod repair;
+pub mod repair_vote;
 pub mod residual;
 pub mod sampling;
 pub mod weights;
@@ -57,8 +58,11 @@ pub use latent::{
 };
 pub use latent_lobpcg::IterativeParams;
 pub use latent_precond::PreconditionerKind;
-pub use refine::{refine_consistency, ConsistencyParams, ConsistencyReport, PointMapExtraction};
+pub use refine::{
+    refine_consistency, ConsistencyParams, ConsistencyReport, PointMapExtraction, RepairRule,
+};
 pub use repair::{repair_pointmaps, EdgeMaps, RepairReport};
+pub use repair_vote::{vote_pointmaps, VoteInput};
 pub use residual::cycle_residuals;
 pub use sampling::{sample, SampledCycles, SamplingParams};
 pub use weights::{cycle_weights, WeightParams, Weights};
@@ -204,7 +208,7 @@ impl crate::Stage for ConsistencyStage {
 
 /// Stage marker: the point maps of the refined functional maps, through consistent latent
 /// bases or edge by edge, with the repair step (`latent.rs`, `repair.rs`): the parameters
-/// `point_maps`, `latent_k`, `latent_ratio`, `repair_threshold` of [`ConsistencyParams`].
+/// `point_maps`, `latent_k`, `latent_ratio`, `repair`, `repair_threshold` of [`ConsistencyParams`].
 pub struct ConsistentPointMapsStage;
 impl crate::Stage for ConsistentPointMapsStage {
     const NAME: &'static str = "consistent_pointmaps";

@@ -62,14 +62,38 @@ pub struct ConsistencyParams {
     pub latent_k: usize,
     /// For [`PointMapExtraction::Latent`]: latent functions as a fraction of `latent_k`.
     pub latent_ratio: f64,
+    /// For [`PointMapExtraction::Latent`]: how each vertex chooses between its edge's own image
+    /// and the consistent one (`repair_vote.rs`, `repair.rs`).
+    pub repair: RepairRule,
     /// For [`PointMapExtraction::Latent`]: τ of `repair.rs`, as a fraction of the target's
-    /// √area. A vertex keeps its pairwise image where the consistent one lies within τ √area of
-    /// it, so the stage changes an edge only where the collection disagrees with it; 0 takes the
-    /// consistent point maps everywhere. 0.03 (about one to two edge lengths on a 5k-vertex
-    /// scan): of 0, 0.03, 0.05 and 0.1 on FAUST_r subject 1 and TOSCA_r dog, within 0.00002 of
-    /// the best mean error on both, no edge more than 0.003 worse than pairwise
-    /// (BENCHMARKS.md, "Collection stages: cycle error").
+    /// √area, for `repair = "threshold"` and for the edges the vote has no witnesses for. A
+    /// vertex keeps its pairwise image where the consistent one lies within τ √area of it; 0
+    /// takes the consistent point maps everywhere. 0.03 (about one to two edge lengths on a
+    /// 5k-vertex scan): of 0, 0.03, 0.05 and 0.1 on FAUST_r subject 1 and TOSCA_r dog, within
+    /// 0.00002 of the best mean error on both (BENCHMARKS.md, "Collection stages: cycle error").
     pub repair_threshold: f64,
+}
+
+/// How the latent point maps repair the pairwise ones, vertex by vertex.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RepairRule {
+    /// Keep the pairwise image where the consistent one is within `repair_threshold` of it, and
+    /// take the consistent one elsewhere (`repair.rs`).
+    #[default]
+    Threshold,
+    /// Keep the pairwise image unless the other shapes' two-edge composites agree with the
+    /// consistent one by more than `repair_threshold` (`repair_vote.rs`). Better where the
+    /// pairwise maps are mostly right (FAUST_r), worse where many are wrong (TOSCA_r dog).
+    Vote,
+}
+
+impl RepairRule {
+    /// The default rule, which the point-map key leaves out (so that keys from before the vote
+    /// existed still hit).
+    pub fn is_threshold(&self) -> bool {
+        *self == RepairRule::Threshold
+    }
 }
 
 /// Point maps from the refined functional maps.
@@ -99,6 +123,7 @@ impl Default for ConsistencyParams {
             point_maps: PointMapExtraction::Latent,
             latent_k: 200,
             latent_ratio: 1.0,
+            repair: RepairRule::Threshold,
             repair_threshold: 0.03,
         }
     }
