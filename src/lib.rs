@@ -13,6 +13,7 @@ pub mod io;
 pub mod mesh_checks;
 pub mod pipeline;
 pub mod report;
+pub mod run;
 pub mod scheduler;
 pub mod status;
 

@@ -5,8 +5,8 @@
 
 mod common;
 
-use cycomatch::cli::run::execute;
 use cycomatch::evaluation::evaluate;
+use cycomatch::run::{execute, RunOptions};
 
 #[test]
 fn the_cached_evaluation_equals_the_uncached_one_cold_and_warm() {
@@ -21,7 +21,7 @@ fn the_cached_evaluation_equals_the_uncached_one_cold_and_warm() {
         format!("cache.dir={}", dir.path().join("store").display()),
         format!("export.dir={}", dir.path().join("out").display()),
     ]);
-    let x = execute(None, &args, false, None).unwrap();
+    let x = execute(None, &args, &RunOptions::default()).unwrap();
     assert!(
         x.store_dir.starts_with(dir.path()),
         "the store is the test's own (CYCOMATCH_CACHE unset): {}",
@@ -42,7 +42,7 @@ fn the_cached_evaluation_equals_the_uncached_one_cold_and_warm() {
 
     // A later command: every evaluation is read back from the store, bit for bit, without
     // hashing a geodesic matrix.
-    let x = execute(None, &args, false, None).unwrap();
+    let x = execute(None, &args, &RunOptions::default()).unwrap();
     let warm = x.evaluate().unwrap();
     let counts = x.engine.counts.snapshot()["evaluation"].clone();
     assert_eq!((counts.computed, counts.cached), (0, x.methods.len()));

@@ -2,7 +2,6 @@
 
 use crate::collection::load_collection;
 use crate::pipeline::Pipeline;
-use anyhow::Context;
 use clap::Subcommand;
 use cycomatch_cache::GcOptions;
 use std::path::PathBuf;
@@ -116,17 +115,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     // A read-only store (not writable, or CYCOMATCH_CACHE_READ_ONLY) opens read-only: what
     // only reads works, and gc and verify --repair refuse it with the reason (the store's
     // `require_writable`), never an I/O error halfway through.
-    let open = |dir: PathBuf| {
-        crate::engine::open_store_with(&dir, None, cycomatch_cache::StoreOptions::default())
-            .with_context(|| format!("opening the cache at {}", dir.display()))
-    };
-    let default_dir = || {
-        cycomatch_cache::resolve_store_dir(
-            a.store
-                .as_deref()
-                .unwrap_or(std::path::Path::new(".cycomatch-cache")),
-        )
-    };
+    let open = |dir: PathBuf| crate::run::store::open_for_inspection(&dir, None);
+    let default_dir = || crate::run::store::store_dir(a.store.as_deref());
     match a.command {
         CacheCommand::Ls => {
             let store = open(default_dir())?;
@@ -210,7 +200,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                     .unwrap_or_else(|| p.store_dir()),
             )?;
             let collection = load_collection(&p)?;
-            let edges = super::run::graph_edges(&p, &collection, None)?;
+            let edges = crate::run::graph_edges(&p, &collection, None)?;
             let all = crate::status::status(&p, &collection, &edges, &store)?;
             let known: std::collections::BTreeSet<&str> =
                 all.iter().map(|t| t.stage.as_str()).collect();

@@ -1,12 +1,12 @@
 //! `cycomatch eval PIPELINE`: the evaluation of every method the pipeline ran, as a table in
 //! the terminal and as CSV / JSON files (`<export dir>/eval/`).
 
-use super::run::{execute, Executed};
 use super::table;
 use crate::engine::edge_stages::EdgeName;
 use crate::evaluation::{MethodMaps, RunEvaluation};
 use crate::io;
 use crate::report::{cqc_png, cqc_svg, CqcSeries, PlotOptions};
+use crate::run::{execute, Executed, RunOptions};
 use anyhow::Context;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -207,8 +207,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let mut x = execute(
         a.pipeline.as_deref(),
         &a.set,
-        !a.quiet && !a.json,
-        overlay.as_deref(),
+        &RunOptions {
+            show_progress: !a.quiet && !a.json,
+            overlay,
+            cancel: None,
+        },
     )?;
     let evaluation = x.with_inputs(|x| {
         let mut methods = x.methods.clone();

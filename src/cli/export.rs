@@ -43,7 +43,15 @@ pub enum What {
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let overlay = a.overlay.dir();
-    let mut x = super::run::execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
+    let mut x = crate::run::execute(
+        a.pipeline.as_deref(),
+        &a.set,
+        &crate::run::RunOptions {
+            show_progress: !a.quiet,
+            overlay,
+            cancel: None,
+        },
+    )?;
     let out = a.out.clone().unwrap_or_else(|| x.pipeline.export_dir());
     let names: Vec<&str> = x.methods.iter().map(|m| m.name.as_str()).collect();
     if let Some(m) = &a.method {

@@ -22,7 +22,7 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
     let collection = load_collection(&pipeline)?;
-    let edges = super::run::edges_known_so_far(&pipeline, &collection, None)?;
+    let edges = crate::run::edges_known_so_far(&pipeline, &collection, None)?;
     let c = &pipeline.config;
     let geodesics =
         c.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();

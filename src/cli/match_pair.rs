@@ -1,13 +1,11 @@
 //! `cycomatch match A B`: one pair end to end, through the cache.
+//!
+//! A thin wrapper over the run service's [`crate::run::pair::match_pair`]: this reads the mesh,
+//! map and ground-truth files and writes the map and the report.
 
-use crate::engine::artifacts::ShotArtifact;
-use crate::engine::edge_stages::EdgeName;
-use crate::engine::{Engine, EngineError, MapArtifact, ShapeInput};
+use crate::engine::ShapeInput;
 use crate::io;
-use crate::pipeline::config::PipelineConfig;
-use crate::pipeline::load::apply_overrides;
-use crate::stages::eval;
-use anyhow::Context;
+use crate::run::pair::{self, PairInit, PairOptions, PairRefiner, PairRequest, PairTruth};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -116,43 +114,9 @@ struct MatchReport {
     warnings: Vec<String>,
 }
 
-/// Stage settings from defaults and `--set`, checked like a pipeline file.
-fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
-    let text = apply_overrides(
-        "[collection]\nsynthetic = {}\n",
-        overrides,
-        Path::new("--set"),
-    )?;
-    let config: PipelineConfig =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("--set: {e}"))?;
-    anyhow::ensure!(
-        config.shapes.is_empty(),
-        "--set shapes.*: per-shape overrides belong to pipelines (`cycomatch run PIPELINE`); \
-         `match` runs both shapes with the same [eigenbasis], [geodesics] and [shot]"
-    );
-    Ok(config)
-}
-
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let started = std::time::Instant::now();
-    let mut config = settings(&a.set)?;
-    let needs_k = match a.refiner {
-        RefinerArg::Algorithm1 => config.refine.k,
-        RefinerArg::Zoomout => config.zoomout.k_end,
-        RefinerArg::None => 0,
-    };
-    // The fit's sizes count only when the fit runs: `--init shot` or `--init-map` on a small
-    // mesh must not ask for more eigenpairs than the mesh can give.
-    let uses_fit =
-        a.init_map.is_none() && matches!(a.init, InitArg::DescriptorFit | InitArg::FitAndShot);
-    let f = &config.descriptor_fit;
-    let fit_k = match (uses_fit, a.refiner) {
-        (false, _) => 0,
-        // The fit's own (upsampled) map is the result: room for all of it.
-        (true, RefinerArg::None) => f.k.max(f.upsample_to).max(f.descriptor_k),
-        (true, _) => f.descriptor_k,
-    };
-    config.eigenbasis.k = config.eigenbasis.k.max(needs_k).max(fit_k);
+    let config = pair::settings(&a.set)?;
     let load = |p: &Path| -> anyhow::Result<ShapeInput> {
         let mesh = io::read_mesh(p)?;
         let name = p
@@ -163,207 +127,71 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         Ok(ShapeInput::new(name, mesh))
     };
     let (sa, sb) = (load(&a.a)?, load(&a.b)?);
-    let warnings = crate::mesh_checks::shape_warnings(&[&sa, &sb]);
-    crate::mesh_checks::print_warnings(&warnings);
-    let store_dir = cycomatch_cache::resolve_store_dir(
-        a.cache.as_deref().unwrap_or(Path::new(".cycomatch-cache")),
-    );
-    let engine = Engine::new(
-        crate::engine::open_store(&store_dir, a.overlay.dir().as_deref())
-            .with_context(|| format!("opening the cache at {}", store_dir.display()))?,
-    );
-    let edge = EdgeName {
-        source: sa.name.clone(),
-        target: sb.name.clone(),
+    let init = match &a.init_map {
+        Some(file) => {
+            let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
+            PairInit::Given(io::read_map(
+                file,
+                base,
+                Some(sa.mesh.n_vertices()),
+                Some(sb.mesh.n_vertices()),
+            )?)
+        }
+        None => match a.init {
+            InitArg::Shot => PairInit::Shot,
+            InitArg::DescriptorFit => PairInit::DescriptorFit,
+            InitArg::FitAndShot => PairInit::FitAndShot,
+        },
     };
-
+    let refiner = match a.refiner {
+        RefinerArg::Algorithm1 => PairRefiner::Algorithm1,
+        RefinerArg::Zoomout => PairRefiner::Zoomout,
+        RefinerArg::None => PairRefiner::None,
+    };
     let truth = ground_truth(&a, &sa, &sb)?;
-    // A blob found damaged on the way to being read is quarantined: run the stages again
-    // (its entry then recomputes), as `run` does.
-    let attempt = || -> anyhow::Result<MatchReport> {
-        // The per-shape stages first, all of them even when one fails on a read-only store, so that
-        // the error names every missing entry, not only the first.
-        let mut misses = ReadOnlyMisses::default();
-        let (ea, eb) = (
-            misses.note(engine.eigenbasis(&sa, &config.eigenbasis))?,
-            misses.note(engine.eigenbasis(&sb, &config.eigenbasis))?,
-        );
-        let needs_geodesics = a.refiner == RefinerArg::Algorithm1 || truth.is_some();
-        let geo = if needs_geodesics {
-            Some((
-                misses.note(engine.geodesics(&sa, &config.geodesics))?,
-                misses.note(engine.geodesics(&sb, &config.geodesics))?,
-            ))
-        } else {
-            None
-        };
-        let needs_shot =
-            a.init_map.is_none() && matches!(a.init, InitArg::Shot | InitArg::FitAndShot);
-        let shots = if needs_shot {
-            Some((
-                misses.note(engine.shot(&sa, &config.shot))?,
-                misses.note(engine.shot(&sb, &config.shot))?,
-            ))
-        } else {
-            None
-        };
-        // The edge stages wait on these: the initial map(s), and the refiner with its choice.
-        let edge_stages = 1
-            + usize::from(matches!(a.init, InitArg::FitAndShot))
-            + match (a.refiner, a.init) {
-                (RefinerArg::None, _) => 0,
-                (RefinerArg::Algorithm1, InitArg::FitAndShot) => 3,
-                _ => 1,
-            };
-        misses.finish(edge_stages)?;
-        let (ea, eb) = (ea.expect("present"), eb.expect("present"));
-        let geo = geo.map(|(ga, gb)| (ga.expect("present"), gb.expect("present")));
-        let shots = shots.map(|(ha, hb)| (ha.expect("present"), hb.expect("present")));
-        let shot_map = |shots: Option<(ShotArtifact, ShotArtifact)>| -> anyhow::Result<(MapArtifact, ShotArtifact, ShotArtifact)> {
-            let (ha, hb) = shots.expect("SHOT computed for a SHOT initial map");
-            Ok((engine.initial_map_shot(&edge, &ha, &hb)?, ha, hb))
-        };
-        let mut alternative = None;
-        let initial: MapArtifact = match (&a.init_map, a.init) {
-            (Some(file), _) => {
-                let base = a.init_map_base.parse().map_err(anyhow::Error::msg)?;
-                let map = io::read_map(
-                    file,
-                    base,
-                    Some(sa.mesh.n_vertices()),
-                    Some(sb.mesh.n_vertices()),
-                )?;
-                engine.given_map(&edge, &sa.map_from_input(&sb, &map), sb.mesh.n_vertices())?
-            }
-            (None, InitArg::Shot) => shot_map(shots)?.0,
-            (None, InitArg::DescriptorFit) => {
-                engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
-            }
-            (None, InitArg::FitAndShot) => {
-                alternative = Some(shot_map(shots)?);
-                engine.initial_map_fit(&edge, (&sa, &sb), &ea, &eb, &config.descriptor_fit)?
-            }
-        };
-        let refined = match a.refiner {
-            RefinerArg::Algorithm1 => {
-                let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
-                let selection = alternative.as_ref().map(|(m, ha, hb)| {
-                    let s = crate::engine::edge_stages::Selection {
-                        criterion: config.pairwise.start_selection,
-                        shot: (ha, hb),
-                    };
-                    (m, s)
-                });
-                Some(engine.algorithm1(
-                    &edge,
-                    &initial,
-                    selection.as_ref().map(|(m, s)| (*m, s)),
-                    &ea,
-                    &eb,
-                    ga,
-                    gb,
-                    &config.refine,
-                )?)
-            }
-            RefinerArg::Zoomout => {
-                Some(engine.zoomout(&edge, &initial, &ea, &eb, &config.zoomout)?)
-            }
-            RefinerArg::None => None,
-        };
-        // What is read below: both maps, and with ground truth the target's geodesics.
-        let mut read = vec![&initial.map_provenance];
-        if let Some(r) = &refined {
-            read.push(&r.map_provenance);
-        }
-        if let (Some(_), Some((_, gb))) = (&truth, &geo) {
-            read.push(&gb.provenance);
-        }
-        engine.verify_inputs(&read)?;
-        let final_map = refined.as_ref().unwrap_or(&initial).map();
-
-        let mut report = MatchReport {
-            source: a.a.display().to_string(),
-            target: a.b.display().to_string(),
-            init: match &a.init_map {
-                Some(f) => format!("map file {}", f.display()),
-                None => format!("{:?}", a.init).to_lowercase(),
-            },
-            refiner: format!("{:?}", a.refiner).to_lowercase(),
-            mean_error_diameter: None,
-            mean_error_sqrt_area: None,
-            initial_mean_error_diameter: None,
-            flip_rate: None,
-            orientation_agreement:
-                crate::stages::fmap::orientation_agreement::orientation_agreement(
-                    &sa.mesh, &sb.mesh, final_map,
-                ),
-            map_file: None,
-            algorithm1_rounds: refined.as_ref().and_then(|r| r.rounds.clone()),
-            start_choice: refined.as_ref().and_then(|r| r.start.clone()),
-            seconds: 0.0,
-            stages: Default::default(),
-            repaired: Vec::new(),
-            warnings: warnings.clone(),
-        };
-        if let (Some(truth), Some((_, gb))) = (&truth, &geo) {
-            let area = sb.mesh.total_area();
-            let e = eval::geodesic_error(
-                final_map,
-                &truth.pairs,
-                sa.mesh.n_vertices(),
-                gb.matrix(),
-                gb.diameter,
-                area,
-            )?;
-            let e0 = eval::geodesic_error(
-                initial.map(),
-                &truth.pairs,
-                sa.mesh.n_vertices(),
-                gb.matrix(),
-                gb.diameter,
-                area,
-            )?;
-            report.mean_error_diameter = Some(e.mean_error_diameter);
-            report.mean_error_sqrt_area = Some(e.mean_error_sqrt_area);
-            report.initial_mean_error_diameter = Some(e0.mean_error_diameter);
-            if let Some(sym) = &truth.symmetric {
-                let s = eval::geodesic_error(
-                    final_map,
-                    sym,
-                    sa.mesh.n_vertices(),
-                    gb.matrix(),
-                    gb.diameter,
-                    area,
-                )?;
-                report.flip_rate = Some(eval::flip_rate(&e.per_point, &s.per_point));
-            }
-        }
-        if let Some(out) = &a.out {
-            io::write_map(out, &sa.map_to_input(&sb, final_map), &sa.name, &sb.name)?;
-            report.map_file = Some(out.display().to_string());
-        }
-        Ok(report)
+    let options = PairOptions {
+        store: Some(crate::run::store::store_dir(a.cache.as_deref())),
+        overlay: a.overlay.dir(),
+        cancel: None,
     };
-    let mut pass = 1;
-    let mut report = loop {
-        match attempt() {
-            Err(e)
-                if pass < super::run::MAX_PASSES
-                    && matches!(
-                        e.downcast_ref::<crate::engine::EngineError>(),
-                        Some(crate::engine::EngineError::InputDamaged(_))
-                    ) =>
-            {
-                pass += 1;
-                engine.counts.begin_pass();
-            }
-            other => break other?,
-        }
+    let request = PairRequest {
+        source: sa.clone(),
+        target: sb.clone(),
+        init,
+        refiner,
+        config,
+        truth,
     };
-    report.seconds = started.elapsed().as_secs_f64();
-    report.stages = engine.counts.snapshot();
-    report.repaired = engine.repairs.snapshot();
-    super::run::print_repairs(&engine);
+    let result = pair::match_pair(request, &options)?;
+    let map_file = match &a.out {
+        Some(out) => {
+            io::write_map(out, &result.map, &sa.name, &sb.name)?;
+            Some(out.display().to_string())
+        }
+        None => None,
+    };
+    let errors = result.errors.as_ref();
+    let report = MatchReport {
+        source: a.a.display().to_string(),
+        target: a.b.display().to_string(),
+        init: match &a.init_map {
+            Some(f) => format!("map file {}", f.display()),
+            None => format!("{:?}", a.init).to_lowercase(),
+        },
+        refiner: format!("{:?}", a.refiner).to_lowercase(),
+        mean_error_diameter: errors.map(|e| e.mean_error_diameter),
+        mean_error_sqrt_area: errors.map(|e| e.mean_error_sqrt_area),
+        initial_mean_error_diameter: errors.map(|e| e.initial_mean_error_diameter),
+        flip_rate: errors.and_then(|e| e.flip_rate),
+        orientation_agreement: result.orientation_agreement,
+        map_file,
+        algorithm1_rounds: result.rounds,
+        start_choice: result.start_choice,
+        seconds: started.elapsed().as_secs_f64(),
+        stages: result.stages,
+        repaired: result.repaired,
+        warnings: result.warnings,
+    };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -391,13 +219,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Ground truth in canonical indices (the files' input indices converted).
-struct Truth {
-    pairs: Vec<(u32, u32)>,
-    symmetric: Option<Vec<(u32, u32)>>,
-}
-
-fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Option<Truth>> {
+/// Ground truth from the flags, in the meshes' input numbering (as the files give it).
+fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Option<PairTruth>> {
     let (na, nb) = (sa.mesh.n_vertices(), sb.mesh.n_vertices());
     if a.gt.is_some() {
         anyhow::ensure!(
@@ -406,9 +229,8 @@ fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Op
             a.a.display(),
             a.b.display()
         );
-        let identity: Vec<(u32, u32)> = (0..na as u32).map(|i| (i, i)).collect();
-        return Ok(Some(Truth {
-            pairs: sa.pairs_from_input(sb, &identity),
+        return Ok(Some(PairTruth {
+            pairs: (0..na as u32).map(|i| (i, i)).collect(),
             symmetric: None,
         }));
     }
@@ -420,49 +242,12 @@ fn ground_truth(a: &Args, sa: &ShapeInput, sb: &ShapeInput) -> anyhow::Result<Op
     let symmetric = match &a.gt_sym_vts {
         Some(p) => {
             let vs = io::read_vts(p, Some(nb))?;
-            let sym = io::groundtruth::vts_pairs(&va, &vs)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-            Some(sa.pairs_from_input(sb, &sym))
+            Some(
+                io::groundtruth::vts_pairs(&va, &vs)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+            )
         }
         None => None,
     };
-    Ok(Some(Truth {
-        pairs: sa.pairs_from_input(sb, &pairs),
-        symmetric,
-    }))
-}
-
-/// The entries a read-only store lacks, collected over independent stages so that one error
-/// names them all (`EngineError::ReadOnlyMiss`).
-#[derive(Default)]
-struct ReadOnlyMisses {
-    store: Option<std::path::PathBuf>,
-    missing: Vec<String>,
-}
-
-impl ReadOnlyMisses {
-    /// The stage's result, `None` when the read-only store lacks it (noted), any other error as it is.
-    fn note<T>(&mut self, r: Result<T, EngineError>) -> Result<Option<T>, EngineError> {
-        match r {
-            Ok(t) => Ok(Some(t)),
-            Err(EngineError::ReadOnlyMiss { store, missing, .. }) => {
-                self.store = Some(store);
-                self.missing.extend(missing);
-                Ok(None)
-            }
-            Err(e) => Err(e),
-        }
-    }
-
-    /// An error naming every noted miss, with `waiting` more that depend on them.
-    fn finish(self, waiting: usize) -> Result<(), EngineError> {
-        match self.store {
-            None => Ok(()),
-            Some(store) => Err(EngineError::ReadOnlyMiss {
-                store,
-                missing: self.missing,
-                waiting,
-            }),
-        }
-    }
+    Ok(Some(PairTruth { pairs, symmetric }))
 }

@@ -3,12 +3,12 @@
 //! few edges and of a 3-cycle, the compute time per stage and the cache hits.
 
 use super::eval::{can_evaluate, evaluate_executed, pipeline_label};
-use super::run::{execute, Executed};
 use crate::evaluation::{directed_triangles, RunEvaluation};
 use crate::io;
 use crate::report::colour::{position_colours, pull_back};
 use crate::report::html::{self, Picture, Section, Table};
 use crate::report::{cqc_svg, render, side_by_side, Image, View};
+use crate::run::{execute, Executed, RunOptions};
 use anyhow::Context;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -404,7 +404,15 @@ pub fn build(x: &Executed, a: &Args) -> anyhow::Result<html::Report> {
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let overlay = a.overlay.dir();
-    let mut x = execute(a.pipeline.as_deref(), &a.set, !a.quiet, overlay.as_deref())?;
+    let mut x = execute(
+        a.pipeline.as_deref(),
+        &a.set,
+        &RunOptions {
+            show_progress: !a.quiet,
+            overlay,
+            cancel: None,
+        },
+    )?;
     let report = x.with_inputs(|x| build(x, &a))?;
     let out = a
         .out

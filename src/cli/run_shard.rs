@@ -7,12 +7,14 @@
 //! evaluates nor exports: afterwards a plain `cycomatch run PIPELINE` (every stage a hit) does,
 //! and records the run's entries as gc roots.
 
-use crate::collection::load_collection;
-use crate::engine::Engine;
-use crate::pipeline::config::RefinerKind;
+//!
+//! A thin wrapper over the run service's `run::shard::run_shard`, which shares the preamble of
+//! every pipeline run (`run::prepare`).
+
 use crate::pipeline::Pipeline;
-use crate::scheduler::{self, Phase, Plan, Progress, Shard, ShardRun};
-use anyhow::Context;
+use crate::run::shard::{run_shard, ShardOutcome, ShardRequest};
+use crate::run::{Prepared, RunOptions};
+use crate::scheduler::Shard;
 use serde::Serialize;
 use std::process::ExitCode;
 
@@ -35,73 +37,29 @@ struct ShardSummary {
 
 pub fn run(a: &super::run::Args, shard: Shard) -> anyhow::Result<ExitCode> {
     let started = std::time::Instant::now();
-    let overlay = a.overlay.dir();
     let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
-    let collection = load_collection(&pipeline)?;
-    let warnings =
-        crate::mesh_checks::shape_warnings(&collection.shapes.iter().collect::<Vec<_>>());
-    crate::mesh_checks::print_warnings(&warnings);
-    let store_dir = pipeline.store_dir();
-    let store = crate::engine::open_store(&store_dir, overlay.as_deref())
-        .with_context(|| format!("opening the cache at {}", store_dir.display()))?;
-    if let Some(ro) = crate::engine::store_access::unwritable_store(store.access()) {
-        anyhow::bail!(
-            "--shard computes into the store, and {} is read-only: give a writable store (or --cache-overlay DIR)",
-            ro.display()
-        );
-    }
-    let engine = Engine::new(store);
-    if let Some(log) = &a.log_computed {
-        engine
-            .log_computed_to(log)
-            .with_context(|| format!("--log-computed {}", log.display()))?;
-    }
-    let config = &pipeline.config;
-    let phases = match a.phase {
-        Some(p) => vec![p],
-        None => Phase::ALL.to_vec(),
+    let request = ShardRequest {
+        shard,
+        phase: a.phase,
+        log_computed: a.log_computed.clone(),
     };
-    let geodesics =
-        config.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
-    let workers = config
-        .run
-        .workers
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
-    let progress = Progress::new(!a.quiet && !a.json);
-    let mut edges: Vec<(usize, usize)> = Vec::new();
-    for &phase in &phases {
-        if phase > Phase::Shapes && edges.is_empty() {
-            // Every shape's stages are stored by now (this shard waited for the others'), so a
-            // k-nearest graph can read the eigenvalues it ranks shapes by.
-            edges = super::run::graph_edges(&pipeline, &collection, overlay.as_deref())?;
-        }
-        let plan = Plan {
-            shapes: &collection.shapes,
-            edges: &edges,
-            config,
-            geodesics,
-            shard: Some(ShardRun {
-                shard,
-                phase,
-                strict: a.phase.is_some(),
-            }),
-        };
-        // A blob found damaged when about to be read is quarantined and the phase run again:
-        // its entry then misses and recomputes, the rest hits (as `run` does).
-        let mut pass = 1;
-        let outcome = loop {
-            match scheduler::run(&plan, &engine, workers, &progress) {
-                Err(crate::engine::EngineError::InputDamaged(_))
-                    if pass < super::run::MAX_PASSES =>
-                {
-                    pass += 1;
-                }
-                other => break other,
-            }
-        };
-        super::run::print_repairs(&engine);
-        outcome?;
-    }
+    let options = RunOptions {
+        show_progress: !a.quiet && !a.json,
+        overlay: a.overlay.dir(),
+        cancel: None,
+    };
+    let ShardOutcome {
+        prepared:
+            Prepared {
+                pipeline,
+                collection,
+                engine,
+                store_dir,
+                warnings,
+            },
+        phases,
+        edges,
+    } = run_shard(pipeline, &request, &options)?;
     let computed = engine
         .computed
         .lock()

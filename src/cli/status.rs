@@ -31,12 +31,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let pipeline = Pipeline::load(a.pipeline.as_deref(), &a.set)?;
     let collection = load_collection(&pipeline)?;
     let overlay = a.overlay.dir();
-    let edges = super::run::edges_known_so_far(&pipeline, &collection, overlay.as_deref())?;
-    let store = crate::engine::open_store_with(
-        &pipeline.store_dir(),
-        overlay.as_deref(),
-        cycomatch_cache::StoreOptions::default(),
-    )?;
+    let edges = crate::run::edges_known_so_far(&pipeline, &collection, overlay.as_deref())?;
+    let store = crate::run::store::open_for_inspection(&pipeline.store_dir(), overlay.as_deref())?;
     let st = status(&pipeline, &collection, &edges, &store)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&st)?);

@@ -20,6 +20,7 @@
 //! the plan again, where the damaged entry misses and recomputes.
 
 pub mod artifacts;
+pub mod cancel;
 pub mod collection_stages;
 pub mod consistency_stages;
 pub mod counters;
@@ -34,6 +35,7 @@ pub mod store_access;
 pub use artifacts::{
     ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, Provenance, ShotArtifact,
 };
+pub use cancel::CancelToken;
 pub use counters::{StageCounts, StageEvent};
 pub use repairs::{Repair, Repairs};
 pub use sharing::{ClaimActivity, ClaimMode, MissPolicy};
@@ -82,6 +84,10 @@ pub enum EngineError {
     /// running the plan again recomputes the entry that made it (`Executed::with_inputs`).
     #[error("{0}; it is recomputed when the plan runs again")]
     InputDamaged(Box<Repair>),
+    /// The run's [`CancelToken`] was set: no stage was started after that, the ones running
+    /// finished and were stored, and a rerun resumes from the store.
+    #[error("cancelled: the stages that had finished are stored, and a rerun resumes from them")]
+    Cancelled,
 }
 
 impl EngineError {
@@ -216,6 +222,8 @@ pub struct Engine {
     computed_log: std::sync::Mutex<Option<(std::path::PathBuf, std::fs::File)>>,
     /// `true` while a scheduler runs the stages ([`ClaimMode::Defer`]), else [`ClaimMode::Wait`].
     defer_claimed: std::sync::atomic::AtomicBool,
+    /// Set from outside to stop the run at the next stage boundary (`cancel.rs`).
+    cancel: CancelToken,
 }
 
 impl Engine {
@@ -229,7 +237,21 @@ impl Engine {
             computed: Default::default(),
             computed_log: Default::default(),
             defer_claimed: Default::default(),
+            cancel: CancelToken::default(),
         }
+    }
+
+    /// This engine stops at the next stage boundary once `cancel` is set: a stage that misses
+    /// the cache returns [`EngineError::Cancelled`] instead of computing, and the scheduler
+    /// dispatches no new task.
+    pub fn with_cancel(mut self, cancel: CancelToken) -> Self {
+        self.cancel = cancel;
+        self
+    }
+
+    /// Whether this engine's run was cancelled.
+    pub fn is_cancelled(&self) -> bool {
+        self.cancel.is_cancelled()
     }
 
     /// What a stage call does with an entry another process is computing: the scheduler sets
@@ -358,6 +380,10 @@ impl Engine {
             },
             Lookup::Miss(reason) => repairs::from_miss(&reason),
         };
+        // A cancelled run starts no computation (a hit above is still opened: it costs nothing).
+        if self.cancel.is_cancelled() {
+            return Err(EngineError::Cancelled);
+        }
         // A damaged entry is repaired where it is met: the shard that computed it may be done.
         match sharing::miss_policy() {
             _ if damage.is_some() => {}

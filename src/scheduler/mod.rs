@@ -497,6 +497,14 @@ pub fn run(
         // was never started, say, would otherwise look like a hang).
         let (mut last_progress, mut next_note) = (Instant::now(), Instant::now());
         while in_flight > 0 || !deferred.is_empty() {
+            // Cancelled: dispatch nothing more, let the running tasks finish (engine/cancel.rs).
+            if first_error.is_none() && engine.is_cancelled() {
+                first_error = Some(EngineError::Cancelled);
+                deferred.clear();
+                if in_flight == 0 {
+                    break;
+                }
+            }
             let now = Instant::now();
             if let Some((_, _, why)) = deferred.first() {
                 if now.duration_since(last_progress) > WAIT_NOTE_AFTER && now >= next_note {
@@ -550,6 +558,11 @@ pub fn run(
                     if first_error.is_none() {
                         first_error = Some(e);
                     }
+                    deferred.clear();
+                }
+                Ok(()) if first_error.is_none() && engine.is_cancelled() => {
+                    // Finished after the cancellation: its dependents are not dispatched.
+                    first_error = Some(EngineError::Cancelled);
                     deferred.clear();
                 }
                 Ok(()) if first_error.is_none() => {
