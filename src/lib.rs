@@ -9,6 +9,7 @@ pub mod collection;
 pub mod data;
 pub mod engine;
 pub mod evaluation;
+pub mod instances;
 pub mod io;
 pub mod mesh_checks;
 pub mod pipeline;

@@ -120,12 +120,13 @@ fn param_name(r: &DirtyReason) -> Option<&str> {
 
 /// The pipeline-file section holding a stage's parameters, so reasons name keys as users write them.
 fn section_of(stage: &str) -> Option<&'static str> {
+    use crate::instances::stage as s;
     Some(match stage {
-        "eigenbasis" => "eigenbasis",
-        "geodesics" => "geodesics",
-        "shot" => "shot",
-        "algorithm1" => "refine",
-        "zoomout" => "zoomout",
+        s::EIGENBASIS => "eigenbasis",
+        s::GEODESICS => "geodesics",
+        s::SHOT => "shot",
+        s::ALGORITHM1 => "refine",
+        s::ZOOMOUT => "zoomout",
         _ => return None,
     })
 }
@@ -150,8 +151,7 @@ pub fn status(
             .map(|c| (c.key, c.holder))
             .collect(),
     };
-    let geodesics =
-        c.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known();
+    let geodesics = crate::instances::needs_geodesics(c, collection.truth.is_known());
     let mut eigen = Vec::new();
     let mut geo = Vec::new();
     let mut shot = Vec::new();
@@ -318,7 +318,7 @@ pub fn status(
         }
     }
     let mut collection_maps: Vec<(&str, Vec<Option<Digest>>)> = Vec::new();
-    let collection_stage = edges.len() >= 3 && collection.shapes.len() >= 3;
+    let collection_stage = crate::instances::has_cycles(collection.shapes.len(), edges.len());
     if collection_stage && (c.consistency.enabled || c.consistent_zoomout.enabled) {
         let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
         let mut waiting: Vec<String> = pairwise

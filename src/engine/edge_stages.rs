@@ -2,7 +2,6 @@
 
 use super::artifacts::{row_major, EigenArtifact, GeodesicArtifact, MapArtifact, ShotArtifact};
 use super::{keys, Engine, EngineError, ShapeInput};
-use crate::pipeline::config::InitKind;
 use cycomatch_cache::{BlobRef, Store};
 use cycomatch_stages::fmap::{
     self,
@@ -29,24 +28,7 @@ impl std::fmt::Display for EdgeName {
     }
 }
 
-/// The initial-map stage: SHOT nearest neighbours, or the descriptor fit.
-pub struct InitialMap;
-
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, Default)]
-pub struct InitialMapParams {
-    pub method: InitKind,
-    pub descriptor_fit: Option<DescriptorFitParams>,
-    /// The fit's own stage version (`fmap::fit::DescriptorFit::VERSION`), so that bumping it
-    /// invalidates fitted maps (absent for SHOT maps, whose keys it leaves as they were).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub fit_version: Option<u32>,
-}
-
-impl cycomatch_stages::Stage for InitialMap {
-    const NAME: &'static str = "initial_map";
-    const VERSION: u32 = 1;
-    type Params = InitialMapParams;
-}
+pub use cycomatch_stages::fmap::initial::{InitialMap, InitialMapParams, InitialMethod};
 
 fn map_outputs(
     store: &Store,
@@ -92,8 +74,7 @@ pub struct SelectionInputs<'a> {
     pub lmd: LmdVariant,
 }
 
-/// Label suffix of the instances that start from the alternative (SHOT) initial map.
-pub const ALTERNATIVE_SUFFIX: &str = " (shot)";
+pub use crate::instances::ALTERNATIVE_SUFFIX;
 
 impl Engine {
     /// SHOT nearest neighbours (each source vertex to the target vertex with the nearest descriptor).

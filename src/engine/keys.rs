@@ -23,12 +23,11 @@
 //! that reproduces the same bytes leaves everything downstream valid.
 
 use super::edge_stages::SelectionInputs;
-use super::edge_stages::{InitialMap, InitialMapParams};
 use super::{describe, EngineError};
-use crate::pipeline::config::InitKind;
 use cycomatch_cache::{Digest, KeyDescription};
 use cycomatch_stages::eigen::EigenbasisStage;
 use cycomatch_stages::fmap::algorithm1::Algorithm1;
+use cycomatch_stages::fmap::initial::{InitialMap, InitialMapParams, InitialMethod};
 use cycomatch_stages::fmap::lmd::LmdVariant;
 use cycomatch_stages::fmap::multistart::{StartSelection, StartSelectionStage};
 use cycomatch_stages::fmap::zoomout::ZoomOut;
@@ -56,7 +55,7 @@ pub fn initial_shot(
     target_shot: Digest,
 ) -> Result<KeyDescription, EngineError> {
     let params = InitialMapParams {
-        method: InitKind::Shot,
+        method: InitialMethod::Shot,
         descriptor_fit: None,
         fit_version: None,
     };
@@ -78,7 +77,7 @@ pub fn initial_fit(
     fit: &DescriptorFitParams,
 ) -> Result<KeyDescription, EngineError> {
     let params = InitialMapParams {
-        method: InitKind::DescriptorFit,
+        method: InitialMethod::DescriptorFit,
         descriptor_fit: Some(fit.clone()),
         fit_version: Some(
             <cycomatch_stages::fmap::fit::DescriptorFit as cycomatch_stages::Stage>::VERSION,

@@ -42,7 +42,7 @@ impl Engine {
         shape: &ShapeInput,
         params: &GeodesicParams,
     ) -> Result<GeodesicArtifact, EngineError> {
-        let stage = "geodesics";
+        let stage = <Geodesics as cycomatch_stages::Stage>::NAME;
         let desc = keys::geodesics(shape.digest, params)?;
         self.cached(
             stage,
@@ -67,7 +67,7 @@ impl Engine {
         shape: &ShapeInput,
         params: &ShotParams,
     ) -> Result<ShotArtifact, EngineError> {
-        let stage = "shot";
+        let stage = <shot::Shot as cycomatch_stages::Stage>::NAME;
         let desc = keys::shot(shape.digest, params)?;
         self.cached(
             stage,

@@ -6,7 +6,7 @@ use super::CancelToken;
 use crate::collection::{load_collection, Collection};
 use crate::engine::{Engine, EngineError, MapArtifact};
 use crate::evaluation::{MethodMaps, RunEvaluation};
-use crate::pipeline::config::{GraphKind, PipelineConfig, RefinerKind};
+use crate::pipeline::config::{GraphKind, PipelineConfig};
 use crate::pipeline::Pipeline;
 use crate::scheduler::{self, Plan, Progress};
 use std::path::{Path, PathBuf};
@@ -56,7 +56,7 @@ pub fn prepare(pipeline: Pipeline, options: &RunOptions) -> anyhow::Result<Prepa
 /// Whether the geodesic matrices are computed: Algorithm 1 reads them, and so does the
 /// evaluation against ground truth.
 pub fn needs_geodesics(config: &PipelineConfig, collection: &Collection) -> bool {
-    config.pairwise.refiners.contains(&RefinerKind::Algorithm1) || collection.truth.is_known()
+    crate::instances::needs_geodesics(config, collection.truth.is_known())
 }
 
 /// The worker count of `run.workers` (default: every core).

@@ -31,34 +31,7 @@ use crossbeam_channel::{unbounded, RecvTimeoutError};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
-/// One unit of work.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Task {
-    Eigenbasis(usize),
-    Geodesics(usize),
-    Shot(usize),
-    Initial(usize),
-    Refine(usize, RefinerKind),
-    /// The collection stage, over every edge's pairwise map.
-    Consistency,
-    /// Consistent ZoomOut, the second collection stage, over the same inputs.
-    ConsistentZoomOut,
-}
-
-impl Task {
-    /// The stage kind, for progress bars.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Task::Eigenbasis(_) => "eigenbasis",
-            Task::Geodesics(_) => "geodesics",
-            Task::Shot(_) => "shot",
-            Task::Initial(_) => "initial_map",
-            Task::Refine(_, r) => r.name(),
-            Task::Consistency => "consistency",
-            Task::ConsistentZoomOut => "consistent_zoomout",
-        }
-    }
-}
+pub use crate::instances::Task;
 
 /// What the pipeline asks for.
 pub struct Plan<'a> {
@@ -88,82 +61,22 @@ pub struct Outputs {
     pub consistent_zoomout: OnceLock<Vec<Arc<MapArtifact>>>,
 }
 
-impl Plan<'_> {
-    /// The collection stage runs when enabled and the graph has a cycle.
-    pub fn consistency(&self) -> bool {
-        self.config.consistency.enabled && self.edges.len() >= 3 && self.shapes.len() >= 3
-    }
-
-    /// Consistent ZoomOut runs when enabled and the graph has a cycle.
-    pub fn consistent_zoomout(&self) -> bool {
-        self.config.consistent_zoomout.enabled && self.edges.len() >= 3 && self.shapes.len() >= 3
-    }
-}
-
 fn slots<T>(n: usize) -> Vec<OnceLock<T>> {
     (0..n).map(|_| OnceLock::new()).collect()
 }
 
 impl Plan<'_> {
-    fn tasks(&self) -> Vec<Task> {
-        let mut t = Vec::new();
-        let init = self.config.pairwise.init;
-        for i in 0..self.shapes.len() {
-            t.push(Task::Eigenbasis(i));
-            if self.geodesics {
-                t.push(Task::Geodesics(i));
-            }
-            if init.uses_shot() {
-                t.push(Task::Shot(i));
-            }
-        }
-        for e in 0..self.edges.len() {
-            t.push(Task::Initial(e));
-            for &r in &self.config.pairwise.refiners {
-                t.push(Task::Refine(e, r));
-            }
-        }
-        if self.consistency() {
-            t.push(Task::Consistency);
-        }
-        if self.consistent_zoomout() {
-            t.push(Task::ConsistentZoomOut);
-        }
-        t
-    }
-
-    fn dependencies(&self, task: Task) -> Vec<Task> {
-        match task {
-            Task::Eigenbasis(_) | Task::Geodesics(_) | Task::Shot(_) => vec![],
-            Task::Initial(e) => {
-                let (i, j) = self.edges[e];
-                let init = self.config.pairwise.init;
-                let mut d = Vec::new();
-                if init.uses_shot() {
-                    d.extend([Task::Shot(i), Task::Shot(j)]);
-                }
-                if init.uses_fit() {
-                    d.extend([Task::Eigenbasis(i), Task::Eigenbasis(j)]);
-                }
-                d
-            }
-            Task::Consistency | Task::ConsistentZoomOut => {
-                let first = self.config.pairwise.refiners[0];
-                let mut d: Vec<Task> = (0..self.edges.len())
-                    .map(|e| Task::Refine(e, first))
-                    .collect();
-                d.extend((0..self.shapes.len()).map(Task::Eigenbasis));
-                d
-            }
-            Task::Refine(e, r) => {
-                let (i, j) = self.edges[e];
-                let mut d = vec![Task::Initial(e), Task::Eigenbasis(i), Task::Eigenbasis(j)];
-                if r == RefinerKind::Algorithm1 {
-                    d.extend([Task::Geodesics(i), Task::Geodesics(j)]);
-                }
-                d
-            }
-        }
+    /// The tasks in order, each with the tasks it waits for, from the one derivation of the
+    /// pipeline's stage instances (`crate::instances`).
+    fn task_graph(&self) -> Vec<(Task, Vec<Task>)> {
+        let names: Vec<String> = self.shapes.iter().map(|s| s.name.clone()).collect();
+        crate::instances::tasks(&crate::instances::instances(&crate::instances::Pipeline {
+            config: self.config,
+            shapes: &names,
+            edges: self.edges,
+            geodesics: self.geodesics,
+            evaluation: false,
+        }))
     }
 
     /// The unit `task` is assigned to a shard with (`shard.rs`), named as every process running
@@ -182,7 +95,8 @@ impl Plan<'_> {
     /// computed. A sharded one (`shard.rs`): this shard's tasks of its phase, computed, and the
     /// earlier-phase tasks they depend on — awaited from the other shards, or, with `--phase`,
     /// required in the store already.
-    fn runnable(&self, tasks: Vec<Task>) -> Vec<(Task, MissPolicy)> {
+    fn runnable(&self, graph: &[(Task, Vec<Task>)]) -> Vec<(Task, MissPolicy)> {
+        let tasks: Vec<Task> = graph.iter().map(|(t, _)| *t).collect();
         let Some(run) = self.shard else {
             return tasks
                 .into_iter()
@@ -200,7 +114,7 @@ impl Plan<'_> {
             .collect();
         while let Some(k) = stack.pop() {
             if !std::mem::replace(&mut keep[k], true) {
-                stack.extend(self.dependencies(tasks[k]).iter().map(|d| index[d]));
+                stack.extend(graph[k].1.iter().map(|d| index[d]));
             }
         }
         tasks
@@ -421,15 +335,17 @@ pub fn run(
     progress: &Progress,
 ) -> Result<Outputs, EngineError> {
     let shape_params = plan.shape_params()?;
-    let (tasks, policies): (Vec<Task>, Vec<MissPolicy>) =
-        plan.runnable(plan.tasks()).into_iter().unzip();
+    let graph = plan.task_graph();
+    let dependencies: std::collections::HashMap<Task, &[Task]> =
+        graph.iter().map(|(t, d)| (*t, d.as_slice())).collect();
+    let (tasks, policies): (Vec<Task>, Vec<MissPolicy>) = plan.runnable(&graph).into_iter().unzip();
     let index: std::collections::HashMap<Task, usize> =
         tasks.iter().enumerate().map(|(k, t)| (*t, k)).collect();
     let mut waiting: Vec<usize> = vec![0; tasks.len()];
     let mut dependents: Vec<Vec<usize>> = vec![Vec::new(); tasks.len()];
     for (k, t) in tasks.iter().enumerate() {
-        for d in plan.dependencies(*t) {
-            let dk = index[&d];
+        for d in dependencies[t] {
+            let dk = index[d];
             waiting[k] += 1;
             dependents[dk].push(k);
         }

@@ -30,6 +30,7 @@ pub mod descriptors;
 pub mod fit;
 pub mod fit_energy;
 pub mod fit_weights;
+pub mod initial;
 pub mod landmarks;
 pub mod lmd;
 pub mod multistart;

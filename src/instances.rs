@@ -1,0 +1,314 @@
+//! The stage instances of a pipeline on a collection, with what each reads: derived here once,
+//! and iterated by the scheduler (its tasks and their dependencies), `graph` (the DOT nodes and
+//! arrows), `status` and `cache why` (checked to list the same instances, `tests/instances_agree.rs`),
+//! so that the DAG and its conditions ("geodesics needed", "a collection stage needs a cycle")
+//! are written in one place.
+//!
+//! An instance is one cache entry a run uses; a scheduler [`Task`] runs one or more of them in
+//! order (an edge's two Algorithm 1 starts and the choice; the consistency refinement's cycle
+//! basis, solve and point maps). The evaluation's instances belong to no task: a run evaluates
+//! after the DAG.
+
+use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
+
+/// One unit of the scheduler's work.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Task {
+    Eigenbasis(usize),
+    Geodesics(usize),
+    Shot(usize),
+    Initial(usize),
+    Refine(usize, RefinerKind),
+    /// The consistency refinement (cycle basis, Eq. 12 solve, point maps), over every edge's
+    /// pairwise map.
+    Consistency,
+    /// Consistent ZoomOut, the second collection stage, over the same inputs.
+    ConsistentZoomOut,
+}
+
+impl Task {
+    /// The stage kind, for progress bars.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Task::Eigenbasis(_) => stage::EIGENBASIS,
+            Task::Geodesics(_) => stage::GEODESICS,
+            Task::Shot(_) => stage::SHOT,
+            Task::Initial(_) => stage::INITIAL_MAP,
+            Task::Refine(_, r) => r.name(),
+            Task::Consistency => stage::CONSISTENCY,
+            Task::ConsistentZoomOut => stage::CONSISTENT_ZOOMOUT,
+        }
+    }
+}
+
+/// The stages' names, from their `stages/` markers (the one place each is spelled).
+pub mod stage {
+    use cycomatch_stages::Stage;
+    pub const EIGENBASIS: &str = cycomatch_stages::eigen::EigenbasisStage::NAME;
+    pub const GEODESICS: &str = cycomatch_stages::geodesic::Geodesics::NAME;
+    pub const SHOT: &str = cycomatch_stages::shot::Shot::NAME;
+    pub const INITIAL_MAP: &str = cycomatch_stages::fmap::initial::InitialMap::NAME;
+    pub const ALGORITHM1: &str = cycomatch_stages::fmap::algorithm1::Algorithm1::NAME;
+    pub const ZOOMOUT: &str = cycomatch_stages::fmap::zoomout::ZoomOut::NAME;
+    pub const START_SELECTION: &str = cycomatch_stages::fmap::multistart::StartSelectionStage::NAME;
+    pub const CYCLE_BASIS: &str = cycomatch_stages::cycles::CycleBasisStage::NAME;
+    pub const CONSISTENCY: &str = cycomatch_stages::cycles::ConsistencyStage::NAME;
+    pub const CONSISTENT_POINTMAPS: &str = cycomatch_stages::cycles::ConsistentPointMapsStage::NAME;
+    pub const CONSISTENT_ZOOMOUT: &str =
+        cycomatch_stages::cycles::consistent_zoomout::ConsistentZoomOutStage::NAME;
+    pub const EVALUATION: &str = cycomatch_stages::eval::EvaluationStage::NAME;
+}
+
+/// The suffix of the second start's instances on a two-start edge (`A->B (shot)`).
+pub const ALTERNATIVE_SUFFIX: &str = " (shot)";
+
+/// One stage instance: one cache entry a run uses.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Instance {
+    pub stage: &'static str,
+    /// A shape name, `source->target` (with [`ALTERNATIVE_SUFFIX`] for a second start),
+    /// `collection`, or for the evaluation the method.
+    pub target: String,
+    /// The per-shape stages' shape, by index.
+    pub shape: Option<usize>,
+    /// The scheduler task that computes it (`None`: the evaluation, after the DAG).
+    pub task: Option<Task>,
+    /// The instances it reads, by index into the list (each earlier in it).
+    pub inputs: Vec<usize>,
+}
+
+impl Instance {
+    /// `stage/target`, the label its entry is recorded under.
+    pub fn label(&self) -> String {
+        format!("{}/{}", self.stage, self.target)
+    }
+}
+
+/// Whether the geodesic matrices are computed: Algorithm 1 reads them, and so does the
+/// evaluation against ground truth.
+pub fn needs_geodesics(config: &PipelineConfig, truth_known: bool) -> bool {
+    config.pairwise.refiners.contains(&RefinerKind::Algorithm1) || truth_known
+}
+
+/// Whether the collection stages can run: the graph needs a cycle, so at least three shapes
+/// and three edges.
+pub fn has_cycles(shapes: usize, edges: usize) -> bool {
+    shapes >= 3 && edges >= 3
+}
+
+/// The stage name of refiner `r` (its marker's).
+pub fn refiner_stage(r: RefinerKind) -> &'static str {
+    match r {
+        RefinerKind::Algorithm1 => stage::ALGORITHM1,
+        RefinerKind::Zoomout => stage::ZOOMOUT,
+    }
+}
+
+/// What the instances are derived from.
+pub struct Pipeline<'a> {
+    pub config: &'a PipelineConfig,
+    pub shapes: &'a [String],
+    pub edges: &'a [(usize, usize)],
+    /// [`needs_geodesics`].
+    pub geodesics: bool,
+    /// Whether the evaluation's instances are listed (a run evaluates when it has geodesics).
+    pub evaluation: bool,
+}
+
+/// Every stage instance of the pipeline, in the order `status` lists them: per shape
+/// (eigenbasis, geodesics, SHOT), per edge (the initial map(s), each refiner with a two-start
+/// edge's second start and choice), the collection stages, the evaluation per method.
+pub fn instances(p: &Pipeline) -> Vec<Instance> {
+    let c = p.config;
+    let init = c.pairwise.init;
+    let mut out: Vec<Instance> = Vec::new();
+    let push = |out: &mut Vec<Instance>, i: Instance| -> usize {
+        out.push(i);
+        out.len() - 1
+    };
+    let (mut eigen, mut geo, mut shot) = (Vec::new(), Vec::new(), Vec::new());
+    for (s, name) in p.shapes.iter().enumerate() {
+        let one = |stage, task| Instance {
+            stage,
+            target: name.clone(),
+            shape: Some(s),
+            task: Some(task),
+            inputs: vec![],
+        };
+        eigen.push(push(&mut out, one(stage::EIGENBASIS, Task::Eigenbasis(s))));
+        geo.push(
+            p.geodesics
+                .then(|| push(&mut out, one(stage::GEODESICS, Task::Geodesics(s)))),
+        );
+        shot.push(
+            init.uses_shot()
+                .then(|| push(&mut out, one(stage::SHOT, Task::Shot(s)))),
+        );
+    }
+    let shots = |i: usize, j: usize| -> Vec<usize> { shot[i].into_iter().chain(shot[j]).collect() };
+    let geos = |i: usize, j: usize| -> Vec<usize> { geo[i].into_iter().chain(geo[j]).collect() };
+    // Per edge: the initial map, and each refiner's final instance.
+    let mut initial = Vec::new();
+    let mut refined: Vec<Vec<usize>> = vec![Vec::new(); c.pairwise.refiners.len()];
+    for (e, &(i, j)) in p.edges.iter().enumerate() {
+        let target = format!("{}->{}", p.shapes[i], p.shapes[j]);
+        let edge = |stage, target: String, task, inputs| Instance {
+            stage,
+            target,
+            shape: None,
+            task: Some(task),
+            inputs,
+        };
+        let alternative = (init == InitKind::FitAndShot).then(|| {
+            let t = format!("{target}{ALTERNATIVE_SUFFIX}");
+            push(
+                &mut out,
+                edge(stage::INITIAL_MAP, t, Task::Initial(e), shots(i, j)),
+            )
+        });
+        let first_inputs = match init.uses_fit() {
+            true => vec![eigen[i], eigen[j]],
+            false => shots(i, j),
+        };
+        let first = push(
+            &mut out,
+            edge(
+                stage::INITIAL_MAP,
+                target.clone(),
+                Task::Initial(e),
+                first_inputs,
+            ),
+        );
+        initial.push(first);
+        for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
+            let task = Task::Refine(e, r);
+            let refine = |start: usize| {
+                let mut inputs = vec![start, eigen[i], eigen[j]];
+                if r == RefinerKind::Algorithm1 {
+                    inputs.extend(geos(i, j));
+                }
+                inputs
+            };
+            let mut last = push(
+                &mut out,
+                edge(refiner_stage(r), target.clone(), task, refine(first)),
+            );
+            if let (RefinerKind::Algorithm1, Some(alt)) = (r, alternative) {
+                let second = push(
+                    &mut out,
+                    edge(
+                        refiner_stage(r),
+                        format!("{target}{ALTERNATIVE_SUFFIX}"),
+                        task,
+                        refine(alt),
+                    ),
+                );
+                last = push(
+                    &mut out,
+                    edge(
+                        stage::START_SELECTION,
+                        target.clone(),
+                        task,
+                        vec![last, second],
+                    ),
+                );
+            }
+            refined[ri].push(last);
+        }
+    }
+    let mut collection_maps: Vec<(&'static str, usize)> = Vec::new();
+    if has_cycles(p.shapes.len(), p.edges.len()) {
+        let mut pairwise_and_eigen: Vec<usize> = refined.first().cloned().unwrap_or_default();
+        pairwise_and_eigen.extend(&eigen);
+        let collection = |stage, task, inputs| Instance {
+            stage,
+            target: "collection".into(),
+            shape: None,
+            task: Some(task),
+            inputs,
+        };
+        if c.consistency.enabled {
+            let basis = push(
+                &mut out,
+                collection(stage::CYCLE_BASIS, Task::Consistency, vec![]),
+            );
+            let mut inputs = vec![basis];
+            inputs.extend(&pairwise_and_eigen);
+            let solve = push(
+                &mut out,
+                collection(stage::CONSISTENCY, Task::Consistency, inputs.clone()),
+            );
+            inputs.insert(1, solve);
+            let maps = push(
+                &mut out,
+                collection(stage::CONSISTENT_POINTMAPS, Task::Consistency, inputs),
+            );
+            collection_maps.push(("refined", maps));
+        }
+        if c.consistent_zoomout.enabled {
+            let maps = push(
+                &mut out,
+                collection(
+                    stage::CONSISTENT_ZOOMOUT,
+                    Task::ConsistentZoomOut,
+                    pairwise_and_eigen.clone(),
+                ),
+            );
+            collection_maps.push(("consistent_zoomout", maps));
+        }
+    }
+    // No edge yet (a k-nearest graph before its eigenbases): nothing to evaluate.
+    if p.evaluation && p.geodesics && !p.edges.is_empty() {
+        let mut methods: Vec<(&str, Vec<usize>)> = vec![("initial", initial)];
+        for (ri, (r, maps)) in c.pairwise.refiners.iter().zip(refined).enumerate() {
+            let name = match ri {
+                0 => crate::evaluation::PAIRWISE,
+                _ => r.name(),
+            };
+            methods.push((name, maps));
+        }
+        methods.extend(collection_maps.into_iter().map(|(m, i)| (m, vec![i])));
+        for (method, mut inputs) in methods {
+            inputs.extend(geo.iter().flatten());
+            push(
+                &mut out,
+                Instance {
+                    stage: stage::EVALUATION,
+                    target: method.to_string(),
+                    shape: None,
+                    task: None,
+                    inputs,
+                },
+            );
+        }
+    }
+    out
+}
+
+/// The scheduler's tasks in the order of their first instance, each with the tasks it waits
+/// for (deduplicated; never itself).
+pub fn tasks(instances: &[Instance]) -> Vec<(Task, Vec<Task>)> {
+    let mut order: Vec<Task> = Vec::new();
+    let mut deps: std::collections::HashMap<Task, Vec<Task>> = Default::default();
+    for i in instances {
+        let Some(t) = i.task else { continue };
+        if !deps.contains_key(&t) {
+            order.push(t);
+        }
+        let d = deps.entry(t).or_default();
+        for &k in &i.inputs {
+            if let Some(u) = instances[k].task {
+                if u != t && !d.contains(&u) {
+                    d.push(u);
+                }
+            }
+        }
+    }
+    order
+        .into_iter()
+        .map(|t| {
+            let d = deps.remove(&t).unwrap_or_default();
+            (t, d)
+        })
+        .collect()
+}
