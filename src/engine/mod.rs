@@ -12,6 +12,10 @@
 //! | opening the store (full verification, read-only stores, overlays) | `store_access.rs` |
 //! | claims: sharing work with other processes on the store | `sharing.rs` |
 //! | the evaluation of each method's maps | `evaluation_stage.rs` |
+//! | cancelling a run at a stage boundary | `cancel.rs` |
+//!
+//! Which instances a pipeline has, and what each reads, is derived once in `crate::instances`;
+//! running a pipeline or a pair (the preamble, the repair passes) is `crate::run`.
 //!
 //! A hit is opened with cheap checks only (sizes, headers, index ranges). A stage that misses
 //! verifies the blobs of the inputs it reads (full hash, once per process: `verify_inputs`)

@@ -1,7 +1,8 @@
 //! Streaming execution of a pipeline's stage instances.
 //!
 //! The plan is a DAG of tasks: per shape (eigenbasis, geodesics, SHOT) and per directed edge
-//! (initial map, each refiner). A coordinator keeps each task's count of unfinished inputs and
+//! (initial map, each refiner), derived with their dependencies from the pipeline's stage
+//! instances (`crate::instances`, the one place the DAG is spelled). A coordinator keeps each task's count of unfinished inputs and
 //! sends a task to the workers (a crossbeam channel) the moment that count reaches zero, so an
 //! edge starts as soon as its two shapes are done, not when all shapes are. Workers run stages
 //! through the cache (`Engine`), which makes every finished task durable the moment it
