@@ -194,11 +194,9 @@ pub enum RefinerKind {
 }
 
 impl RefinerKind {
+    /// The refiner's stage name (its `stages/` marker's `NAME`, which is also its method name).
     pub fn name(self) -> &'static str {
-        match self {
-            RefinerKind::Algorithm1 => "algorithm1",
-            RefinerKind::Zoomout => "zoomout",
-        }
+        crate::instances::refiner_stage(self)
     }
 }
 
