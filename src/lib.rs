@@ -9,10 +9,12 @@ pub mod collection;
 pub mod data;
 pub mod engine;
 pub mod evaluation;
+pub mod instances;
 pub mod io;
 pub mod mesh_checks;
 pub mod pipeline;
 pub mod report;
+pub mod run;
 pub mod scheduler;
 pub mod status;
 

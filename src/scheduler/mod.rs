@@ -1,7 +1,8 @@
 //! Streaming execution of a pipeline's stage instances.
 //!
 //! The plan is a DAG of tasks: per shape (eigenbasis, geodesics, SHOT) and per directed edge
-//! (initial map, each refiner). A coordinator keeps each task's count of unfinished inputs and
+//! (initial map, each refiner), derived with their dependencies from the pipeline's stage
+//! instances (`crate::instances`, the one place the DAG is spelled). A coordinator keeps each task's count of unfinished inputs and
 //! sends a task to the workers (a crossbeam channel) the moment that count reaches zero, so an
 //! edge starts as soon as its two shapes are done, not when all shapes are. Workers run stages
 //! through the cache (`Engine`), which makes every finished task durable the moment it
@@ -31,34 +32,7 @@ use crossbeam_channel::{unbounded, RecvTimeoutError};
 use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
-/// One unit of work.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Task {
-    Eigenbasis(usize),
-    Geodesics(usize),
-    Shot(usize),
-    Initial(usize),
-    Refine(usize, RefinerKind),
-    /// The collection stage, over every edge's pairwise map.
-    Consistency,
-    /// Consistent ZoomOut, the second collection stage, over the same inputs.
-    ConsistentZoomOut,
-}
-
-impl Task {
-    /// The stage kind, for progress bars.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Task::Eigenbasis(_) => "eigenbasis",
-            Task::Geodesics(_) => "geodesics",
-            Task::Shot(_) => "shot",
-            Task::Initial(_) => "initial_map",
-            Task::Refine(_, r) => r.name(),
-            Task::Consistency => "consistency",
-            Task::ConsistentZoomOut => "consistent_zoomout",
-        }
-    }
-}
+pub use crate::instances::Task;
 
 /// What the pipeline asks for.
 pub struct Plan<'a> {
@@ -88,82 +62,22 @@ pub struct Outputs {
     pub consistent_zoomout: OnceLock<Vec<Arc<MapArtifact>>>,
 }
 
-impl Plan<'_> {
-    /// The collection stage runs when enabled and the graph has a cycle.
-    pub fn consistency(&self) -> bool {
-        self.config.consistency.enabled && self.edges.len() >= 3 && self.shapes.len() >= 3
-    }
-
-    /// Consistent ZoomOut runs when enabled and the graph has a cycle.
-    pub fn consistent_zoomout(&self) -> bool {
-        self.config.consistent_zoomout.enabled && self.edges.len() >= 3 && self.shapes.len() >= 3
-    }
-}
-
 fn slots<T>(n: usize) -> Vec<OnceLock<T>> {
     (0..n).map(|_| OnceLock::new()).collect()
 }
 
 impl Plan<'_> {
-    fn tasks(&self) -> Vec<Task> {
-        let mut t = Vec::new();
-        let init = self.config.pairwise.init;
-        for i in 0..self.shapes.len() {
-            t.push(Task::Eigenbasis(i));
-            if self.geodesics {
-                t.push(Task::Geodesics(i));
-            }
-            if init.uses_shot() {
-                t.push(Task::Shot(i));
-            }
-        }
-        for e in 0..self.edges.len() {
-            t.push(Task::Initial(e));
-            for &r in &self.config.pairwise.refiners {
-                t.push(Task::Refine(e, r));
-            }
-        }
-        if self.consistency() {
-            t.push(Task::Consistency);
-        }
-        if self.consistent_zoomout() {
-            t.push(Task::ConsistentZoomOut);
-        }
-        t
-    }
-
-    fn dependencies(&self, task: Task) -> Vec<Task> {
-        match task {
-            Task::Eigenbasis(_) | Task::Geodesics(_) | Task::Shot(_) => vec![],
-            Task::Initial(e) => {
-                let (i, j) = self.edges[e];
-                let init = self.config.pairwise.init;
-                let mut d = Vec::new();
-                if init.uses_shot() {
-                    d.extend([Task::Shot(i), Task::Shot(j)]);
-                }
-                if init.uses_fit() {
-                    d.extend([Task::Eigenbasis(i), Task::Eigenbasis(j)]);
-                }
-                d
-            }
-            Task::Consistency | Task::ConsistentZoomOut => {
-                let first = self.config.pairwise.refiners[0];
-                let mut d: Vec<Task> = (0..self.edges.len())
-                    .map(|e| Task::Refine(e, first))
-                    .collect();
-                d.extend((0..self.shapes.len()).map(Task::Eigenbasis));
-                d
-            }
-            Task::Refine(e, r) => {
-                let (i, j) = self.edges[e];
-                let mut d = vec![Task::Initial(e), Task::Eigenbasis(i), Task::Eigenbasis(j)];
-                if r == RefinerKind::Algorithm1 {
-                    d.extend([Task::Geodesics(i), Task::Geodesics(j)]);
-                }
-                d
-            }
-        }
+    /// The tasks in order, each with the tasks it waits for, from the one derivation of the
+    /// pipeline's stage instances (`crate::instances`).
+    fn task_graph(&self) -> Vec<(Task, Vec<Task>)> {
+        let names: Vec<String> = self.shapes.iter().map(|s| s.name.clone()).collect();
+        crate::instances::tasks(&crate::instances::instances(&crate::instances::Pipeline {
+            config: self.config,
+            shapes: &names,
+            edges: self.edges,
+            geodesics: self.geodesics,
+            evaluation: false,
+        }))
     }
 
     /// The unit `task` is assigned to a shard with (`shard.rs`), named as every process running
@@ -182,7 +96,8 @@ impl Plan<'_> {
     /// computed. A sharded one (`shard.rs`): this shard's tasks of its phase, computed, and the
     /// earlier-phase tasks they depend on — awaited from the other shards, or, with `--phase`,
     /// required in the store already.
-    fn runnable(&self, tasks: Vec<Task>) -> Vec<(Task, MissPolicy)> {
+    fn runnable(&self, graph: &[(Task, Vec<Task>)]) -> Vec<(Task, MissPolicy)> {
+        let tasks: Vec<Task> = graph.iter().map(|(t, _)| *t).collect();
         let Some(run) = self.shard else {
             return tasks
                 .into_iter()
@@ -200,7 +115,7 @@ impl Plan<'_> {
             .collect();
         while let Some(k) = stack.pop() {
             if !std::mem::replace(&mut keep[k], true) {
-                stack.extend(self.dependencies(tasks[k]).iter().map(|d| index[d]));
+                stack.extend(graph[k].1.iter().map(|d| index[d]));
             }
         }
         tasks
@@ -421,15 +336,17 @@ pub fn run(
     progress: &Progress,
 ) -> Result<Outputs, EngineError> {
     let shape_params = plan.shape_params()?;
-    let (tasks, policies): (Vec<Task>, Vec<MissPolicy>) =
-        plan.runnable(plan.tasks()).into_iter().unzip();
+    let graph = plan.task_graph();
+    let dependencies: std::collections::HashMap<Task, &[Task]> =
+        graph.iter().map(|(t, d)| (*t, d.as_slice())).collect();
+    let (tasks, policies): (Vec<Task>, Vec<MissPolicy>) = plan.runnable(&graph).into_iter().unzip();
     let index: std::collections::HashMap<Task, usize> =
         tasks.iter().enumerate().map(|(k, t)| (*t, k)).collect();
     let mut waiting: Vec<usize> = vec![0; tasks.len()];
     let mut dependents: Vec<Vec<usize>> = vec![Vec::new(); tasks.len()];
     for (k, t) in tasks.iter().enumerate() {
-        for d in plan.dependencies(*t) {
-            let dk = index[&d];
+        for d in dependencies[t] {
+            let dk = index[d];
             waiting[k] += 1;
             dependents[dk].push(k);
         }
@@ -497,6 +414,14 @@ pub fn run(
         // was never started, say, would otherwise look like a hang).
         let (mut last_progress, mut next_note) = (Instant::now(), Instant::now());
         while in_flight > 0 || !deferred.is_empty() {
+            // Cancelled: dispatch nothing more, let the running tasks finish (engine/cancel.rs).
+            if first_error.is_none() && engine.is_cancelled() {
+                first_error = Some(EngineError::Cancelled);
+                deferred.clear();
+                if in_flight == 0 {
+                    break;
+                }
+            }
             let now = Instant::now();
             if let Some((_, _, why)) = deferred.first() {
                 if now.duration_since(last_progress) > WAIT_NOTE_AFTER && now >= next_note {
@@ -550,6 +475,11 @@ pub fn run(
                     if first_error.is_none() {
                         first_error = Some(e);
                     }
+                    deferred.clear();
+                }
+                Ok(()) if first_error.is_none() && engine.is_cancelled() => {
+                    // Finished after the cancellation: its dependents are not dispatched.
+                    first_error = Some(EngineError::Cancelled);
                     deferred.clear();
                 }
                 Ok(()) if first_error.is_none() => {
