@@ -1,14 +1,17 @@
-//! A store filled by an earlier version of the code is a full hit for this one: the action keys
-//! a few small pipelines use are recorded in `tests/golden/*.keys` (key hex, stage, label, one
-//! entry a line), and each pipeline, run here into a fresh store, must make exactly those
-//! entries. A changed key fails the test. A key may change only on purpose, with the stage's
-//! `VERSION` bumped and the golden file regenerated in the same commit
+//! A store filled by an earlier version of the code is a full hit for this one: what each action
+//! key of a few small pipelines is derived from — the stage, its `VERSION`, the canonical
+//! parameters and the names of the inputs — is recorded in `tests/golden/*.keys`, one entry a
+//! line, and each pipeline, run here into a fresh store, must make exactly those entries. A
+//! changed parameter, version or input list fails the test. A key may change only on purpose,
+//! with the stage's `VERSION` bumped and the golden file regenerated in the same commit
 //! (`CYCOMATCH_BLESS=1 cargo test --release --test key_compatibility`), saying why in the
 //! commit message.
 //!
-//! The keys of downstream stages name their inputs' output digests, so they also pin the bits
-//! of every computed output (the stages are deterministic whatever the thread count,
-//! numerics.md §4): a change in any output shows here as well.
+//! The input digests are left out of the lines: they name upstream outputs, whose bits may
+//! differ between CPUs (faer's SIMD paths sum in different orders), and this test must pass on
+//! any machine CI gets. That the outputs themselves are unchanged is the business of the tests
+//! that compare results (`outputs_killed`, `evaluation_stage`, `run_cancel`, the invariance and
+//! incremental tests).
 
 mod common;
 
@@ -33,22 +36,24 @@ fn cycomatch(dir: &Path, args: &[&str]) -> std::process::Output {
     out
 }
 
-/// Every entry of the store at `store`, as `key stage label` lines.
-fn entries(dir: &Path, store: &Path) -> BTreeSet<String> {
-    let out = cycomatch(
-        dir,
-        &["cache", "ls", "--json", "--store", store.to_str().unwrap()],
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    v.as_array()
+/// Every entry of the store at `store`, as `stage label vVERSION params… inputs=…` lines.
+fn entries(_dir: &Path, store: &Path) -> BTreeSet<String> {
+    let store = cycomatch_cache::Store::open(store).unwrap();
+    store
+        .list()
         .unwrap()
-        .iter()
+        .into_iter()
         .map(|e| {
+            let d = store.show(&e.key.to_hex()).unwrap().description;
+            let params: Vec<String> = d.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            let inputs: Vec<&str> = d.inputs.keys().map(String::as_str).collect();
             format!(
-                "{} {} {}",
-                e["key"].as_str().unwrap(),
-                e["stage"].as_str().unwrap(),
-                e["label"].as_str().unwrap()
+                "{} {} v{} {} inputs={}",
+                d.stage,
+                e.label,
+                d.version,
+                params.join(" "),
+                inputs.join(",")
             )
         })
         .collect()
