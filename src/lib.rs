@@ -14,6 +14,24 @@ pub mod mesh_checks;
 pub mod pipeline;
 pub mod report;
 pub mod scheduler;
+pub mod shapes;
 pub mod status;
 
 pub use cycomatch_stages as stages;
+
+/// An error and its causes joined by ": ", as the command line prints them, leaving out a cause
+/// whose text the message before it already ends with: the library errors name their source in
+/// their own message (`"mesh.off: No such file or directory"`), so `{:#}` would print it twice.
+pub fn error_chain(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if !text.ends_with(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+    }
+    text
+}

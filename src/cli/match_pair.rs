@@ -4,8 +4,6 @@ use crate::engine::artifacts::ShotArtifact;
 use crate::engine::edge_stages::EdgeName;
 use crate::engine::{Engine, EngineError, MapArtifact, ShapeInput};
 use crate::io;
-use crate::pipeline::config::PipelineConfig;
-use crate::pipeline::load::apply_overrides;
 use crate::stages::eval;
 use anyhow::Context;
 use serde::Serialize;
@@ -116,26 +114,9 @@ struct MatchReport {
     warnings: Vec<String>,
 }
 
-/// Stage settings from defaults and `--set`, checked like a pipeline file.
-fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
-    let text = apply_overrides(
-        "[collection]\nsynthetic = {}\n",
-        overrides,
-        Path::new("--set"),
-    )?;
-    let config: PipelineConfig =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("--set: {e}"))?;
-    anyhow::ensure!(
-        config.shapes.is_empty(),
-        "--set shapes.*: per-shape overrides belong to pipelines (`cycomatch run PIPELINE`); \
-         `match` runs both shapes with the same [eigenbasis], [geodesics] and [shot]"
-    );
-    Ok(config)
-}
-
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let started = std::time::Instant::now();
-    let mut config = settings(&a.set)?;
+    let mut config = crate::pipeline::settings::stage_settings(&a.set)?;
     let needs_k = match a.refiner {
         RefinerArg::Algorithm1 => config.refine.k,
         RefinerArg::Zoomout => config.zoomout.k_end,

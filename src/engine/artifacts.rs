@@ -171,6 +171,12 @@ impl EigenArtifact {
     pub fn vertices(&self) -> usize {
         self.n
     }
+
+    /// The stored `vectors` blob as it is mapped: k rows of n (row-major [k, n]), so column-major
+    /// n × k. For callers that view the bytes in place (the Python bindings).
+    pub fn vectors_mapped(&self) -> &[f64] {
+        self.vectors.as_slice()
+    }
 }
 
 pub struct GeodesicArtifact {
@@ -213,6 +219,16 @@ impl GeodesicArtifact {
     pub fn matrix(&self) -> DistanceMatrix<'_> {
         DistanceMatrix::new(self.n, self.distances.as_slice()).expect("shape checked on open")
     }
+
+    /// The mapped n × n matrix, row-major, in canonical vertex order.
+    pub fn distances(&self) -> &[f32] {
+        self.distances.as_slice()
+    }
+
+    /// The shape's vertex count.
+    pub fn vertices(&self) -> usize {
+        self.n
+    }
 }
 
 pub struct ShotArtifact {
@@ -245,6 +261,11 @@ impl ShotArtifact {
 
     pub fn matrix(&self) -> MatRef<'_, f32> {
         MatRef::from_row_major_slice(self.descriptors.as_slice(), self.n, self.dim)
+    }
+
+    /// The mapped n × dim descriptors, row-major, in canonical vertex order.
+    pub fn descriptors(&self) -> (&[f32], [usize; 2]) {
+        (self.descriptors.as_slice(), [self.n, self.dim])
     }
 
     /// The shape's vertex count.
@@ -360,6 +381,14 @@ impl MapArtifact {
 
     pub fn map(&self) -> &[u32] {
         self.map.as_slice()
+    }
+
+    /// The mapped functional map, row-major, with its shape [k_source, k_target].
+    pub fn fmap_mapped(&self) -> Option<(&[f64], [usize; 2])> {
+        self.fmap.as_ref().map(|f| {
+            let s = f.shape();
+            (f.as_slice(), [s[0], s[1]])
+        })
     }
 
     /// The point map's blob and, when there is one, the functional map's.
