@@ -2,6 +2,7 @@
 
 use crate::io;
 use crate::report::colour::{position_colours, pull_back};
+use anyhow::Context;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,9 +26,14 @@ pub struct Args {
     /// Only this method (initial, pairwise, zoomout, ...); default: all.
     #[arg(long)]
     pub method: Option<String>,
-    /// What to write.
+    /// What to write (`eigenbases`: each shape's eigenvalues, eigenvectors and mass, as .npy).
     #[arg(long, value_delimiter = ',', default_value = "maps,fmaps,colour")]
     pub what: Vec<What>,
+    /// File formats of maps and functional maps: `text` (one line per vertex; k rows of k
+    /// numbers), `npy` (NumPy), or both (`text,npy`). Colour meshes are always PLY and
+    /// eigenbases always .npy.
+    #[arg(long, value_delimiter = ',', default_value = "text")]
+    pub format: Vec<Format>,
     #[arg(long, short)]
     pub quiet: bool,
     #[command(flatten)]
@@ -39,6 +45,13 @@ pub enum What {
     Maps,
     Fmaps,
     Colour,
+    Eigenbases,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq)]
+pub enum Format {
+    Text,
+    Npy,
 }
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
@@ -59,10 +72,55 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             .methods
             .iter()
             .filter(|m| a.method.as_ref().is_none_or(|w| *w == m.name));
-        Ok(x.verify_maps(chosen, a.what.contains(&What::Fmaps))?)
+        x.verify_maps(chosen, a.what.contains(&What::Fmaps))?;
+        if a.what.contains(&What::Eigenbases) {
+            let mut read = Vec::new();
+            for (s, e) in x.collection.shapes.iter().zip(&x.outputs.eigen) {
+                let e = e.get().with_context(|| {
+                    format!(
+                        "--what eigenbases: this pipeline computes no eigenbasis of {}",
+                        s.name
+                    )
+                })?;
+                read.push(&e.provenance);
+            }
+            x.engine.verify_inputs(&read)?;
+        }
+        Ok(())
     })?;
+    let (text, npy) = (
+        a.format.contains(&Format::Text),
+        a.format.contains(&Format::Npy),
+    );
     let mut written = 0usize;
     let shapes = &x.collection.shapes;
+    if a.what.contains(&What::Eigenbases) {
+        for (s, e) in shapes.iter().zip(&x.outputs.eigen) {
+            let e = e.get().expect("checked above");
+            let spectrum = e.spectrum();
+            let (n, k) = (e.vertices(), spectrum.values.len());
+            // Rows in the file's vertex order: input vertex v is canonical row to_canonical(v).
+            let rows: Vec<usize> = (0..n as u32).map(|v| s.to_canonical(v) as usize).collect();
+            let dir = out.join("eigenbases");
+            io::npy::write_npy(
+                &dir.join(format!("{}.evals.npy", s.name)),
+                &[k],
+                spectrum.values.iter().copied(),
+            )?;
+            io::npy::write_npy(
+                &dir.join(format!("{}.evecs.npy", s.name)),
+                &[n, k],
+                rows.iter()
+                    .flat_map(|&r| (0..k).map(move |j| spectrum.vectors[(r, j)])),
+            )?;
+            io::npy::write_npy(
+                &dir.join(format!("{}.mass.npy", s.name)),
+                &[n],
+                rows.iter().map(|&r| spectrum.mass[r]),
+            )?;
+            written += 3;
+        }
+    }
     if a.what.contains(&What::Colour) {
         for s in shapes {
             io::write_coloured_ply(
@@ -84,7 +142,17 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             let canonical_map = m.maps[e].map();
             let map = &s.map_to_input(t, canonical_map)[..];
             let stem = format!("{}-to-{}", s.name, t.name);
-            if a.what.contains(&What::Maps) {
+            if a.what.contains(&What::Maps) && npy {
+                io::npy::write_npy(
+                    &out.join("maps")
+                        .join(&m.name)
+                        .join(format!("{stem}.map.npy")),
+                    &[map.len()],
+                    map.iter().map(|&v| v as i64),
+                )?;
+                written += 1;
+            }
+            if a.what.contains(&What::Maps) && text {
                 io::write_map(
                     out.join("maps")
                         .join(&m.name)
@@ -95,7 +163,19 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 )?;
                 written += 1;
             }
-            if a.what.contains(&What::Fmaps) {
+            if a.what.contains(&What::Fmaps) && npy {
+                if let Some(c) = m.maps[e].fmap() {
+                    io::npy::write_npy(
+                        &out.join("fmaps")
+                            .join(&m.name)
+                            .join(format!("{stem}.fmap.npy")),
+                        &[c.nrows(), c.ncols()],
+                        (0..c.nrows()).flat_map(|r| (0..c.ncols()).map(move |k| c[(r, k)])),
+                    )?;
+                    written += 1;
+                }
+            }
+            if a.what.contains(&What::Fmaps) && text {
                 if let Some(c) = m.maps[e].fmap() {
                     let mut text = format!("# cycomatch functional map {} -> {}: {} x {} (rows: {} basis, columns: {} basis), Phi_source C ~ Phi_target[T]\n", s.name, t.name, c.nrows(), c.ncols(), s.name, t.name);
                     for r in 0..c.nrows() {

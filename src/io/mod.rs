@@ -3,6 +3,7 @@
 
 pub mod error;
 pub mod groundtruth;
+pub mod npy;
 pub mod obj;
 pub mod off;
 pub mod ply;
