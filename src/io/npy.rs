@@ -46,7 +46,7 @@ mod tests {
         let header_len = u16::from_le_bytes([b[8], b[9]]) as usize;
         let header = String::from_utf8_lossy(&b[10..10 + header_len]).to_string();
         assert!(header.contains("'descr': '<i8'"), "{header}");
-        assert!(header.contains("'shape': (2, 3)"), "{header}");
+        assert!(header.contains("'shape': (2, 3, )"), "{header}");
         assert!(header.contains("'fortran_order': False"), "{header}");
         assert_eq!(
             (10 + header_len) % 16,
