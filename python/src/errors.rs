@@ -48,7 +48,7 @@ fn class_of(e: &anyhow::Error) -> &'static str {
 
 /// The Python exception for a library error.
 pub fn to_py(e: anyhow::Error) -> PyErr {
-    let message = cycomatch::error_chain(&e);
+    let message = cycomatch::error_chain(&e).trim_end().to_string();
     let class = class_of(&e);
     Python::attach(|py| {
         match py
