@@ -31,10 +31,11 @@ pub fn store_dir(cache: Option<&Path>) -> std::path::PathBuf {
 }
 
 /// The engine on that store, opened as the commands open it (full verification of what is
-/// read, read-only stores, an overlay).
+/// read, read-only stores, an overlay: `overlay`, else `CYCOMATCH_CACHE_OVERLAY`).
 pub fn open_engine(cache: Option<&Path>, overlay: Option<&Path>) -> anyhow::Result<Engine> {
     let dir = store_dir(cache);
-    let store = crate::engine::open_store(&dir, overlay)
+    let overlay = cycomatch_cache::resolve_overlay_dir(overlay);
+    let store = crate::engine::open_store(&dir, overlay.as_deref())
         .with_context(|| format!("opening the cache at {}", dir.display()))?;
     Ok(Engine::new(store))
 }
