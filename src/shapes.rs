@@ -102,7 +102,7 @@ impl ShapeStages {
             let t = stage()?;
             match self.engine.verify_inputs(&[provenance(&t)]) {
                 Ok(()) => return Ok(t),
-                Err(EngineError::InputDamaged(_)) if pass < crate::cli::run::MAX_PASSES => {
+                Err(EngineError::InputDamaged(_)) if pass < crate::run::MAX_PASSES => {
                     pass += 1;
                     self.engine.counts.begin_pass();
                 }
