@@ -15,7 +15,6 @@ pub mod pipeline;
 pub mod report;
 pub mod run;
 pub mod scheduler;
-pub mod shapes;
 pub mod status;
 
 pub use cycomatch_stages as stages;

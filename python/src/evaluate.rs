@@ -67,7 +67,7 @@ pub fn geodesic_error<'py>(
     let n_source = map.len();
     let summary = if let Ok(mesh) = d_b.cast::<PyMesh>() {
         let mesh = mesh.get();
-        let stages = cycomatch::shapes::ShapeStages::open(
+        let stages = cycomatch::run::shape::ShapeStages::open(
             mesh.cache.as_deref(),
             mesh.overlay.as_deref(),
             &[],

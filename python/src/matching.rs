@@ -125,10 +125,10 @@ fn shape_of(
 /// store removed afterwards, a path → that store.
 pub fn store_of(cache: Option<&Bound<'_, PyAny>>) -> PyResult<Option<PathBuf>> {
     match cache {
-        None => Ok(Some(cycomatch::shapes::store_dir(None))),
-        Some(c) if c.is_none() => Ok(Some(cycomatch::shapes::store_dir(None))),
+        None => Ok(Some(cycomatch::run::store::store_dir(None))),
+        Some(c) if c.is_none() => Ok(Some(cycomatch::run::store::store_dir(None))),
         Some(c) if c.extract::<bool>().is_ok_and(|b| !b) => Ok(None),
-        Some(c) => Ok(Some(cycomatch::shapes::store_dir(Some(&c.extract::<PathBuf>()?)))),
+        Some(c) => Ok(Some(cycomatch::run::store::store_dir(Some(&c.extract::<PathBuf>()?)))),
     }
 }
 

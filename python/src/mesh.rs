@@ -5,7 +5,7 @@ use crate::errors::OrPy;
 use crate::interrupt;
 use crate::views::{self, Layout};
 use cycomatch::engine::ShapeInput;
-use cycomatch::shapes::ShapeStages;
+use cycomatch::run::shape::ShapeStages;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
@@ -101,7 +101,7 @@ impl PyMesh {
         cache_overlay: Option<PathBuf>,
     ) -> PyResult<Self> {
         let shape = interrupt::run_uncancellable(py, || {
-            cycomatch::shapes::load_shape(&path, name.as_deref())
+            cycomatch::run::shape::load_shape(&path, name.as_deref())
         })?
         .or_py()?;
         Ok(PyMesh {

@@ -1,13 +1,11 @@
 //! `cycomatch run [PIPELINE]`: the whole pipeline, incrementally.
 
 //!
-//! A thin wrapper over the run service (`crate::run`): this runs the pipeline, then evaluates,
-//! exports the maps, records the run and prints the summary.
+//! A thin wrapper over the run service (`crate::run::complete`: the pipeline run, evaluated, its
+//! maps exported, the run recorded): this prints the summary.
 
-use crate::evaluation::RunEvaluation;
-use crate::io;
-use crate::run::{execute, Executed, RunOptions};
-use serde::Serialize;
+use crate::run::complete::RunSummary;
+use crate::run::RunOptions;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -51,40 +49,12 @@ pub struct Args {
     pub log_computed: Option<PathBuf>,
 }
 
-#[derive(Serialize)]
-struct RunSummary {
-    pipeline: String,
-    collection: String,
-    shapes: usize,
-    edges: usize,
-    store: String,
-    output: String,
-    seconds: f64,
-    stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    evaluation: Option<RunEvaluation>,
-    /// Entries found damaged (a blob that failed its hash, size, header or range check, a
-    /// corrupt manifest, a missing blob), quarantined and recomputed by this run.
-    repaired: Vec<crate::engine::Repair>,
-    /// What full verification of blobs hashed (`CYCOMATCH_VERIFY_BLOBS=0` turns it off).
-    verified: cycomatch_cache::ReadVerification,
-    /// Entries other processes on the store were computing (taken from the store when they
-    /// were done), and stale claims of dead or silent processes taken over.
-    claims: crate::engine::ClaimActivity,
-    /// How the store was opened: `read_write`, `read_only` (hits only, nothing written) or
-    /// `overlay` (a read-only store with new entries in a writable overlay).
-    store_access: cycomatch_cache::StoreAccess,
-    /// One line per shape whose mesh is not one manifold component (`mesh_checks`).
-    warnings: Vec<String>,
-}
-
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if let Some(shard) = a.shard {
         return super::run_shard::run(&a, shard);
     }
-    let started = std::time::Instant::now();
     let overlay = a.overlay.dir();
-    let mut x = execute(
+    let (_, summary) = crate::run::complete::run_pipeline(
         a.pipeline.as_deref(),
         &a.set,
         &RunOptions {
@@ -92,62 +62,6 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             overlay,
             cancel: None,
         },
-    )?;
-    let out_dir = x.pipeline.export_dir();
-    let evaluation = x.with_inputs(|x| {
-        let evaluation = match x.collection.truth.is_known() || x.geodesics {
-            true => Some(x.evaluate()?),
-            false => None,
-        };
-        if x.pipeline.config.export.maps {
-            x.verify_maps(&x.methods, false)?;
-            for m in &x.methods {
-                let dir = out_dir.join("maps").join(&m.name);
-                for (e, &(i, j)) in x.edges.iter().enumerate() {
-                    let (s, t) = (&x.collection.shapes[i], &x.collection.shapes[j]);
-                    io::write_map(
-                        dir.join(io::groundtruth::map_file_name(&s.name, &t.name)),
-                        &s.map_to_input(t, m.maps[e].map()),
-                        &s.name,
-                        &t.name,
-                    )?;
-                }
-            }
-        }
-        Ok(evaluation)
-    })?;
-    let Executed {
-        pipeline,
-        collection,
-        edges,
-        engine,
-        store_dir,
-        warnings,
-        ..
-    } = &x;
-    engine.record_run(&pipeline.name)?;
-    let summary = RunSummary {
-        pipeline: pipeline
-            .file
-            .as_ref()
-            .map_or("<built-in demo>".into(), |p| p.display().to_string()),
-        collection: collection.source.clone(),
-        shapes: collection.shapes.len(),
-        edges: edges.len(),
-        store: store_dir.display().to_string(),
-        output: out_dir.display().to_string(),
-        seconds: started.elapsed().as_secs_f64(),
-        stages: engine.counts.snapshot(),
-        evaluation,
-        repaired: engine.repairs.snapshot(),
-        verified: engine.store.read_verification(),
-        claims: engine.sharing.snapshot(),
-        store_access: engine.store.access().clone(),
-        warnings: warnings.clone(),
-    };
-    io::write_atomically(
-        &out_dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

@@ -3,7 +3,6 @@
 pub mod config;
 pub mod load;
 pub mod overrides;
-pub mod settings;
 
 pub use config::PipelineConfig;
 pub use load::{Pipeline, PipelineError, BUILTIN_DEMO};

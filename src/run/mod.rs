@@ -5,18 +5,22 @@
 //! | what | file |
 //! |---|---|
 //! | a pipeline through the scheduler, with the passes that repair damaged inputs | `pipeline.rs` |
+//! | a whole `cycomatch run`: evaluation, map export, run record, summary | `complete.rs` |
 //! | the graph's edges (complete, listed, k-nearest from the eigenvalues) | `graph.rs` |
 //! | one shard of a pipeline against a shared store | `shard.rs` |
 //! | one pair of meshes in memory end to end (`cycomatch match`, Python) | `pair.rs` |
+//! | one mesh's per-shape stages, verified for a caller that reads them (Python's `Mesh`) | `shape.rs` |
 //! | opening stores for the commands that only look (`status`, `cache`) | `store.rs` |
 //!
 //! Every run may be cancelled from outside ([`CancelToken`], `engine/cancel.rs`): no new
 //! stage starts, running ones finish and are stored, and the run returns
 //! [`crate::engine::EngineError::Cancelled`] (test: `tests/run_cancel.rs`).
 
+pub mod complete;
 pub mod graph;
 pub mod pair;
 pub mod pipeline;
+pub mod shape;
 pub mod shard;
 pub mod store;
 

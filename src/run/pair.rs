@@ -124,7 +124,8 @@ pub struct PairResult {
     pub seconds: f64,
 }
 
-/// Stage settings from defaults and `--set` overrides, checked like a pipeline file.
+/// Stage settings from defaults and `--set` overrides, checked like a pipeline file (a bad key
+/// or value is a [`crate::pipeline::PipelineError`], as in a file).
 pub fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
     let text = apply_overrides(
         "[collection]\nsynthetic = {}\n",
@@ -132,7 +133,10 @@ pub fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
         Path::new("--set"),
     )?;
     let config: PipelineConfig =
-        toml::from_str(&text).map_err(|e| anyhow::anyhow!("--set: {e}"))?;
+        toml::from_str(&text).map_err(|e| crate::pipeline::PipelineError::Invalid {
+            path: "--set".into(),
+            message: e.to_string(),
+        })?;
     anyhow::ensure!(
         config.shapes.is_empty(),
         "--set shapes.*: per-shape overrides belong to pipelines (`cycomatch run PIPELINE`); \

@@ -1,5 +1,5 @@
-//! One mesh's per-shape stages through the store, for callers other than the command line (the
-//! Python bindings, `python/`): each result is fully verified (the blob hashes) before it is
+//! One mesh's per-shape stages through the store, for callers that read the results themselves
+//! (the Python bindings' `Mesh`, `python/`): each result is fully verified (the blob hashes) before it is
 //! returned, since the caller reads its bytes, and an entry found damaged is quarantined and
 //! recomputed, as the commands do (`Engine::verify_inputs`).
 
@@ -7,7 +7,6 @@ use crate::engine::{
     EigenArtifact, Engine, EngineError, GeodesicArtifact, Provenance, ShapeInput, ShotArtifact,
 };
 use crate::pipeline::PipelineConfig;
-use anyhow::Context;
 use std::path::Path;
 
 /// A mesh file read as a shape named `name`, or by its file stem as `cycomatch match` names it.
@@ -24,20 +23,16 @@ pub fn load_shape(path: &Path, name: Option<&str>) -> anyhow::Result<ShapeInput>
     Ok(ShapeInput::new(name, mesh))
 }
 
-/// The store a caller outside a pipeline uses: `cache`, or `.cycomatch-cache` in the working
-/// directory, either overridden by `CYCOMATCH_CACHE` (as for `cycomatch match --cache`).
-pub fn store_dir(cache: Option<&Path>) -> std::path::PathBuf {
-    cycomatch_cache::resolve_store_dir(cache.unwrap_or(Path::new(".cycomatch-cache")))
-}
-
-/// The engine on that store, opened as the commands open it (full verification of what is
+/// The engine on the store `cache` (default `.cycomatch-cache` here; `CYCOMATCH_CACHE`
+/// overrides it, as for `cycomatch match --cache`), opened as the commands open it (full verification of what is
 /// read, read-only stores, an overlay: `overlay`, else `CYCOMATCH_CACHE_OVERLAY`).
 pub fn open_engine(cache: Option<&Path>, overlay: Option<&Path>) -> anyhow::Result<Engine> {
-    let dir = store_dir(cache);
+    let dir = super::store::store_dir(cache);
     let overlay = cycomatch_cache::resolve_overlay_dir(overlay);
-    let store = crate::engine::open_store(&dir, overlay.as_deref())
-        .with_context(|| format!("opening the cache at {}", dir.display()))?;
-    Ok(Engine::new(store))
+    Ok(Engine::new(super::store::open_for_compute(
+        &dir,
+        overlay.as_deref(),
+    )?))
 }
 
 /// A shape's per-shape stages with one set of stage settings.
@@ -54,7 +49,7 @@ impl ShapeStages {
         overlay: Option<&Path>,
         overrides: &[String],
     ) -> anyhow::Result<ShapeStages> {
-        let config = crate::pipeline::settings::stage_settings(overrides)?;
+        let config = super::pair::settings(overrides)?;
         Ok(ShapeStages {
             engine: open_engine(cache, overlay)?,
             config,
@@ -102,7 +97,7 @@ impl ShapeStages {
             let t = stage()?;
             match self.engine.verify_inputs(&[provenance(&t)]) {
                 Ok(()) => return Ok(t),
-                Err(EngineError::InputDamaged(_)) if pass < crate::run::MAX_PASSES => {
+                Err(EngineError::InputDamaged(_)) if pass < super::MAX_PASSES => {
                     pass += 1;
                     self.engine.counts.begin_pass();
                 }
