@@ -14,9 +14,13 @@ Main entry points: ``Mesh``, ``match``, ``Pipeline``, ``geodesic_error``.
 """
 
 from ._errors import CycomatchError, MissingFileError, FormatError, MeshError, ConfigError
-from ._cycomatch import Mesh, Eigenbasis, geodesic_error, __version__
+from ._cycomatch import Mesh, Eigenbasis, MatchResult, Pipeline, geodesic_error, __version__
+from ._cycomatch import match
 
 __all__ = [
+    "match",
+    "MatchResult",
+    "Pipeline",
     "Mesh",
     "Eigenbasis",
     "geodesic_error",

@@ -9,7 +9,9 @@ mod convert;
 mod errors;
 mod evaluate;
 mod interrupt;
+mod matching;
 mod mesh;
+mod pipeline;
 mod views;
 
 use pyo3::prelude::*;
@@ -19,6 +21,9 @@ fn _cycomatch(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<mesh::PyMesh>()?;
     m.add_class::<mesh::PyEigenbasis>()?;
     m.add_class::<views::Mapping>()?;
+    m.add_class::<matching::MatchResult>()?;
+    m.add_class::<pipeline::PyPipeline>()?;
+    m.add_function(wrap_pyfunction!(matching::match_pair, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::geodesic_error, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -92,7 +92,10 @@ fn truth_of(gt: Option<&Bound<'_, PyAny>>, na: usize, nb: usize) -> PyResult<Opt
             "gt: a pair (gt_a, gt_b) of vertex index arrays",
         ));
     }
-    let (a, b) = (indices(&t.get_item(0)?, "gt_a")?, indices(&t.get_item(1)?, "gt_b")?);
+    let (a, b) = (
+        indices(&t.get_item(0)?, "gt_a")?,
+        indices(&t.get_item(1)?, "gt_b")?,
+    );
     if a.len() != b.len() {
         return Err(pyo3::exceptions::PyValueError::new_err(format!(
             "gt_a and gt_b have different lengths ({} and {}): they must list the same points",
@@ -128,7 +131,9 @@ pub fn store_of(cache: Option<&Bound<'_, PyAny>>) -> PyResult<Option<PathBuf>> {
         None => Ok(Some(cycomatch::run::store::store_dir(None))),
         Some(c) if c.is_none() => Ok(Some(cycomatch::run::store::store_dir(None))),
         Some(c) if c.extract::<bool>().is_ok_and(|b| !b) => Ok(None),
-        Some(c) => Ok(Some(cycomatch::run::store::store_dir(Some(&c.extract::<PathBuf>()?)))),
+        Some(c) => Ok(Some(cycomatch::run::store::store_dir(Some(
+            &c.extract::<PathBuf>()?,
+        )))),
     }
 }
 
@@ -181,7 +186,7 @@ pub fn match_pair(
     let cancel = CancelToken::new();
     let options = PairOptions {
         store: store_of(cache)?,
-        overlay: cache_overlay.or_else(|| cycomatch_cache::resolve_overlay_dir(None)),
+        overlay: cycomatch_cache::resolve_overlay_dir(cache_overlay.as_deref()),
         cancel: Some(cancel.clone()),
     };
     let request = PairRequest {
@@ -302,6 +307,9 @@ impl MatchResult {
 
     fn __repr__(&self, py: Python<'_>) -> String {
         let n = self.p2p_ab.bind(py).len().unwrap_or(0);
-        format!("<cycomatch.MatchResult: {n} vertices of A mapped to B in {:.2} s>", self.seconds)
+        format!(
+            "<cycomatch.MatchResult: {n} vertices of A mapped to B in {:.2} s>",
+            self.seconds
+        )
     }
 }
