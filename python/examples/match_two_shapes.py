@@ -74,6 +74,8 @@ def show(a, b, colours_a, colours_b):
         face_colours = c[f].mean(axis=1)
         ax.plot_trisurf(v[:, 0], v[:, 2], v[:, 1], triangles=f, color="white", linewidth=0)
         ax.collections[-1].set_facecolor(face_colours)
+        ax.view_init(elev=5, azim=-90)  # front view: x right, y (the third plotted axis) up
+        ax.set_box_aspect(np.ptp(v[:, [0, 2, 1]], axis=0))
         ax.set_title(title)
         ax.set_axis_off()
     out = pathlib.Path("match_two_shapes.png")

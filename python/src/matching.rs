@@ -138,7 +138,7 @@ pub fn store_of(cache: Option<&Bound<'_, PyAny>>) -> PyResult<Option<PathBuf>> {
 }
 
 /// match(verts_a, faces_a, verts_b, faces_b, *, init="fit_and_shot", refiner="algorithm1",
-/// cache=None, cache_overlay=None, overrides=None, gt=None, init_map=None, names=("A", "B"))
+/// cache=None, cache_overlay=None, overrides=None, gt=None, init_map=None, names=None)
 ///
 /// Matches shape A to shape B, exactly as ``cycomatch match A B`` does (the same stages,
 /// parameters and cache entries, so the same bits): both eigenbases, geodesic matrices and
@@ -152,14 +152,14 @@ pub fn store_of(cache: Option<&Bound<'_, PyAny>>) -> PyResult<Option<PathBuf>> {
 /// CLI's ``--set`` keys: ``{"refine.alpha": 0.4, "zoomout.k_end": 80}``. ``cache``: None for
 /// the default store (``.cycomatch-cache`` here, or ``CYCOMATCH_CACHE``), a folder, or False
 /// for a temporary store removed afterwards. ``gt``: ``"identity"`` or ``(gt_a, gt_b)`` 0-based
-/// index arrays of the same points, to get the geodesic error. ``names`` only label cache
-/// entries.
+/// index arrays of the same points, to get the geodesic error. ``names`` (default ("A", "B"))
+/// only label cache entries.
 ///
 /// Returns a ``MatchResult``: ``p2p_ab`` (for each vertex of A its vertex of B), ``fmap``,
 /// ``rounds``, ``errors``, ``stages``, ``seconds``. Runs with the GIL released; Ctrl-C stops it
 /// at the next stage boundary (what was computed stays cached) and raises KeyboardInterrupt.
 #[pyfunction(name = "match")]
-#[pyo3(signature = (verts_a, faces_a, verts_b, faces_b, *, init = "fit_and_shot", refiner = "algorithm1", cache = None, cache_overlay = None, overrides = None, gt = None, init_map = None, names = ("A".to_string(), "B".to_string())))]
+#[pyo3(signature = (verts_a, faces_a, verts_b, faces_b, *, init = "fit_and_shot", refiner = "algorithm1", cache = None, cache_overlay = None, overrides = None, gt = None, init_map = None, names = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn match_pair(
     py: Python<'_>,
@@ -174,8 +174,9 @@ pub fn match_pair(
     overrides: Option<&Bound<'_, PyDict>>,
     gt: Option<&Bound<'_, PyAny>>,
     init_map: Option<&Bound<'_, PyAny>>,
-    names: (String, String),
+    names: Option<(String, String)>,
 ) -> PyResult<MatchResult> {
+    let names = names.unwrap_or_else(|| ("A".into(), "B".into()));
     let source = shape_of(verts_a, faces_a, &names.0)?;
     let target = shape_of(verts_b, faces_b, &names.1)?;
     let init = init_of(init, init_map)?;
