@@ -88,3 +88,32 @@ def test_bad_pipeline_names_file_line_and_key(collection, tmp_path, cycomatch_bi
         cycomatch.Pipeline.load(pipeline_file(tmp_path, collection), overrides={"refine.alpha": "x"})
     with pytest.raises(cycomatch.MissingFileError):
         cycomatch.Pipeline.load(tmp_path / "none.toml")
+
+
+def test_npy_export_is_what_numpy_and_the_module_read(collection, tmp_path, cycomatch_bin):
+    p = pipeline_file(tmp_path, collection)
+    pl = cycomatch.Pipeline.load(p)
+    out = tmp_path / "x"
+    run_cli(cycomatch_bin, "export", p, "--quiet", "--out", out,
+            "--format", "text,npy", "--what", "maps,fmaps,eigenbases")
+    maps, fmaps = pl.maps(), pl.fmaps()
+    assert len(fmaps) == 6
+    for (s, t), m in maps.items():
+        got = np.load(out / "maps" / "pairwise" / f"{s}-to-{t}.map.npy")
+        assert got.dtype == np.int64 and got.shape == m.shape
+        np.testing.assert_array_equal(got, m)
+        np.testing.assert_array_equal(got, np.loadtxt(out / "maps" / "pairwise" / f"{s}-to-{t}.map.txt", dtype=np.int64))
+        f = np.load(out / "fmaps" / "pairwise" / f"{s}-to-{t}.fmap.npy")
+        assert f.dtype == np.float64 and f.shape == (40, 40)
+        np.testing.assert_array_equal(f, fmaps[(s, t)])
+    # The functional maps are read-only views of the store.
+    from test_mesh import backing_file
+
+    c = fmaps[("synth_00", "synth_01")]
+    assert not c.flags.writeable and "cas" in (backing_file(c) or "")
+    mesh = cycomatch.Mesh.load(collection / "off" / "synth_01.off", cache=tmp_path / "store")
+    e = mesh.eigenbasis(40)
+    for part, ours in (("evals", e.values), ("evecs", e.vectors), ("mass", e.mass)):
+        got = np.load(out / "eigenbases" / f"synth_01.{part}.npy")
+        assert got.dtype == np.float64 and got.shape == ours.shape
+        np.testing.assert_array_equal(got, ours)
