@@ -29,6 +29,8 @@ use std::sync::Arc;
 ///
 /// The store is ``cache`` (default: ``.cycomatch-cache`` in the working directory; the
 /// environment variable ``CYCOMATCH_CACHE`` overrides both), as for ``cycomatch match``.
+/// Stages run with the GIL released; Ctrl-C raises ``KeyboardInterrupt`` once the stage running
+/// is done and stored (a stage is never torn in half).
 #[pyclass(frozen, name = "Mesh", module = "cycomatch")]
 pub struct PyMesh {
     pub shape: ShapeInput,
