@@ -23,7 +23,11 @@ def test_sigint_mid_run_leaves_a_valid_store(cycomatch_bin, tmp_path):
     )
     child = textwrap.dedent(
         f"""
-        import sys, cycomatch
+        import signal, sys, cycomatch
+        # Ctrl-C raises KeyboardInterrupt, as in an interactive session. A process started in
+        # the background of a non-interactive shell (`cmd &`, as CI may start this suite)
+        # inherits SIGINT ignored, and Python then installs no handler for it.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         pl = cycomatch.Pipeline.load({str(p)!r})
         print("running", flush=True)
         try:
