@@ -50,6 +50,26 @@ impl PyPipeline {
         .or_py()
     }
 
+    /// The pipeline run through the cache, with `method`'s point maps (and with `fmaps` its
+    /// functional maps) verified before the caller reads them.
+    fn executed_with_verified(
+        &self,
+        py: Python<'_>,
+        method: &str,
+        fmaps: bool,
+    ) -> PyResult<Executed> {
+        let mut x = self.execute(py, false)?;
+        let chosen = Self::method(&x, method)?.name.clone();
+        interrupt::run_uncancellable(py, || {
+            x.with_inputs(|x| {
+                let m = x.methods.iter().find(|m| m.name == chosen).expect("found");
+                Ok(x.verify_maps([m], fmaps)?)
+            })
+        })?
+        .or_py()?;
+        Ok(x)
+    }
+
     /// The maps of `method` (verified before they are read).
     fn method<'a>(
         x: &'a Executed,
@@ -202,15 +222,7 @@ impl PyPipeline {
     /// meshes' own vertex order.
     #[pyo3(signature = (method = "pairwise"))]
     fn maps<'py>(&self, py: Python<'py>, method: &str) -> PyResult<Bound<'py, PyDict>> {
-        let mut x = self.execute(py, false)?;
-        let chosen = Self::method(&x, method)?.name.clone();
-        interrupt::run_uncancellable(py, || {
-            x.with_inputs(|x| {
-                let m = x.methods.iter().find(|m| m.name == chosen).expect("found");
-                Ok(x.verify_maps([m], false)?)
-            })
-        })?
-        .or_py()?;
+        let x = self.executed_with_verified(py, method, false)?;
         let m = Self::method(&x, method)?;
         let out = PyDict::new(py);
         for (e, &(i, j)) in x.edges.iter().enumerate() {
@@ -237,15 +249,7 @@ impl PyPipeline {
     /// vertex order).
     #[pyo3(signature = (method = "pairwise"))]
     fn fmaps<'py>(&self, py: Python<'py>, method: &str) -> PyResult<Bound<'py, PyDict>> {
-        let mut x = self.execute(py, false)?;
-        let chosen = Self::method(&x, method)?.name.clone();
-        interrupt::run_uncancellable(py, || {
-            x.with_inputs(|x| {
-                let m = x.methods.iter().find(|m| m.name == chosen).expect("found");
-                Ok(x.verify_maps([m], true)?)
-            })
-        })?
-        .or_py()?;
+        let x = self.executed_with_verified(py, method, true)?;
         let m = Self::method(&x, method)?;
         let out = PyDict::new(py);
         for (e, &(i, j)) in x.edges.iter().enumerate() {
