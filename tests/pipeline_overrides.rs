@@ -89,6 +89,36 @@ fn override_mistakes_are_clear_errors() {
         "{e}"
     );
 
+    // A value or key of an ordinary section given by --set: the argument is named, not a line
+    // of the text the overrides were merged into.
+    let e = error_of("", &["refine.alpha=abc"]);
+    assert!(
+        e.contains("--set \"refine.alpha=abc\"")
+            && e.contains("expected f64")
+            && !e.contains("line "),
+        "{e}"
+    );
+    let e = error_of("", &["consistency.beta=1", "refine.bogus=1"]);
+    assert!(
+        e.contains("--set \"refine.bogus=1\"") && e.contains("`alpha`") && !e.contains("line "),
+        "{e}"
+    );
+
+    // `match` has no file: its settings are generated text, whose lines mean nothing to a user.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = cycomatch(
+        tmp.path(),
+        &["match", "a.off", "b.off", "--set", "refine.alpha=abc"],
+    );
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && e.contains("--set \"refine.alpha=abc\"")
+            && e.contains("expected f64")
+            && !e.contains("line "),
+        "{e}"
+    );
+
     // Too few eigenpairs for the edge stages: names the shape, the override and the stage.
     let e = error_of("[shapes.synth_02.eigenbasis]\nk = 30\n", &[]);
     assert!(

@@ -62,11 +62,7 @@ impl Pipeline {
                 "demo".to_string(),
             ),
         };
-        let text = apply_overrides(&text, overrides, &shown)?;
-        let config: PipelineConfig = toml::from_str(&text).map_err(|e| PipelineError::Invalid {
-            path: shown.clone(),
-            message: e.to_string(),
-        })?;
+        let (config, text) = config_from(&text, overrides, &shown)?;
         check(&config, &shown)?;
         check_overrides(&config, &shown, &text, overrides)?;
         let name = config.name.clone().unwrap_or(stem);
@@ -259,6 +255,44 @@ fn set_argument<'a>(set: &'a [String], key_path: &str) -> Option<&'a String> {
         let dotted: Vec<String> = parts.iter().map(|k| toml_key(k.get())).collect();
         let dotted = dotted.join(".");
         dotted == key_path || dotted.starts_with(&format!("{key_path}."))
+    })
+}
+
+/// The configuration of `base` (a pipeline's text, named `shown` in errors) with `overrides`
+/// applied, and the text it was read from. A value or key that one `--set` argument makes
+/// wrong on its own is that argument's error, with the reader's message alone: the line of the
+/// merged text a TOML error points to is not one the user wrote (for `match` the whole text is
+/// generated). Mistakes in the file itself keep their line.
+pub fn config_from(
+    base: &str,
+    overrides: &[String],
+    shown: &Path,
+) -> Result<(PipelineConfig, String), PipelineError> {
+    let text = apply_overrides(base, overrides, shown)?;
+    match toml::from_str(&text) {
+        Ok(config) => Ok((config, text)),
+        Err(e) => Err(
+            blame_override(base, overrides, shown).unwrap_or(PipelineError::Invalid {
+                path: shown.to_path_buf(),
+                message: e.to_string(),
+            }),
+        ),
+    }
+}
+
+/// The first `--set` argument that, applied alone to `base`, makes it unreadable as a
+/// configuration (when `base` itself reads), as that argument's error.
+fn blame_override(base: &str, overrides: &[String], shown: &Path) -> Option<PipelineError> {
+    if overrides.is_empty() || toml::from_str::<PipelineConfig>(base).is_err() {
+        return None;
+    }
+    overrides.iter().find_map(|arg| {
+        let alone = apply_overrides(base, std::slice::from_ref(arg), shown).ok()?;
+        let e = toml::from_str::<PipelineConfig>(&alone).err()?;
+        Some(PipelineError::Override {
+            arg: arg.clone(),
+            message: e.message().to_string(),
+        })
     })
 }
 

@@ -12,7 +12,7 @@ use crate::engine::artifacts::ShotArtifact;
 use crate::engine::edge_stages::{EdgeName, StartChoice};
 use crate::engine::{Engine, EngineError, MapArtifact, ShapeInput};
 use crate::pipeline::config::PipelineConfig;
-use crate::pipeline::load::apply_overrides;
+use crate::pipeline::load::config_from;
 use crate::stages::eval;
 use crate::stages::fmap::algorithm1::IterationReport;
 use std::collections::BTreeMap;
@@ -127,16 +127,11 @@ pub struct PairResult {
 /// Stage settings from defaults and `--set` overrides, checked like a pipeline file (a bad key
 /// or value is a [`crate::pipeline::PipelineError`], as in a file).
 pub fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
-    let text = apply_overrides(
+    let (config, _) = config_from(
         "[collection]\nsynthetic = {}\n",
         overrides,
         Path::new("--set"),
     )?;
-    let config: PipelineConfig =
-        toml::from_str(&text).map_err(|e| crate::pipeline::PipelineError::Invalid {
-            path: "--set".into(),
-            message: e.to_string(),
-        })?;
     anyhow::ensure!(
         config.shapes.is_empty(),
         "--set shapes.*: per-shape overrides belong to pipelines (`cycomatch run PIPELINE`); \
