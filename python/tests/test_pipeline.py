@@ -84,7 +84,8 @@ def test_bad_pipeline_names_file_line_and_key(collection, tmp_path, cycomatch_bi
     assert str(p) in str(e.value) and "k_ned" in str(e.value) and "line" in str(e.value)
     cli = run_cli(cycomatch_bin, "status", p, check=False)
     assert cli.returncode != 0 and str(e.value) in cli.stderr
-    with pytest.raises(cycomatch.ConfigError, match=r"alpha = \"x\""):
+    # A bad override names the --set argument it came from.
+    with pytest.raises(cycomatch.ConfigError, match=r'--set "refine\.alpha=.*expected f64'):
         cycomatch.Pipeline.load(pipeline_file(tmp_path, collection), overrides={"refine.alpha": "x"})
     with pytest.raises(cycomatch.MissingFileError):
         cycomatch.Pipeline.load(tmp_path / "none.toml")
