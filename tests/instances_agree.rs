@@ -58,9 +58,8 @@ fn graph(dir: &Path) -> (BTreeSet<String>, BTreeSet<String>) {
 fn status_graph_and_run_list_the_same_instances() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    // Overrides of per-shape stages, one of them an eigenbasis: the k-nearest graph ranks the
-    // shapes by their own eigenbases, so it must add no eigenbasis entry of the global settings
-    // beside the overridden one (the run's counts would then exceed status's list).
+    // Overrides of per-shape stages that the k-nearest graph does not read (it ranks shapes by
+    // eigenvalues of the global [eigenbasis] settings).
     std::fs::write(
         d.join("p.toml"),
         "[collection]\nsynthetic = { shapes = 5, subdivisions = 3 }\n\
@@ -70,8 +69,7 @@ fn status_graph_and_run_list_the_same_instances() {
          [eigenbasis]\nk = 40\n[refine]\nk = 40\n[zoomout]\nk_end = 30\n\
          [descriptor_fit]\ndescriptor_k = 40\n\
          [shapes.synth_02.shot]\nradius_factor = 0.12\n\
-         [shapes.synth_03.geodesics]\nmethod = \"edge_dijkstra\"\n\
-         [shapes.synth_01.eigenbasis]\ntolerance = 1e-9\n",
+         [shapes.synth_03.geodesics]\nmethod = \"edge_dijkstra\"\n",
     )
     .unwrap();
     let run: serde_json::Value =

@@ -70,9 +70,7 @@ pub fn graph_edges_in(
             let store = store.context("a k-nearest graph reads the eigenvalues from a store")?;
             let mut values = Vec::with_capacity(n);
             for s in &c.shapes {
-                // Each shape's own eigenbasis, overrides applied, as its stages compute it.
-                let params = p.config.shape_params(&s.name)?.eigenbasis;
-                let desc = crate::engine::keys::eigenbasis(s.digest, &params)?;
+                let desc = crate::engine::keys::eigenbasis(s.digest, &p.config.eigenbasis)?;
                 match store.lookup(&desc.key())? {
                     cycomatch_cache::Lookup::Hit(m) => {
                         // Only the eigenvalues are read, after their full check.

@@ -136,14 +136,11 @@ pub fn execute_pipeline(pipeline: Pipeline, options: &RunOptions) -> anyhow::Res
         // The k-nearest graph ranks shapes by their eigenvalues: compute the eigenbases (through
         // the cache, so the scheduler then finds them) before the edges exist.
         for s in &collection.shapes {
-            // The shape's own eigenbasis (with its `[shapes.<name>.eigenbasis]` overrides): the
-            // one its stages use, so the graph adds no entry of its own.
-            let params = config.shape_params(&s.name)?.eigenbasis;
-            let e = engine.eigenbasis(s, &params)?;
+            let e = engine.eigenbasis(s, &config.eigenbasis)?;
             // The graph reads the eigenvalues: a damaged blob is quarantined here and its
             // entry recomputed by the second call.
             if let Err(EngineError::InputDamaged(_)) = engine.verify_inputs(&[&e.provenance]) {
-                engine.eigenbasis(s, &params)?;
+                engine.eigenbasis(s, &config.eigenbasis)?;
             }
         }
     }
