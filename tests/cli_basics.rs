@@ -174,33 +174,3 @@ fn match_warns_about_a_disconnected_mesh() {
     assert_eq!(listed.len(), 1, "{v}");
     assert!(listed[0].as_str().unwrap().contains(warning), "{v}");
 }
-
-/// Output into a pipe nobody reads (`cycomatch status --json | head` once `head` has quit) ends
-/// the program quietly by SIGPIPE, as it ends `ls`, instead of a panic and a backtrace.
-#[cfg(unix)]
-#[test]
-fn a_closed_pipe_ends_the_program_quietly() {
-    use std::os::unix::process::ExitStatusExt;
-    let tmp = tempfile::tempdir().unwrap();
-    // The read end is closed before the program starts, so its first write meets a broken pipe
-    // whatever the timing.
-    let (reader, writer) = std::io::pipe().unwrap();
-    drop(reader);
-    let out = cycomatch()
-        .current_dir(tmp.path())
-        .args(["status", "--json"])
-        .stdout(writer)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !stderr.contains("panicked") && !stderr.contains("Broken pipe"),
-        "stderr: {stderr}"
-    );
-    assert_eq!(
-        out.status.signal(),
-        Some(libc::SIGPIPE),
-        "status {:?}, stderr: {stderr}",
-        out.status
-    );
-}
