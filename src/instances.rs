@@ -6,7 +6,7 @@
 //!
 //! An instance is one cache entry a run uses; a scheduler [`Task`] runs one or more of them in
 //! order (an edge's two Algorithm 1 starts and the choice; the consistency refinement's cycle
-//! basis, solve and point maps). The evaluation's instances belong to no task: a run evaluates
+//! basis, cycle weights, solve and point maps). The evaluation's instances belong to no task: a run evaluates
 //! after the DAG.
 
 use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
@@ -19,8 +19,8 @@ pub enum Task {
     Shot(usize),
     Initial(usize),
     Refine(usize, RefinerKind),
-    /// The consistency refinement (cycle basis, Eq. 12 solve, point maps), over every edge's
-    /// pairwise map.
+    /// The consistency refinement (cycle basis, cycle weights, Eq. 12 solve, point maps), over
+    /// every edge's pairwise map.
     Consistency,
     /// Consistent ZoomOut, the second collection stage, over the same inputs.
     ConsistentZoomOut,
@@ -52,6 +52,7 @@ pub mod stage {
     pub const ZOOMOUT: &str = cycomatch_stages::fmap::zoomout::ZoomOut::NAME;
     pub const START_SELECTION: &str = cycomatch_stages::fmap::multistart::StartSelectionStage::NAME;
     pub const CYCLE_BASIS: &str = cycomatch_stages::cycles::CycleBasisStage::NAME;
+    pub const CYCLE_WEIGHTS: &str = cycomatch_stages::cycles::CycleWeightsStage::NAME;
     pub const CONSISTENCY: &str = cycomatch_stages::cycles::ConsistencyStage::NAME;
     pub const CONSISTENT_POINTMAPS: &str = cycomatch_stages::cycles::ConsistentPointMapsStage::NAME;
     pub const CONSISTENT_ZOOMOUT: &str =
@@ -232,7 +233,11 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
                 &mut out,
                 collection(stage::CYCLE_BASIS, Task::Consistency, vec![]),
             );
-            let mut inputs = vec![basis];
+            let weights = push(
+                &mut out,
+                collection(stage::CYCLE_WEIGHTS, Task::Consistency, vec![basis]),
+            );
+            let mut inputs = vec![weights];
             inputs.extend(&pairwise_and_eigen);
             let solve = push(
                 &mut out,

@@ -340,8 +340,9 @@ pub fn status(
         });
         let meshes: Vec<Digest> = collection.shapes.iter().map(|s| s.digest).collect();
         if c.consistency.enabled {
-            // Three stages in a row (engine/consistency_stages.rs): the cycle basis needs only
-            // the graph; the solve the basis and the pairwise maps; the point maps both.
+            // Four stages in a row (engine/cycle_stages.rs, engine/consistency_stages.rs): the
+            // cycle basis needs only the graph; the weights the basis; the solve the weighted
+            // cycles and the pairwise maps; the point maps both.
             let (no_pw, no_eg) = (Vec::new(), Vec::new());
             let (pw, eg) = digests
                 .as_ref()
@@ -353,33 +354,45 @@ pub fn status(
                 eigen: eg,
                 meshes: &meshes,
             };
+            use crate::instances::stage as s;
             let basis = p.check(
-                "cycle_basis",
+                s::CYCLE_BASIS,
                 "collection",
-                Some(keys::cycle_basis(&cd, &c.cycles)?),
-                Vec::new(),
+                Some(keys::cycle_basis(&cd)?),
+                vec![],
             )?;
+            let weights_desc = match basis {
+                Some(b) => Some(keys::cycle_weights(&cd, b, &c.cycles)?),
+                None => None,
+            };
+            let weights_waits = vec![format!("waits on {}/collection", s::CYCLE_BASIS)];
+            let cycles = p.check(s::CYCLE_WEIGHTS, "collection", weights_desc, weights_waits)?;
             let params = c.consistency.params();
-            let solve_desc = match (&digests, basis) {
-                (Some(_), Some(b)) => Some(keys::consistency_solve(&cd, b, &params)?),
+            let solve_desc = match (&digests, cycles) {
+                (Some(_), Some(w)) => Some(keys::consistency_solve(&cd, w, &params)?),
                 _ => None,
             };
             let mut solve_waits = waiting.clone();
-            if basis.is_none() {
-                solve_waits.push("waits on cycle_basis/collection".into());
+            if cycles.is_none() {
+                solve_waits.push(format!("waits on {}/collection", s::CYCLE_WEIGHTS));
             }
-            let solved = p.check("consistency", "collection", solve_desc, solve_waits.clone())?;
-            let desc = match (&digests, basis, solved) {
-                (Some(_), Some(b), Some(s)) => {
-                    Some(keys::consistent_pointmaps(&cd, b, s, &params)?)
+            let solved = p.check(
+                s::CONSISTENCY,
+                "collection",
+                solve_desc,
+                solve_waits.clone(),
+            )?;
+            let desc = match (&digests, cycles, solved) {
+                (Some(_), Some(w), Some(s)) => {
+                    Some(keys::consistent_pointmaps(&cd, w, s, &params)?)
                 }
                 _ => None,
             };
             if solved.is_none() {
-                solve_waits.push("waits on consistency/collection".into());
+                solve_waits.push(format!("waits on {}/collection", s::CONSISTENCY));
             }
             let d = p.check(
-                "consistent_pointmaps",
+                s::CONSISTENT_POINTMAPS,
                 "collection",
                 desc.clone(),
                 solve_waits,

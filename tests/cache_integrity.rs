@@ -151,10 +151,12 @@ const KINDS: &[Kind] = &[
     kind(SELECTION_01_02, "start", Readers::All, None),
     kind(ZOOMOUT_23, "map", Readers::All, Some("evaluation/zoomout")),
     kind(ZOOMOUT_23, "fmap", Readers::Export, None),
-    // The consistency refinement's three entries: the cycle set and the solve's report are
-    // decoded (so verified) whenever their entries are opened; the refined functional maps
-    // are the same blobs in the solve's entry and the point maps' (content-addressed).
-    kind("cycle_basis/collection", "cycles", Readers::All, None),
+    // The consistency refinement's four entries: the basis, the cycle set and the solve's
+    // report are decoded (so verified) whenever their entries are opened; the refined
+    // functional maps are the same blobs in the solve's entry and the point maps'
+    // (content-addressed).
+    kind("cycle_basis/collection", "basis", Readers::All, None),
+    kind("cycle_weights/collection", "cycles", Readers::All, None),
     kind("consistency/collection", "solve", Readers::All, None),
     kind(
         "consistent_pointmaps/collection",
@@ -282,9 +284,9 @@ fn clean() -> &'static Clean {
         assert_eq!(
             total_computed(&run),
             // per shape 3; per edge 2 initial maps, 2 Algorithm 1 runs, the choice, ZoomOut;
-            // the collection stages (the cycle basis, the solve and its point maps; Consistent
-            // ZoomOut); the evaluation of each method
-            4 * 3 + 12 * 6 + 4 + METHODS,
+            // the collection stages (the cycle basis, its weights, the solve and its point maps;
+            // Consistent ZoomOut); the evaluation of each method
+            4 * 3 + 12 * 6 + 5 + METHODS,
             "{}",
             run["stages"]
         );

@@ -105,6 +105,7 @@ fn status_graph_and_run_list_the_same_instances() {
         "start_selection",
         "zoomout",
         "cycle_basis",
+        "cycle_weights",
         "consistency",
         "consistent_pointmaps",
         "consistent_zoomout",

@@ -107,6 +107,43 @@ fn check(name: &str, found: BTreeSet<String>) {
     );
 }
 
+/// The collection stages split at `cycle_basis` v3 (the basis alone) and `cycle_weights` v1 (the
+/// weights, sampling and orientation, formerly part of `cycle_basis` v2). The weights' entry
+/// stores exactly what the v2 entry stored (one output, `cycles`), and the solve and the point
+/// maps still name it as their input `cycle_basis`: so their full keys, input digests included,
+/// are those a store filled before the split holds, and only the two cheap cycle stages are
+/// computed again there. The golden lines check their stage, version, parameters and input
+/// names; this checks that the digest they name is the weights' output.
+fn check_the_solve_reads_the_weighted_cycles(store: &Path) {
+    let store = cycomatch_cache::Store::open(store).unwrap();
+    let manifest = |label: &str| {
+        let e = store
+            .list()
+            .unwrap()
+            .into_iter()
+            .find(|e| e.label == label)
+            .unwrap_or_else(|| panic!("no entry {label}"));
+        store.lookup(&e.key).unwrap().hit().unwrap()
+    };
+    let weights = manifest("cycle_weights/collection");
+    let outputs: Vec<&str> = weights.outputs.keys().map(String::as_str).collect();
+    assert_eq!(outputs, ["cycles"], "the output of cycle_basis v2");
+    let digest = cycomatch::engine::artifacts::outputs_digest(&weights);
+    for label in ["consistency/collection", "consistent_pointmaps/collection"] {
+        let m = manifest(label);
+        assert_eq!(
+            m.description.inputs.get("cycle_basis"),
+            Some(&digest),
+            "{label} reads the weighted cycles under their v2 input name"
+        );
+    }
+    let basis = manifest("cycle_basis/collection");
+    assert!(
+        basis.description.inputs.is_empty(),
+        "the basis reads the graph alone"
+    );
+}
+
 /// The built-in demo (made small, as the other tests run it): SHOT initial maps, Algorithm 1,
 /// the consistency stages and Consistent ZoomOut on the complete graph, the evaluation.
 #[test]
@@ -117,6 +154,7 @@ fn demo_keys_are_unchanged() {
     args.extend(common::SMALL_DEMO);
     cycomatch(d, &args);
     check("demo", entries(d, &d.join(".cycomatch-cache")));
+    check_the_solve_reads_the_weighted_cycles(&d.join(".cycomatch-cache"));
 }
 
 /// Per-shape overrides, a k-nearest graph, both initial maps with the start selection, and two
@@ -140,6 +178,7 @@ fn overrides_knn_two_starts_keys_are_unchanged() {
     .unwrap();
     cycomatch(d, &["run", "p.toml", "--json", "--quiet"]);
     check("overrides_knn", entries(d, &d.join(".cycomatch-cache")));
+    check_the_solve_reads_the_weighted_cycles(&d.join(".cycomatch-cache"));
 }
 
 /// `match` on two synthetic meshes, with its defaults (both initial maps, Algorithm 1).

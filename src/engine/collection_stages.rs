@@ -1,7 +1,7 @@
 //! The collection stages' shared pieces, and Consistent ZoomOut.
 //!
-//! The consistency refinement (cycle basis, the Eq. 12 solve, the point maps) is three stages
-//! of its own (`consistency_stages.rs`); its last entry and Consistent ZoomOut's store their
+//! The consistency refinement (cycle basis, cycle weights, the Eq. 12 solve, the point maps) is
+//! four stages of its own (`cycle_stages.rs`, `consistency_stages.rs`); its last entry and Consistent ZoomOut's store their
 //! per-edge maps alike (`put_edge_maps`, `open_edge_maps`).
 //!
 //! Consistent ZoomOut (`cycles::consistent_zoomout`) has as inputs the pairwise point maps, the

@@ -1,17 +1,17 @@
-//! The consistency refinement of a collection as three cached stages, so that tuning one step
+//! The consistency refinement of a collection as four cached stages, so that tuning one step
 //! reruns only it and what follows:
 //!
-//! 1. `cycle_basis`: the cycle basis, its weights and sampling (`cycles::weighted_cycles`), from
-//!    the graph and `[cycles]` alone;
-//! 2. `consistency`: the Eq. 12 solve over every edge's pairwise functional map, in the unit-area
+//! 1. `cycle_basis` and 2. `cycle_weights` (`engine/cycle_stages.rs`): the cycle basis, then its
+//!    weights, sampling and orientation, from the graph and `[cycles]` alone;
+//! 3. `consistency`: the Eq. 12 solve over every edge's pairwise functional map, in the unit-area
 //!    frame (`cycles::refine_consistency_at_unit_area`): the refined functional maps;
-//! 3. `consistent_pointmaps`: their point maps, by default all through one set of consistent
+//! 4. `consistent_pointmaps`: their point maps, by default all through one set of consistent
 //!    latent bases of their leading `latent_k` block with the repair step (`cycles::latent`,
 //!    `cycles::repair`; `point_maps = "pairwise"` extracts each edge alone, which throws most of
 //!    the refinement's consistency away at the nearest-neighbour step).
 //!
-//! Changing `consistency.beta` reruns steps 2 and 3; `consistency.latent_k` step 3 only; `[cycles]`
-//! all three. The last entry holds what the pipeline reads (`map/{e}`, `fmap/{e}`, `summary`), as
+//! Changing `consistency.beta` reruns steps 3 and 4; `consistency.latent_k` step 4 only;
+//! `[cycles]` steps 2 to 4; only a changed graph step 1. The last entry holds what the pipeline reads (`map/{e}`, `fmap/{e}`, `summary`), as
 //! the one collection entry did before the split; the refined functional maps it repeats are
 //! the solve's blobs (the same bytes, stored once).
 
@@ -20,11 +20,12 @@ use super::artifacts::{
     output, outputs_digest, row_major, ArtifactError, EigenArtifact, MapArtifact,
 };
 use super::collection_stages::{open_edge_maps, put_edge_maps, ConsistencySummary};
+use super::cycle_stages::CycleWeightsArtifact;
 use super::keys::{self, CollectionDigests};
 use super::{Engine, EngineError, ShapeInput};
 use cycomatch_cache::{ArrayBlob, Digest, Manifest, Store};
 use cycomatch_stages::cycles::{
-    self, ConsistencyParams, CycleBasisParams, PointMapExtraction, ShapeGraph, WeightedCycle,
+    self, ConsistencyParams, CycleWeightsParams, PointMapExtraction, ShapeGraph,
 };
 use cycomatch_stages::fmap;
 use faer::{Mat, MatRef};
@@ -32,20 +33,6 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
-
-/// The sampled, oriented cycles Eq. 12 runs over, and what the weights achieved.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct StoredCycles {
-    pub cycles: Vec<WeightedCycle>,
-    /// `λ_max − λ_min` of the weighted cycle matrix at the weights found.
-    pub weight_spread: f64,
-}
-
-/// The `cycle_basis` entry.
-pub struct CycleBasisArtifact {
-    pub digest: Digest,
-    pub cycles: StoredCycles,
-}
 
 /// What the solve reports beside its maps.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -109,7 +96,7 @@ impl Engine {
         edges: &[(usize, usize)],
         pairwise: &[Arc<MapArtifact>],
         eigen: &[Arc<EigenArtifact>],
-        cycle_params: &CycleBasisParams,
+        cycle_params: &CycleWeightsParams,
         params: &ConsistencyParams,
     ) -> Result<Vec<MapArtifact>, EngineError> {
         let names: Vec<String> = shapes.iter().map(|s| s.name.clone()).collect();
@@ -127,50 +114,11 @@ impl Engine {
         };
         let graph = ShapeGraph::new(names.len(), edges.to_vec())
             .map_err(|e| EngineError::stage("consistency", "the collection", e))?;
-        let basis = self.cycle_basis(&c, &graph, cycle_params)?;
-        let solved = self.consistency_solve(&c, &graph, &basis, pairwise, eigen, params)?;
-        self.consistent_pointmaps(&c, &graph, &basis, &solved, shapes, pairwise, eigen, params)
-    }
-
-    fn cycle_basis(
-        &self,
-        c: &CollectionDigests,
-        graph: &ShapeGraph,
-        params: &CycleBasisParams,
-    ) -> Result<CycleBasisArtifact, EngineError> {
-        let stage = <cycles::CycleBasisStage as cycomatch_stages::Stage>::NAME;
-        let desc = keys::cycle_basis(c, params)?;
-        self.cached(
-            stage,
-            &format!("{stage}/collection"),
-            &desc,
-            |store| {
-                let set = cycles::weighted_cycles(graph, params)
-                    .map_err(|e| EngineError::stage(stage, "the collection", e))?;
-                let value = StoredCycles {
-                    cycles: set.cycles,
-                    weight_spread: set.weights.spread,
-                };
-                Ok(BTreeMap::from([(
-                    "cycles".to_string(),
-                    store.put_value(&value)?,
-                )]))
-            },
-            |store, m| {
-                let r = m
-                    .outputs
-                    .get("cycles")
-                    .ok_or_else(|| ArtifactError::MissingOutput {
-                        key: m.key.to_hex(),
-                        stage: m.description.stage.clone(),
-                        output: "cycles".into(),
-                    })?;
-                Ok(CycleBasisArtifact {
-                    digest: outputs_digest(m),
-                    // get_value verifies the blob before decoding it.
-                    cycles: store.get_value(r)?,
-                })
-            },
+        let basis = self.cycle_basis(&c, &graph)?;
+        let cycles = self.cycle_weights(&c, &graph, &basis, cycle_params)?;
+        let solved = self.consistency_solve(&c, &graph, &cycles, pairwise, eigen, params)?;
+        self.consistent_pointmaps(
+            &c, &graph, &cycles, &solved, shapes, pairwise, eigen, params,
         )
     }
 
@@ -178,13 +126,13 @@ impl Engine {
         &self,
         c: &CollectionDigests,
         graph: &ShapeGraph,
-        basis: &CycleBasisArtifact,
+        cycles: &CycleWeightsArtifact,
         pairwise: &[Arc<MapArtifact>],
         eigen: &[Arc<EigenArtifact>],
         params: &ConsistencyParams,
     ) -> Result<SolvedArtifact, EngineError> {
         let stage = <cycles::ConsistencyStage as cycomatch_stages::Stage>::NAME;
-        let desc = keys::consistency_solve(c, basis.digest, params)?;
+        let desc = keys::consistency_solve(c, cycles.digest, params)?;
         self.cached(
             stage,
             &format!("{stage}/collection"),
@@ -210,7 +158,7 @@ impl Engine {
                     graph,
                     &maps,
                     &areas,
-                    &basis.cycles.cycles,
+                    &cycles.cycles.cycles,
                     params,
                 )
                 .map_err(|e| fail(&e))?;
@@ -241,7 +189,7 @@ impl Engine {
         &self,
         c: &CollectionDigests,
         graph: &ShapeGraph,
-        basis: &CycleBasisArtifact,
+        cycles: &CycleWeightsArtifact,
         solved: &SolvedArtifact,
         shapes: &[ShapeInput],
         pairwise: &[Arc<MapArtifact>],
@@ -249,7 +197,7 @@ impl Engine {
         params: &ConsistencyParams,
     ) -> Result<Vec<MapArtifact>, EngineError> {
         let stage = <cycles::ConsistentPointMapsStage as cycomatch_stages::Stage>::NAME;
-        let desc = keys::consistent_pointmaps(c, basis.digest, solved.digest, params)?;
+        let desc = keys::consistent_pointmaps(c, cycles.digest, solved.digest, params)?;
         let edges = c.edges;
         self.cached(
             stage,
@@ -339,14 +287,14 @@ impl Engine {
                 let mut out = put_edge_maps(store, &refined, &point_maps)?;
                 let s = &solved.summary;
                 let summary = ConsistencySummary {
-                    cycles: basis.cycles.cycles.len(),
+                    cycles: cycles.cycles.cycles.len(),
                     block: s.block,
                     iterations: s.iterations,
                     converged: s.converged,
                     objective_history: s.objective_history.clone(),
                     initial_cycle_residual: s.initial_cycle_residual,
                     final_cycle_residual: s.final_cycle_residual,
-                    weight_spread: basis.cycles.weight_spread,
+                    weight_spread: cycles.cycles.weight_spread,
                     latent: latent.map(|(k, m)| [k, m]),
                     repaired_fraction: repaired,
                 };

@@ -11,9 +11,10 @@
 //! | initial_map (fit) | method, `[descriptor_fit]` | both shapes' eigenbasis outputs and mesh digests |
 //! | algorithm1 | `[refine]` | initial map (and the alternative one with `init = "fit_and_shot"`), both eigenbases, both geodesic matrices |
 //! | zoomout | `[zoomout]` | initial map, both eigenbases |
-//! | cycle_basis | `[cycles]`, the edge list | – |
-//! | consistency (the Eq. 12 solve) | `[consistency]` `k beta mu max_iterations tolerance gradient_tolerance memory`, the edge list | the cycle basis, every edge's pairwise map, every eigenbasis |
-//! | consistent_pointmaps | `[consistency]` `point_maps latent_k latent_ratio repair repair_threshold`, the edge list | the cycle basis, the solve, every edge's pairwise map, every eigenbasis, every mesh |
+//! | cycle_basis | the edge list | – |
+//! | cycle_weights | `[cycles]`, the edge list | the cycle basis |
+//! | consistency (the Eq. 12 solve) | `[consistency]` `k beta mu max_iterations tolerance gradient_tolerance memory`, the edge list | the weighted cycles, every edge's pairwise map, every eigenbasis |
+//! | consistent_pointmaps | `[consistency]` `point_maps latent_k latent_ratio repair repair_threshold`, the edge list | the weighted cycles, the solve, every edge's pairwise map, every eigenbasis, every mesh |
 //! | consistent_zoomout | `[consistent_zoomout]`, the edge list | every edge's pairwise map, every eigenbasis, every mesh |
 //!
 //! A shape's parameters come from `PipelineConfig::shape_params` (the global section with its
@@ -249,24 +250,48 @@ fn collection_key<S: cycomatch_stages::Stage>(
         .map_err(|e| EngineError::stage(S::NAME, "parameters", e))
 }
 
-/// The cycle basis, its weights and sampling: `[cycles]` and the graph; no input (it does not
-/// look at the maps).
-pub fn cycle_basis(
-    c: &CollectionDigests,
-    cycles: &cycomatch_stages::cycles::CycleBasisParams,
-) -> Result<KeyDescription, EngineError> {
+/// The cycle basis: the graph (shape names, edge list) alone; no parameter and no input.
+pub fn cycle_basis(c: &CollectionDigests) -> Result<KeyDescription, EngineError> {
     #[derive(serde::Serialize)]
     struct Params<'a> {
-        cycles: &'a cycomatch_stages::cycles::CycleBasisParams,
         shapes: &'a [String],
         edges: Vec<[usize; 2]>,
     }
     collection_key::<cycomatch_stages::cycles::CycleBasisStage>(&Params {
-        cycles,
         shapes: c.names,
         edges: c.edge_list(),
     })
 }
+
+/// The cycle weights, the sampling and the orientation: `[cycles]` and the graph; input the
+/// cycle basis stage's output (it does not look at the maps).
+pub fn cycle_weights(
+    c: &CollectionDigests,
+    cycle_basis: Digest,
+    cycles: &cycomatch_stages::cycles::CycleWeightsParams,
+) -> Result<KeyDescription, EngineError> {
+    #[derive(serde::Serialize)]
+    struct Params<'a> {
+        cycles: &'a cycomatch_stages::cycles::CycleWeightsParams,
+        shapes: &'a [String],
+        edges: Vec<[usize; 2]>,
+    }
+    Ok(
+        collection_key::<cycomatch_stages::cycles::CycleWeightsStage>(&Params {
+            cycles,
+            shapes: c.names,
+            edges: c.edge_list(),
+        })?
+        .input("cycle_basis", cycle_basis),
+    )
+}
+
+/// The name under which the solve and the point maps take the weighted cycles (the
+/// `cycle_weights` stage's output) as an input. It is the name of the stage that made those
+/// cycles up to its version 2, when basis and weights were one stage: the output is the same
+/// value under the same output name, so its digest, and with it the solve's and the point maps'
+/// keys, are those of a store filled before the split (their entries still hit).
+const CYCLES_INPUT: &str = "cycle_basis";
 
 /// The parameters of the Eq. 12 solve (`consistency` minus the point-map extraction's).
 #[derive(serde::Serialize)]
@@ -319,11 +344,12 @@ impl ExtractionParams {
     }
 }
 
-/// The Eq. 12 solve: its parameters of `[consistency]` and the graph; inputs the cycle basis
-/// stage's output, every pairwise map, every eigenbasis (for the areas).
+/// The Eq. 12 solve: its parameters of `[consistency]` and the graph; inputs the weighted
+/// cycles (the `cycle_weights` stage's output, as [`CYCLES_INPUT`]), every pairwise map, every
+/// eigenbasis (for the areas).
 pub fn consistency_solve(
     c: &CollectionDigests,
-    cycle_basis: Digest,
+    cycles: Digest,
     p: &cycomatch_stages::cycles::ConsistencyParams,
 ) -> Result<KeyDescription, EngineError> {
     #[derive(serde::Serialize)]
@@ -337,17 +363,18 @@ pub fn consistency_solve(
         shapes: c.names,
         edges: c.edge_list(),
     })?
-    .input("cycle_basis", cycle_basis);
+    .input(CYCLES_INPUT, cycles);
     Ok(c.with_eigen(c.with_pairwise(d)))
 }
 
 /// The point maps of the refined functional maps: the extraction's parameters of
-/// `[consistency]` and the graph; inputs the solve's and the cycle basis's outputs, every
-/// pairwise map (the repair keeps their images where the collection agrees), every eigenbasis
-/// and every mesh (the repair measures on the target's vertices).
+/// `[consistency]` and the graph; inputs the solve's output and the weighted cycles' (as
+/// [`CYCLES_INPUT`]: its summary counts them), every pairwise map (the repair keeps their
+/// images where the collection agrees), every eigenbasis and every mesh (the repair measures
+/// on the target's vertices).
 pub fn consistent_pointmaps(
     c: &CollectionDigests,
-    cycle_basis: Digest,
+    cycles: Digest,
     solve: Digest,
     p: &cycomatch_stages::cycles::ConsistencyParams,
 ) -> Result<KeyDescription, EngineError> {
@@ -362,7 +389,7 @@ pub fn consistent_pointmaps(
         shapes: c.names,
         edges: c.edge_list(),
     })?
-    .input("cycle_basis", cycle_basis)
+    .input(CYCLES_INPUT, cycles)
     .input("consistency", solve);
     Ok(c.with_meshes(c.with_eigen(c.with_pairwise(d))))
 }

@@ -7,6 +7,9 @@
 //! | typed views of stored outputs | `artifacts.rs` |
 //! | per-shape stages (eigenbasis, geodesics, SHOT) | `shape_stages.rs` |
 //! | per-edge stages (initial map, Algorithm 1, ZoomOut) | `edge_stages.rs` |
+//! | the cycle basis and the cycle weights (collection stages that read no map) | `cycle_stages.rs` |
+//! | the Eq. 12 solve and the consistent point maps | `consistency_stages.rs` |
+//! | Consistent ZoomOut, and the maps every collection stage stores | `collection_stages.rs` |
 //! | counting what ran and what was reused | `counters.rs` |
 //! | entries found damaged and recomputed | `repairs.rs` |
 //! | opening the store (full verification, read-only stores, overlays) | `store_access.rs` |
@@ -28,6 +31,7 @@ pub mod cancel;
 pub mod collection_stages;
 pub mod consistency_stages;
 pub mod counters;
+pub mod cycle_stages;
 pub mod edge_stages;
 pub mod evaluation_stage;
 pub mod keys;

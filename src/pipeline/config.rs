@@ -46,7 +46,7 @@ pub struct PipelineConfig {
     pub consistency: ConsistencyConfig,
     /// Cycle basis, weights and sampling.
     #[serde(default)]
-    pub cycles: crate::stages::cycles::CycleBasisParams,
+    pub cycles: crate::stages::cycles::CycleWeightsParams,
     /// The second collection stage: Consistent ZoomOut (Huang et al. 2020) from the pairwise maps.
     #[serde(default)]
     pub consistent_zoomout: ConsistentZoomOutConfig,

@@ -79,7 +79,7 @@ pub fn refine_consistency_at_unit_area(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cycles::{weighted_cycles, CycleBasisParams};
+    use crate::cycles::{weighted_cycles, CycleWeightsParams};
     use crate::synth::SplitMix64;
 
     fn rotation(rng: &mut SplitMix64, k: usize) -> Mat<f64> {
@@ -99,7 +99,7 @@ mod tests {
             .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
             .collect();
         let graph = ShapeGraph::new(n, edges.clone()).unwrap();
-        let set = weighted_cycles(&graph, &CycleBasisParams::default()).unwrap();
+        let set = weighted_cycles(&graph, &CycleWeightsParams::default()).unwrap();
         // Consistent unit-area maps R_i R_jᵀ, one corrupted by noise.
         let unit: Vec<Mat<f64>> = edges
             .iter()

@@ -21,7 +21,8 @@ use std::collections::HashMap;
 /// second vertex smaller than the last.
 pub type Cycle = Vec<usize>;
 
-#[derive(Debug, Clone, PartialEq)]
+/// Serialisable: the `cycle_basis` stage stores it for the `cycle_weights` stage.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CycleBasis {
     /// Number of vertices of the graph.
     pub vertices: usize,

@@ -140,10 +140,11 @@ pub enum CyclesError {
     Knn(#[from] crate::knn::KnnError),
 }
 
-/// Everything between the graph and the refinement: basis, weights and sampling.
+/// What the `cycle_weights` stage reads of `[cycles]`: the weights' solver and the sampling.
+/// (The basis itself has no parameters: it is a function of the graph.)
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct CycleBasisParams {
+pub struct CycleWeightsParams {
     pub weights: WeightParams,
     pub sampling: SamplingParams,
 }
@@ -161,9 +162,19 @@ pub struct CycleSet {
 /// Basis → weights → sampling → orientation, with the given parameters.
 pub fn weighted_cycles(
     graph: &ShapeGraph,
-    params: &CycleBasisParams,
+    params: &CycleWeightsParams,
 ) -> Result<CycleSet, CyclesError> {
-    let basis = cycle_basis(graph);
+    weighted_cycles_of(graph, cycle_basis(graph), params)
+}
+
+/// Weights → sampling → orientation on a basis of `graph` found before (the `cycle_weights`
+/// stage, which reads the `cycle_basis` stage's output): the same result as
+/// [`weighted_cycles`] given `cycle_basis(graph)`.
+pub fn weighted_cycles_of(
+    graph: &ShapeGraph,
+    basis: CycleBasis,
+    params: &CycleWeightsParams,
+) -> Result<CycleSet, CyclesError> {
     let weights = cycle_weights(graph, &basis, &params.weights)?;
     let sampled = sample(&basis, &weights.w, &params.sampling)?;
     let chosen: Vec<Cycle> = sampled
@@ -180,16 +191,31 @@ pub fn weighted_cycles(
     })
 }
 
-/// Stage marker: cycle basis, weights and sampling ([`weighted_cycles`]), cached on its own:
-/// it depends on the graph and its parameters only, so tuning the refinement or the point-map
+/// Stage marker: the cycle basis `C_sup`, `C_min` of the shape graph ([`cycle_basis`]), cached
+/// on its own: it depends on the graph alone (no parameters; the shape names and the edge list
+/// enter its key), so tuning the weights, the sampling, the refinement or the point-map
 /// extraction does not redo it. (The shape graph has no marker: it is not cached, and the edge
 /// list it gives enters every collection key.)
 pub struct CycleBasisStage;
 impl crate::Stage for CycleBasisStage {
     const NAME: &'static str = "cycle_basis";
+    // 3: the basis alone; the weights, sampling and orientation are the `cycle_weights` stage
+    // (so `[cycles]` no longer enters this key, and its output is the basis, not the cycles).
     // 2: a cached stage of its own (it ran inside the consistency stage).
-    const VERSION: u32 = 2;
-    type Params = CycleBasisParams;
+    const VERSION: u32 = 3;
+    type Params = ();
+}
+
+/// Stage marker: the cycle weights (Eq. 9), the importance sampling (Eqs. 10–11) and the
+/// orientation of the sampled cycles ([`weighted_cycles_of`]) on the `cycle_basis` stage's
+/// basis: `[cycles]` and the graph. Its output is the one the `cycle_basis` stage gave up to
+/// version 2 (the oriented, weighted cycles and the weights' spread), so the solve reads the same
+/// bytes as before the split.
+pub struct CycleWeightsStage;
+impl crate::Stage for CycleWeightsStage {
+    const NAME: &'static str = "cycle_weights";
+    const VERSION: u32 = 1;
+    type Params = CycleWeightsParams;
 }
 
 /// Stage marker: the consistency refinement of Eq. 12 ([`refine_consistency`]).

@@ -471,8 +471,32 @@ fn sampling_keeps_everything_on_complete_graph_with_reference_settings() {
     for (&c, &ws) in s.cycles.iter().zip(&s.weights) {
         assert_eq!(ws, w.w[c]);
     }
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     assert_eq!(set.cycles.len(), 240);
+}
+
+/// The `cycle_weights` stage runs on a basis read back from the store: a basis that went through
+/// serialisation gives exactly the cycles and weights of the one-step [`weighted_cycles`], on a
+/// graph that is not complete (where sampling drops cycles and the seed matters).
+#[test]
+fn weights_on_a_stored_basis_are_those_of_the_one_step_path() {
+    let edges: Vec<(usize, usize)> = (0..7)
+        .flat_map(|i| {
+            let (j, l) = ((i + 1) % 7, (i + 3) % 7);
+            [(i, j), (j, i), (i, l), (l, i)]
+        })
+        .collect();
+    let g = ShapeGraph::new(7, edges).unwrap();
+    let params = CycleWeightsParams::default();
+    let direct = weighted_cycles(&g, &params).unwrap();
+    let stored: CycleBasis =
+        serde_json::from_str(&serde_json::to_string(&cycle_basis(&g)).unwrap()).unwrap();
+    let split = weighted_cycles_of(&g, stored, &params).unwrap();
+    assert_eq!(split.basis, direct.basis);
+    assert_eq!(split.weights, direct.weights);
+    assert_eq!(split.sampled, direct.sampled);
+    assert_eq!(split.cycles, direct.cycles);
+    assert!(!direct.cycles.is_empty());
 }
 
 #[test]
@@ -596,7 +620,7 @@ fn gradient_matches_finite_differences() {
 fn consistent_maps_are_left_unchanged() {
     let g = ShapeGraph::complete(6).unwrap();
     let maps = consistent_maps(&g, 12, 4);
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     let report = refine_consistency(
         &g,
         &maps,
@@ -635,7 +659,7 @@ fn objective_decreases_monotonically_and_cycles_improve() {
     let truth = consistent_maps(&g, 10, 8);
     let mut rng = SplitMix64::new(9);
     let maps = noisy(&truth, &mut rng, 0.05);
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     let report = refine_consistency(
         &g,
         &maps,
@@ -677,7 +701,7 @@ fn a_corrupted_edge_is_repaired() {
     let bad = g.edge_index(2, 5).unwrap();
     let mut rng = SplitMix64::new(13);
     maps[bad] = random_orthogonal(&mut rng, k);
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     let report = refine_consistency(
         &g,
         &maps,
@@ -706,7 +730,7 @@ fn only_the_leading_block_changes() {
     let truth = consistent_maps(&g, 14, 2);
     let mut rng = SplitMix64::new(3);
     let maps = noisy(&truth, &mut rng, 0.05);
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     let report = refine_consistency(
         &g,
         &maps,
@@ -753,7 +777,7 @@ fn refinement_is_independent_of_thread_count() {
     let truth = consistent_maps(&g, 8, 5);
     let mut rng = SplitMix64::new(6);
     let maps = noisy(&truth, &mut rng, 0.05);
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     let params = ConsistencyParams {
         k: 8,
         max_iterations: 20,
@@ -777,7 +801,7 @@ fn refinement_is_independent_of_thread_count() {
 fn refinement_input_errors() {
     let g = ShapeGraph::complete(3).unwrap();
     let maps = consistent_maps(&g, 4, 1);
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     let p = ConsistencyParams::default();
     assert!(matches!(
         refine_consistency(&g, &maps[..5], &set.cycles, &p),
@@ -828,7 +852,7 @@ fn refine_timing_10_shapes_k50() {
         .unwrap_or(0.02);
     let maps = noisy(&truth, &mut rng, noise);
     let t0 = std::time::Instant::now();
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     let t1 = std::time::Instant::now();
     let report = refine_consistency(&g, &maps, &set.cycles, &ConsistencyParams::default()).unwrap();
     let t2 = std::time::Instant::now();
@@ -923,7 +947,7 @@ fn refinement_on_a_sparse_graph_with_long_cycles() {
     let truth = consistent_maps(&g, 8, 14);
     let mut rng = SplitMix64::new(15);
     let maps = noisy(&truth, &mut rng, 0.05);
-    let set = weighted_cycles(&g, &CycleBasisParams::default()).unwrap();
+    let set = weighted_cycles(&g, &CycleWeightsParams::default()).unwrap();
     assert!(set.cycles.iter().any(|c| c.vertices.len() > 4));
     let report = refine_consistency(
         &g,
