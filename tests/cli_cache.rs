@@ -35,9 +35,9 @@ fn cache_commands() {
     let entries = ls.as_array().unwrap();
     assert_eq!(
         entries.len(),
-        3 * 3 + 6 * 2 + 3 + 3,
-        "3 shapes x 3 stages + 6 edges x 2 stages + the consistency refinement's 3 stages (cycle \
-         basis, solve, point maps) + the evaluation of 3 methods (initial, pairwise, refined)"
+        3 * 3 + 6 * 2 + 4 + 3,
+        "3 shapes x 3 stages + 6 edges x 2 stages + the consistency refinement's 4 stages (cycle \
+         basis, cycle weights, solve, point maps) + the evaluation of 3 methods (initial, pairwise, refined)"
     );
     let eigen = entries.iter().find(|e| e["stage"] == "eigenbasis").unwrap();
     let key = eigen["key"].as_str().unwrap();
