@@ -8,21 +8,10 @@ mod common;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
-use std::process::Command;
 
+/// `cycomatch ARGS` in `dir`: its standard output.
 fn cycomatch(dir: &Path, args: &[&str]) -> Vec<u8> {
-    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
-        .current_dir(dir)
-        .args(args)
-        .env_remove("CYCOMATCH_CACHE")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "cycomatch {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out.stdout
+    common::cycomatch(dir, args).stdout
 }
 
 /// Per stage, the labels of `status --json --all`.

@@ -15,26 +15,9 @@
 
 mod common;
 
+use common::cycomatch;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn cycomatch(dir: &Path, args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
-        .current_dir(dir)
-        .args(args)
-        .env_remove("CYCOMATCH_CACHE")
-        .env_remove("CYCOMATCH_CACHE_OVERLAY")
-        .env_remove("CYCOMATCH_CACHE_READ_ONLY")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "cycomatch {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 /// Every entry of the store at `store`, as `stage label vVERSION params… inputs=…` lines.
 fn entries(_dir: &Path, store: &Path) -> BTreeSet<String> {

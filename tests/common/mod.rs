@@ -19,6 +19,26 @@ pub const SMALL_DEMO: &[&str] = &[
     "descriptor_fit.descriptor_k=40",
 ];
 
+/// `cycomatch ARGS` in `dir` with no store location, overlay or read-only flag from the
+/// environment (the pipeline's `[cache] dir`, or the command's own flags, decide); panics with
+/// its stderr unless it succeeds.
+pub fn cycomatch(dir: &Path, args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .current_dir(dir)
+        .args(args)
+        .env_remove("CYCOMATCH_CACHE")
+        .env_remove("CYCOMATCH_CACHE_OVERLAY")
+        .env_remove("CYCOMATCH_CACHE_READ_ONLY")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "cycomatch {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// `cycomatch run --json ARGS` in `dir`, with the store location taken from the pipeline only.
 pub fn run_json(dir: &Path, args: &[&str]) -> Value {
     let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
