@@ -1,12 +1,13 @@
 //! What a run would do, without running anything: each stage instance fresh (its entry is in
 //! the store) or stale, and why (the changed parameter with its old and new value, the changed
-//! input, never computed). Keys come from `engine::keys`, exactly as a run derives them.
+//! input, never computed). The instances are `crate::instances`' (the list the scheduler runs
+//! and `graph` draws, so the three agree by construction), each keyed by `engine::keys` from
+//! the digests of the instances it reads, exactly as a run derives it.
 
 use crate::collection::Collection;
 use crate::engine::artifacts::outputs_digest;
-use crate::engine::edge_stages::ALTERNATIVE_SUFFIX;
 use crate::engine::{keys, EngineError};
-use crate::pipeline::config::{InitKind, RefinerKind};
+use crate::instances::{self, stage, Instance, Task};
 use crate::pipeline::overrides::toml_key;
 use crate::pipeline::Pipeline;
 use crate::pipeline::ShapeParams;
@@ -131,7 +132,10 @@ fn section_of(stage: &str) -> Option<&'static str> {
     })
 }
 
-/// The status of every stage instance of the pipeline.
+/// The status of every stage instance of the pipeline: the instances `crate::instances` lists
+/// (those a run computes, in its order), each keyed as the engine keys it from the digests of
+/// what it reads. An instance whose inputs are all fresh is looked up; one with a stale input
+/// waits on it.
 pub fn status(
     pipeline: &Pipeline,
     collection: &Collection,
@@ -151,330 +155,250 @@ pub fn status(
             .map(|c| (c.key, c.holder))
             .collect(),
     };
-    let geodesics = crate::instances::needs_geodesics(c, collection.truth.is_known());
-    let mut eigen = Vec::new();
-    let mut geo = Vec::new();
-    let mut shot = Vec::new();
-    for s in &collection.shapes {
-        let sp = c
-            .shape_params(&s.name)
-            .map_err(|e| EngineError::stage("pipeline", &s.name, e))?;
-        p.shape = Some(sp.clone());
-        eigen.push(p.check(
-            "eigenbasis",
-            &s.name,
-            Some(keys::eigenbasis(s.digest, &sp.eigenbasis)?),
-            vec![],
-        )?);
-        geo.push(if geodesics {
-            p.check(
-                "geodesics",
-                &s.name,
-                Some(keys::geodesics(s.digest, &sp.geodesics)?),
-                vec![],
-            )?
-        } else {
-            None
-        });
-        shot.push(if c.pairwise.init.uses_shot() {
-            p.check(
-                "shot",
-                &s.name,
-                Some(keys::shot(s.digest, &sp.shot)?),
-                vec![],
-            )?
-        } else {
-            None
-        });
-    }
-    p.shape = None;
-    let waits = |names: &[(&str, &str, Option<Digest>)]| -> Vec<String> {
-        names
-            .iter()
-            .filter(|(_, _, d)| d.is_none())
-            .map(|(stage, t, _)| format!("waits on {stage}/{t}"))
-            .collect()
+    let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
+    let list = instances::instances(&instances::Pipeline {
+        config: c,
+        shapes: &names,
+        edges,
+        geodesics: instances::needs_geodesics(c, collection.truth.is_known()),
+        evaluation: true,
+    });
+    let mut k = Keyer {
+        pipeline,
+        collection,
+        edges,
+        names: &names,
+        list: &list,
+        fresh: vec![None; list.len()],
     };
-    let mut pairwise: Vec<(String, Option<Digest>)> = Vec::new();
-    // Per method (as `run` names them), each edge's map digest: what the evaluation reads.
-    let mut initial_maps: Vec<Option<Digest>> = Vec::new();
-    let mut refined_maps: Vec<Vec<Option<Digest>>> = vec![Vec::new(); c.pairwise.refiners.len()];
-    for &(i, j) in edges {
-        let (a, b) = (&collection.shapes[i].name, &collection.shapes[j].name);
-        let target = format!("{a}->{b}");
-        let shot_key = || -> Result<_, EngineError> {
-            Ok(match (shot[i], shot[j]) {
-                (Some(x), Some(y)) => (Some(keys::initial_shot(x, y)?), vec![]),
-                _ => (None, waits(&[("shot", a, shot[i]), ("shot", b, shot[j])])),
-            })
-        };
-        let (initial_desc, initial_waits) = if c.pairwise.init.uses_fit() {
-            match (eigen[i], eigen[j]) {
-                (Some(x), Some(y)) => (
-                    Some(keys::initial_fit(
-                        &keys::FitDigests {
-                            source_eigen: x,
-                            target_eigen: y,
-                            source_mesh: collection.shapes[i].digest,
-                            target_mesh: collection.shapes[j].digest,
-                        },
-                        &c.descriptor_fit,
-                    )?),
-                    vec![],
-                ),
-                _ => (
-                    None,
-                    waits(&[("eigenbasis", a, eigen[i]), ("eigenbasis", b, eigen[j])]),
-                ),
-            }
-        } else {
-            shot_key()?
-        };
-        let alternative = if c.pairwise.init == InitKind::FitAndShot {
-            let (desc, w) = shot_key()?;
-            Some(p.check("initial_map", &format!("{target} (shot)"), desc, w)?)
-        } else {
-            None
-        };
-        let initial = p.check("initial_map", &target, initial_desc, initial_waits)?;
-        initial_maps.push(initial);
-        for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
-            // One refinement from `start` (an initial map's digest, None while it is stale).
-            let mut refine = |instance: &str, start_stage: &str, start: Option<Digest>| {
-                let mut deps = vec![
-                    ("initial_map", start_stage, start),
-                    ("eigenbasis", a.as_str(), eigen[i]),
-                    ("eigenbasis", b.as_str(), eigen[j]),
-                ];
-                if r == RefinerKind::Algorithm1 {
-                    deps.extend([
-                        ("geodesics", a.as_str(), geo[i]),
-                        ("geodesics", b.as_str(), geo[j]),
-                    ]);
-                }
-                let desc = match (start, eigen[i], eigen[j]) {
-                    (Some(init), Some(ei), Some(ej)) => {
-                        let pair = keys::PairDigests {
-                            initial: init,
-                            source_eigen: ei,
-                            target_eigen: ej,
-                        };
-                        match r {
-                            RefinerKind::Algorithm1 => match (geo[i], geo[j]) {
-                                (Some(gi), Some(gj)) => {
-                                    Some(keys::algorithm1(&pair, gi, gj, &c.refine)?)
-                                }
-                                _ => None,
-                            },
-                            RefinerKind::Zoomout => Some(keys::zoomout(&pair, &c.zoomout)?),
-                        }
-                    }
-                    _ => None,
-                };
-                p.check(r.name(), instance, desc, waits(&deps))
-            };
-            let d = refine(&target, &target, initial)?;
-            let (stage, d) = match (r, alternative) {
-                (RefinerKind::Algorithm1, Some(alt)) => {
-                    let shot_target = format!("{target}{ALTERNATIVE_SUFFIX}");
-                    let second = refine(&shot_target, &shot_target, alt)?;
-                    let inputs = (eigen[i], eigen[j], geo[i], geo[j], shot[i], shot[j]);
-                    let desc = match (d, second, inputs) {
-                        (
-                            Some(x),
-                            Some(y),
-                            (Some(ei), Some(ej), Some(gi), Some(gj), Some(si), Some(sj)),
-                        ) => Some(keys::start_selection_from_digests(
-                            x,
-                            y,
-                            &keys::SelectionDigests {
-                                source_eigen: ei,
-                                target_eigen: ej,
-                                source_geodesics: gi,
-                                target_geodesics: gj,
-                                source_shot: si,
-                                target_shot: sj,
-                            },
-                            c.refine.lmd,
-                            c.pairwise.start_selection,
-                        )?),
-                        _ => None,
-                    };
-                    let w = waits(&[
-                        ("algorithm1", target.as_str(), d),
-                        ("algorithm1", shot_target.as_str(), second),
-                    ]);
-                    (
-                        "start_selection",
-                        p.check("start_selection", &target, desc, w)?,
-                    )
-                }
-                _ => (r.name(), d),
-            };
-            if ri == 0 {
-                pairwise.push((format!("{stage}/{target}"), d));
-            }
-            refined_maps[ri].push(d);
-        }
-    }
-    let mut collection_maps: Vec<(&str, Vec<Option<Digest>>)> = Vec::new();
-    let collection_stage = crate::instances::has_cycles(collection.shapes.len(), edges.len());
-    if collection_stage && (c.consistency.enabled || c.consistent_zoomout.enabled) {
-        let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
-        let mut waiting: Vec<String> = pairwise
-            .iter()
-            .filter(|(_, d)| d.is_none())
-            .map(|(label, _)| format!("waits on {label}"))
+    for (n, inst) in list.iter().enumerate() {
+        let waits: Vec<String> = k
+            .reads(n)
+            .into_iter()
+            .filter(|&x| k.fresh[x].is_none())
+            .map(|x| format!("waits on {}", list[x].label()))
             .collect();
-        waiting.extend(
-            names
-                .iter()
-                .zip(&eigen)
-                .filter(|(_, d)| d.is_none())
-                .map(|(n, _)| format!("waits on eigenbasis/{n}")),
-        );
-        let digests = waiting.is_empty().then(|| {
-            let pw: Vec<Digest> = pairwise.iter().map(|(_, d)| d.expect("fresh")).collect();
-            let eg: Vec<Digest> = eigen.iter().map(|d| d.expect("fresh")).collect();
-            (pw, eg)
-        });
-        let meshes: Vec<Digest> = collection.shapes.iter().map(|s| s.digest).collect();
-        if c.consistency.enabled {
-            // Four stages in a row (engine/cycle_stages.rs, engine/consistency_stages.rs): the
-            // cycle basis needs only the graph; the weights the basis; the solve the weighted
-            // cycles and the pairwise maps; the point maps both.
-            let (no_pw, no_eg) = (Vec::new(), Vec::new());
-            let (pw, eg) = digests
-                .as_ref()
-                .map_or((&no_pw, &no_eg), |(pw, eg)| (pw, eg));
-            let cd = keys::CollectionDigests {
-                edges,
-                names: &names,
-                pairwise: pw,
-                eigen: eg,
-                meshes: &meshes,
-            };
-            use crate::instances::stage as s;
-            let basis = p.check(
-                s::CYCLE_BASIS,
-                "collection",
-                Some(keys::cycle_basis(&cd)?),
-                vec![],
-            )?;
-            let weights_desc = match basis {
-                Some(b) => Some(keys::cycle_weights(&cd, b, &c.cycles)?),
-                None => None,
-            };
-            let weights_waits = vec![format!("waits on {}/collection", s::CYCLE_BASIS)];
-            let cycles = p.check(s::CYCLE_WEIGHTS, "collection", weights_desc, weights_waits)?;
-            let params = c.consistency.params();
-            let solve_desc = match (&digests, cycles) {
-                (Some(_), Some(w)) => Some(keys::consistency_solve(&cd, w, &params)?),
-                _ => None,
-            };
-            let mut solve_waits = waiting.clone();
-            if cycles.is_none() {
-                solve_waits.push(format!("waits on {}/collection", s::CYCLE_WEIGHTS));
-            }
-            let solved = p.check(
-                s::CONSISTENCY,
-                "collection",
-                solve_desc,
-                solve_waits.clone(),
-            )?;
-            let desc = match (&digests, cycles, solved) {
-                (Some(_), Some(w), Some(s)) => {
-                    Some(keys::consistent_pointmaps(&cd, w, s, &params)?)
-                }
-                _ => None,
-            };
-            if solved.is_none() {
-                solve_waits.push(format!("waits on {}/collection", s::CONSISTENCY));
-            }
-            let d = p.check(
-                s::CONSISTENT_POINTMAPS,
-                "collection",
-                desc.clone(),
-                solve_waits,
-            )?;
-            collection_maps.push(("refined", collection_map_digests(&p, desc, d, edges)?));
-        }
-        if c.consistent_zoomout.enabled {
-            let desc = match &digests {
-                Some((pw, eg)) => Some(keys::consistent_zoomout_from_digests(
-                    edges,
-                    &names,
-                    pw,
-                    eg,
-                    &meshes,
-                    &c.consistent_zoomout.params(),
-                )?),
-                None => None,
-            };
-            let d = p.check("consistent_zoomout", "collection", desc.clone(), waiting)?;
-            collection_maps.push((
-                "consistent_zoomout",
-                collection_map_digests(&p, desc, d, edges)?,
-            ));
-        }
-    }
-    // No edge yet (a k-nearest graph before its eigenbases): nothing to evaluate.
-    if geodesics && !edges.is_empty() {
-        let mut methods = vec![("initial", initial_maps)];
-        for (ri, (r, maps)) in c.pairwise.refiners.iter().zip(refined_maps).enumerate() {
-            let name = if ri == 0 {
-                crate::evaluation::PAIRWISE
-            } else {
-                r.name()
-            };
-            methods.push((name, maps));
-        }
-        methods.extend(collection_maps);
-        let names: Vec<&str> = collection.shapes.iter().map(|s| s.name.as_str()).collect();
-        for (method, maps) in methods {
-            let mut waits: Vec<String> = names
-                .iter()
-                .zip(&geo)
-                .filter(|(_, d)| d.is_none())
-                .map(|(n, _)| format!("waits on geodesics/{n}"))
-                .collect();
-            if maps.iter().any(|d| d.is_none()) {
-                waits.push(format!("waits on the {method} maps"));
-            }
-            let desc = match waits.is_empty() {
-                true => {
-                    let maps: Vec<Digest> = maps.iter().map(|d| d.expect("fresh")).collect();
-                    Some(keys::evaluation(collection, edges, &maps, &geo)?)
-                }
-                false => None,
-            };
-            p.check("evaluation", method, desc, waits)?;
-        }
+        p.shape = match inst.shape {
+            Some(s) => Some(
+                c.shape_params(&names[s])
+                    .map_err(|e| EngineError::stage("pipeline", &names[s], e))?,
+            ),
+            None => None,
+        };
+        let desc = match waits.is_empty() {
+            true => Some(k.key(n, &p)?),
+            false => None,
+        };
+        k.fresh[n] = p.check(inst.stage, &inst.target, desc, waits)?;
     }
     Ok(p.out)
 }
 
-/// Each edge's map digest in a collection stage's entry (as `MapArtifact::open_named` gives it),
-/// when the entry is fresh.
+/// Derives each instance's key from the instance list and the digests found so far.
+struct Keyer<'a> {
+    pipeline: &'a Pipeline,
+    collection: &'a Collection,
+    edges: &'a [(usize, usize)],
+    names: &'a [String],
+    list: &'a [Instance],
+    /// Per instance, its output digest once found fresh.
+    fresh: Vec<Option<Digest>>,
+}
+
+impl Keyer<'_> {
+    /// The per-shape instance of `stage` for shape `s`.
+    fn shape_instance(&self, stage: &str, s: usize) -> Option<usize> {
+        self.list
+            .iter()
+            .position(|i| i.stage == stage && i.shape == Some(s))
+    }
+
+    /// The edge an edge stage's instance belongs to.
+    fn edge(&self, n: usize) -> (usize, usize) {
+        match self.list[n].task {
+            Some(Task::Initial(e) | Task::Refine(e, _)) => self.edges[e],
+            t => unreachable!("{} is not an edge stage ({t:?})", self.list[n].label()),
+        }
+    }
+
+    /// What instance `n`'s key names: its inputs, and for the start selection also the edge's
+    /// per-shape outputs its criterion may read (which its two refinements read too).
+    fn reads(&self, n: usize) -> Vec<usize> {
+        let inst = &self.list[n];
+        let mut reads = inst.inputs.clone();
+        if inst.stage == stage::START_SELECTION {
+            let (i, j) = self.edge(n);
+            for st in [stage::EIGENBASIS, stage::GEODESICS, stage::SHOT] {
+                reads.extend([i, j].iter().filter_map(|&s| self.shape_instance(st, s)));
+            }
+        }
+        reads
+    }
+
+    /// The output digest of instance `x` (fresh: every instance a key is made for reads only
+    /// fresh ones).
+    fn digest(&self, x: usize) -> Digest {
+        self.fresh[x].expect("a key is derived only from fresh inputs")
+    }
+
+    /// The digest of shape `s`'s `stage` output, when that instance exists (and is fresh).
+    fn shape_digest(&self, stage: &str, s: usize) -> Option<Digest> {
+        self.shape_instance(stage, s).and_then(|x| self.fresh[x])
+    }
+
+    /// What the collection stages' keys read: the graph, and the given digests.
+    fn collection_digests<'b>(
+        &'b self,
+        pairwise: &'b [Digest],
+        eigen: &'b [Digest],
+        meshes: &'b [Digest],
+    ) -> keys::CollectionDigests<'b> {
+        keys::CollectionDigests {
+            edges: self.edges,
+            names: self.names,
+            pairwise,
+            eigen,
+            meshes,
+        }
+    }
+
+    /// Instance `n`'s key description, as the engine derives it (`engine::keys`).
+    fn key(&self, n: usize, p: &Probe) -> Result<KeyDescription, EngineError> {
+        let c = &self.pipeline.config;
+        let inst = &self.list[n];
+        let input = |r: usize| self.digest(inst.inputs[r]);
+        let shapes = &self.collection.shapes;
+        let meshes: Vec<Digest> = shapes.iter().map(|s| s.digest).collect();
+        // A collection stage's pairwise maps and eigenbases: its inputs after the first `skip`.
+        let collection = |skip: usize| -> (Vec<Digest>, Vec<Digest>) {
+            let rest: Vec<Digest> = inst.inputs[skip..]
+                .iter()
+                .map(|&x| self.digest(x))
+                .collect();
+            let (pw, eg) = rest.split_at(rest.len() - shapes.len());
+            (pw.to_vec(), eg.to_vec())
+        };
+        let cd = |pw, eg| self.collection_digests(pw, eg, &meshes);
+        Ok(match inst.stage {
+            stage::EIGENBASIS | stage::GEODESICS | stage::SHOT => {
+                let sp = p.shape.as_ref().expect("a per-shape instance's parameters");
+                let mesh = shapes[inst.shape.expect("a per-shape instance")].digest;
+                match inst.stage {
+                    stage::EIGENBASIS => keys::eigenbasis(mesh, &sp.eigenbasis)?,
+                    stage::GEODESICS => keys::geodesics(mesh, &sp.geodesics)?,
+                    _ => keys::shot(mesh, &sp.shot)?,
+                }
+            }
+            stage::INITIAL_MAP => {
+                let (i, j) = self.edge(n);
+                match self.list[inst.inputs[0]].stage {
+                    stage::SHOT => keys::initial_shot(input(0), input(1))?,
+                    _ => keys::initial_fit(
+                        &keys::FitDigests {
+                            source_eigen: input(0),
+                            target_eigen: input(1),
+                            source_mesh: meshes[i],
+                            target_mesh: meshes[j],
+                        },
+                        &c.descriptor_fit,
+                    )?,
+                }
+            }
+            stage::ALGORITHM1 | stage::ZOOMOUT => {
+                let pair = keys::PairDigests {
+                    initial: input(0),
+                    source_eigen: input(1),
+                    target_eigen: input(2),
+                };
+                match inst.stage {
+                    stage::ALGORITHM1 => keys::algorithm1(&pair, input(3), input(4), &c.refine)?,
+                    _ => keys::zoomout(&pair, &c.zoomout)?,
+                }
+            }
+            stage::START_SELECTION => {
+                let (i, j) = self.edge(n);
+                let per_shape = |st: &str, s: usize| {
+                    self.shape_digest(st, s)
+                        .expect("the start selection's per-shape inputs exist and are fresh")
+                };
+                keys::start_selection_from_digests(
+                    input(0),
+                    input(1),
+                    &keys::SelectionDigests {
+                        source_eigen: per_shape(stage::EIGENBASIS, i),
+                        target_eigen: per_shape(stage::EIGENBASIS, j),
+                        source_geodesics: per_shape(stage::GEODESICS, i),
+                        target_geodesics: per_shape(stage::GEODESICS, j),
+                        source_shot: per_shape(stage::SHOT, i),
+                        target_shot: per_shape(stage::SHOT, j),
+                    },
+                    c.refine.lmd,
+                    c.pairwise.start_selection,
+                )?
+            }
+            stage::CYCLE_BASIS => keys::cycle_basis(&cd(&[], &[]))?,
+            stage::CYCLE_WEIGHTS => keys::cycle_weights(&cd(&[], &[]), input(0), &c.cycles)?,
+            stage::CONSISTENCY => {
+                let (pw, eg) = collection(1);
+                let params = c.consistency.params();
+                keys::consistency_solve(&cd(&pw, &eg), input(0), &params)?
+            }
+            stage::CONSISTENT_POINTMAPS => {
+                let (pw, eg) = collection(2);
+                keys::consistent_pointmaps(
+                    &cd(&pw, &eg),
+                    input(0),
+                    input(1),
+                    &c.consistency.params(),
+                )?
+            }
+            stage::CONSISTENT_ZOOMOUT => {
+                let (pw, eg) = collection(0);
+                keys::consistent_zoomout_from_digests(
+                    self.edges,
+                    self.names,
+                    &pw,
+                    &eg,
+                    &meshes,
+                    &c.consistent_zoomout.params(),
+                )?
+            }
+            stage::EVALUATION => {
+                let first = inst.inputs[0];
+                let maps: Vec<Digest> = match self.list[first].target == "collection" {
+                    // One collection entry holds every edge's map (`map/{e}`, `fmap/{e}`).
+                    true => collection_map_digests(p, &self.key(first, p)?, self.edges.len())?,
+                    false => (0..self.edges.len()).map(input).collect(),
+                };
+                let geo: Vec<Option<Digest>> = (0..shapes.len())
+                    .map(|s| self.shape_digest(stage::GEODESICS, s))
+                    .collect();
+                keys::evaluation(self.collection, self.edges, &maps, &geo)?
+            }
+            other => unreachable!("no key derivation for stage {other}"),
+        })
+    }
+}
+
+/// Each edge's map digest in a fresh collection stage's entry (as `MapArtifact::open_named`
+/// gives it).
 fn collection_map_digests(
     p: &Probe,
-    desc: Option<KeyDescription>,
-    fresh: Option<Digest>,
-    edges: &[(usize, usize)],
-) -> Result<Vec<Option<Digest>>, EngineError> {
-    let hit = match (desc, fresh) {
-        (Some(desc), Some(_)) => p.store.lookup(&desc.key())?.hit(),
-        _ => None,
-    };
-    Ok((0..edges.len())
+    desc: &KeyDescription,
+    edges: usize,
+) -> Result<Vec<Digest>, EngineError> {
+    let m = p
+        .store
+        .lookup(&desc.key())?
+        .hit()
+        .ok_or_else(|| EngineError::stage("status", "collection", "the entry went missing"))?;
+    Ok((0..edges)
         .map(|e| {
-            hit.as_ref().map(|m| {
-                crate::engine::artifacts::named_map_digest(
-                    m,
-                    &format!("map/{e}"),
-                    Some(&format!("fmap/{e}")),
-                )
-            })
+            crate::engine::artifacts::named_map_digest(
+                &m,
+                &format!("map/{e}"),
+                Some(&format!("fmap/{e}")),
+            )
         })
         .collect())
 }
