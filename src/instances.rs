@@ -58,6 +58,9 @@ pub mod stage {
     pub const CONSISTENT_ZOOMOUT: &str =
         cycomatch_stages::cycles::consistent_zoomout::ConsistentZoomOutStage::NAME;
     pub const EVALUATION: &str = cycomatch_stages::eval::EvaluationStage::NAME;
+    /// A map given by the caller (`match --init-map`): an entry keyed by its content, with no
+    /// `stages/` marker since nothing is computed.
+    pub const GIVEN_MAP: &str = "given_map";
 }
 
 /// The suffix of the second start's instances on a two-start edge (`A->B (shot)`).
@@ -290,6 +293,38 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
     out
 }
 
+/// The stage instances of `match` on one pair (the shapes `source` and `target`, the one edge
+/// between them): a pipeline's, with the pair's initial map (`None`: a map given by the caller)
+/// and refiner (`None`: the initial map is the result). A given map takes the initial map's
+/// place as a `given_map` instance that reads nothing, and no SHOT is computed for it.
+pub fn pair(
+    config: &PipelineConfig,
+    init: Option<InitKind>,
+    refiner: Option<RefinerKind>,
+    truth_known: bool,
+) -> Vec<Instance> {
+    let mut c = config.clone();
+    // The fit's initial map reads only the eigenbases, which every pair computes: in its
+    // place a given map leaves exactly the given map's instances.
+    c.pairwise.init = init.unwrap_or(InitKind::DescriptorFit);
+    c.pairwise.refiners = refiner.into_iter().collect();
+    let shapes = ["source".to_string(), "target".to_string()];
+    let mut list = instances(&Pipeline {
+        config: &c,
+        shapes: &shapes,
+        edges: &[(0, 1)],
+        geodesics: needs_geodesics(&c, truth_known),
+        evaluation: false,
+    });
+    if init.is_none() {
+        for i in list.iter_mut().filter(|i| i.stage == stage::INITIAL_MAP) {
+            i.stage = stage::GIVEN_MAP;
+            i.inputs.clear();
+        }
+    }
+    list
+}
+
 /// The scheduler's tasks in the order of their first instance, each with the tasks it waits
 /// for (deduplicated; never itself).
 pub fn tasks(instances: &[Instance]) -> Vec<(Task, Vec<Task>)> {
@@ -316,4 +351,56 @@ pub fn tasks(instances: &[Instance]) -> Vec<(Task, Vec<Task>)> {
             (t, d)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stages(list: &[Instance]) -> Vec<&'static str> {
+        list.iter().map(|i| i.stage).collect()
+    }
+
+    /// `match`'s instances: per shape, then the edge's, with the conditions of a pipeline.
+    #[test]
+    fn a_pairs_instances_follow_its_initial_map_and_refiner() {
+        let config = crate::run::pair::settings(&[]).unwrap();
+        use stage::*;
+        let two_starts = pair(
+            &config,
+            Some(InitKind::FitAndShot),
+            Some(RefinerKind::Algorithm1),
+            false,
+        );
+        let per_shape = [EIGENBASIS, GEODESICS, SHOT];
+        let expected: Vec<&str> = [per_shape, per_shape]
+            .concat()
+            .into_iter()
+            .chain([
+                INITIAL_MAP,
+                INITIAL_MAP,
+                ALGORITHM1,
+                ALGORITHM1,
+                START_SELECTION,
+            ])
+            .collect();
+        assert_eq!(stages(&two_starts), expected);
+        // A given map, evaluated as it is: no SHOT, no refiner, geodesics only for the truth.
+        let given = pair(&config, None, None, true);
+        assert_eq!(
+            stages(&given),
+            [EIGENBASIS, GEODESICS, EIGENBASIS, GEODESICS, GIVEN_MAP]
+        );
+        assert!(given.last().unwrap().inputs.is_empty());
+        let zoomout = pair(
+            &config,
+            Some(InitKind::Shot),
+            Some(RefinerKind::Zoomout),
+            false,
+        );
+        assert_eq!(
+            stages(&zoomout),
+            [EIGENBASIS, SHOT, EIGENBASIS, SHOT, INITIAL_MAP, ZOOMOUT]
+        );
+    }
 }

@@ -109,7 +109,7 @@ impl Engine {
         map: &[u32],
         target_vertices: usize,
     ) -> Result<MapArtifact, EngineError> {
-        let stage = "given_map";
+        let stage = crate::instances::stage::GIVEN_MAP;
         let digest = cycomatch_cache::Digest::of_bytes(bytemuck::cast_slice(map));
         let desc = cycomatch_cache::KeyDescription::from_serialize(stage, 1, &())
             .map_err(|e| EngineError::stage(stage, &edge.to_string(), e))?

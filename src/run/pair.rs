@@ -11,7 +11,8 @@ use super::CancelToken;
 use crate::engine::artifacts::ShotArtifact;
 use crate::engine::edge_stages::{EdgeName, StartChoice};
 use crate::engine::{Engine, EngineError, MapArtifact, ShapeInput};
-use crate::pipeline::config::PipelineConfig;
+use crate::instances::{self, stage};
+use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
 use crate::pipeline::load::apply_overrides;
 use crate::stages::eval;
 use crate::stages::fmap::algorithm1::IterationReport;
@@ -294,8 +295,21 @@ impl Pair<'_> {
             misses.note(engine.eigenbasis(sa, &config.eigenbasis))?,
             misses.note(engine.eigenbasis(sb, &config.eigenbasis))?,
         );
-        let needs_geodesics = self.refiner == PairRefiner::Algorithm1 || self.truth.is_some();
-        let geo = if needs_geodesics {
+        // Which stages run, from the one derivation of a pipeline's instances.
+        let init = match self.init {
+            PairInit::Shot => Some(InitKind::Shot),
+            PairInit::DescriptorFit => Some(InitKind::DescriptorFit),
+            PairInit::FitAndShot => Some(InitKind::FitAndShot),
+            PairInit::Given(_) => None,
+        };
+        let refiner = match self.refiner {
+            PairRefiner::Algorithm1 => Some(RefinerKind::Algorithm1),
+            PairRefiner::Zoomout => Some(RefinerKind::Zoomout),
+            PairRefiner::None => None,
+        };
+        let list = instances::pair(config, init, refiner, self.truth.is_some());
+        let has = |s: &str| list.iter().any(|i| i.stage == s);
+        let geo = if has(stage::GEODESICS) {
             Some((
                 misses.note(engine.geodesics(sa, &config.geodesics))?,
                 misses.note(engine.geodesics(sb, &config.geodesics))?,
@@ -303,8 +317,7 @@ impl Pair<'_> {
         } else {
             None
         };
-        let needs_shot = matches!(self.init, PairInit::Shot | PairInit::FitAndShot);
-        let shots = if needs_shot {
+        let shots = if has(stage::SHOT) {
             Some((
                 misses.note(engine.shot(sa, &config.shot))?,
                 misses.note(engine.shot(sb, &config.shot))?,
@@ -313,15 +326,7 @@ impl Pair<'_> {
             None
         };
         // The edge stages wait on these: the initial map(s), and the refiner with its choice.
-        let two_starts = *self.init == PairInit::FitAndShot;
-        let edge_stages = 1
-            + usize::from(two_starts)
-            + match (self.refiner, two_starts) {
-                (PairRefiner::None, _) => 0,
-                (PairRefiner::Algorithm1, true) => 3,
-                _ => 1,
-            };
-        misses.finish(edge_stages)?;
+        misses.finish(list.iter().filter(|i| i.shape.is_none()).count())?;
         let (ea, eb) = (ea.expect("present"), eb.expect("present"));
         let geo = geo.map(|(ga, gb)| (ga.expect("present"), gb.expect("present")));
         let shots = shots.map(|(ha, hb)| (ha.expect("present"), hb.expect("present")));
