@@ -47,8 +47,8 @@ fn graph(dir: &Path) -> (BTreeSet<String>, BTreeSet<String>) {
 fn status_graph_and_run_list_the_same_instances() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    // Overrides of per-shape stages that the k-nearest graph does not read (it ranks shapes by
-    // eigenvalues of the global [eigenbasis] settings).
+    // Overrides of every per-shape stage, the eigenbasis included: the k-nearest graph ranks
+    // each shape by its own eigenbasis, so the run makes no entry status does not list.
     std::fs::write(
         d.join("p.toml"),
         "[collection]\nsynthetic = { shapes = 5, subdivisions = 3 }\n\
@@ -57,6 +57,7 @@ fn status_graph_and_run_list_the_same_instances() {
          [consistent_zoomout]\nenabled = true\nk_final = 30\n\
          [eigenbasis]\nk = 40\n[refine]\nk = 40\n[zoomout]\nk_end = 30\n\
          [descriptor_fit]\ndescriptor_k = 40\n\
+         [shapes.synth_01.eigenbasis]\ntolerance = 1e-9\n\
          [shapes.synth_02.shot]\nradius_factor = 0.12\n\
          [shapes.synth_03.geodesics]\nmethod = \"edge_dijkstra\"\n",
     )

@@ -41,7 +41,7 @@ pub fn edges_known_so_far(
 }
 
 /// The directed edges of the pipeline's graph. `kind = "knn"` reads every shape's eigenvalues
-/// from the pipeline's store (opened here only for that; a run computes the eigenbases before
+/// (of its own eigenbasis, per-shape overrides included) from the pipeline's store (opened here only for that; a run computes the eigenbases before
 /// it asks; `status`, `graph` and `cache` report the missing ones instead of computing them).
 pub fn graph_edges(
     p: &Pipeline,
@@ -70,7 +70,10 @@ pub fn graph_edges_in(
             let store = store.context("a k-nearest graph reads the eigenvalues from a store")?;
             let mut values = Vec::with_capacity(n);
             for s in &c.shapes {
-                let desc = crate::engine::keys::eigenbasis(s.digest, &p.config.eigenbasis)?;
+                // Each shape's own eigenbasis (with its `[shapes.<name>.eigenbasis]`
+                // overrides), the one the pipeline computes for it anyway.
+                let params = p.config.shape_params(&s.name)?.eigenbasis;
+                let desc = crate::engine::keys::eigenbasis(s.digest, &params)?;
                 match store.lookup(&desc.key())? {
                     cycomatch_cache::Lookup::Hit(m) => {
                         // Only the eigenvalues are read, after their full check.

@@ -134,13 +134,15 @@ pub fn execute_pipeline(pipeline: Pipeline, options: &RunOptions) -> anyhow::Res
     let config = &pipeline.config;
     if config.graph.kind == GraphKind::Knn {
         // The k-nearest graph ranks shapes by their eigenvalues: compute the eigenbases (through
-        // the cache, so the scheduler then finds them) before the edges exist.
+        // the cache, so the scheduler then finds them: each shape's own, with its overrides)
+        // before the edges exist.
         for s in &collection.shapes {
-            let e = engine.eigenbasis(s, &config.eigenbasis)?;
+            let params = config.shape_params(&s.name)?.eigenbasis;
+            let e = engine.eigenbasis(s, &params)?;
             // The graph reads the eigenvalues: a damaged blob is quarantined here and its
             // entry recomputed by the second call.
             if let Err(EngineError::InputDamaged(_)) = engine.verify_inputs(&[&e.provenance]) {
-                engine.eigenbasis(s, &config.eigenbasis)?;
+                engine.eigenbasis(s, &params)?;
             }
         }
     }
