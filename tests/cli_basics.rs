@@ -174,3 +174,49 @@ fn match_warns_about_a_disconnected_mesh() {
     assert_eq!(listed.len(), 1, "{v}");
     assert!(listed[0].as_str().unwrap().contains(warning), "{v}");
 }
+
+/// A bad `--set` of `match` names the argument (among good ones), not a line of the TOML text
+/// made from the arguments.
+#[test]
+fn match_set_errors_name_the_argument() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let synth = cycomatch()
+        .current_dir(d)
+        .args([
+            "synth",
+            "--shapes",
+            "2",
+            "--subdivisions",
+            "1",
+            "--out",
+            "demo",
+        ])
+        .output()
+        .unwrap();
+    assert!(synth.status.success());
+    for (set, arg, why) in [
+        (
+            ["eigenbasis.k=40", "refine.alpha=abc"],
+            "refine.alpha=abc",
+            "expected f64",
+        ),
+        (
+            ["refine.nosuch=1", "eigenbasis.k=40"],
+            "refine.nosuch=1",
+            "unknown field `nosuch`",
+        ),
+    ] {
+        let o = cycomatch()
+            .current_dir(d)
+            .args(["match", "demo/off/synth_00.off", "demo/off/synth_01.off"])
+            .args(set.iter().flat_map(|s| ["--set", s]))
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(&format!("--set {arg:?}")), "{err}");
+        assert!(err.contains(why), "{err}");
+        assert!(!err.contains("line "), "{err}");
+    }
+}

@@ -128,22 +128,66 @@ pub struct PairResult {
 /// Stage settings from defaults and `--set` overrides, checked like a pipeline file (a bad key
 /// or value is a [`crate::pipeline::PipelineError`], as in a file).
 pub fn settings(overrides: &[String]) -> anyhow::Result<PipelineConfig> {
-    let text = apply_overrides(
-        "[collection]\nsynthetic = {}\n",
-        overrides,
-        Path::new("--set"),
-    )?;
-    let config: PipelineConfig =
-        toml::from_str(&text).map_err(|e| crate::pipeline::PipelineError::Invalid {
-            path: "--set".into(),
-            message: e.to_string(),
-        })?;
+    let config = match parse_settings(overrides) {
+        Ok(c) => c,
+        Err(e) => {
+            // The text is generated from the overrides, so a line of it means nothing to the
+            // user: name the first `--set` argument that is wrong on its own.
+            let culprit = overrides.iter().find_map(|arg| {
+                parse_settings(std::slice::from_ref(arg))
+                    .err()
+                    .map(|e| (arg, e))
+            });
+            return Err(match culprit {
+                Some((arg, e)) => crate::pipeline::PipelineError::Override {
+                    arg: arg.clone(),
+                    message: e.message().trim().to_string(),
+                }
+                .into(),
+                None => crate::pipeline::PipelineError::Override {
+                    arg: overrides.join(" "),
+                    message: e.message().trim().to_string(),
+                }
+                .into(),
+            });
+        }
+    };
     anyhow::ensure!(
         config.shapes.is_empty(),
         "--set shapes.*: per-shape overrides belong to pipelines (`cycomatch run PIPELINE`); \
          `match` runs both shapes with the same [eigenbasis], [geodesics] and [shot]"
     );
     Ok(config)
+}
+
+/// Why `--set` overrides of the defaults are rejected: a bad key or value (the message without
+/// the generated text's line), or an override that cannot be applied.
+enum SettingsError {
+    Config(toml::de::Error),
+    Apply(crate::pipeline::PipelineError),
+}
+
+impl SettingsError {
+    fn message(&self) -> String {
+        match self {
+            SettingsError::Config(e) => e.message().to_string(),
+            SettingsError::Apply(crate::pipeline::PipelineError::Override { message, .. }) => {
+                message.clone()
+            }
+            SettingsError::Apply(e) => e.to_string(),
+        }
+    }
+}
+
+/// The defaults with `overrides` applied, checked as a pipeline file is.
+fn parse_settings(overrides: &[String]) -> Result<PipelineConfig, SettingsError> {
+    let text = apply_overrides(
+        "[collection]\nsynthetic = {}\n",
+        overrides,
+        Path::new("--set"),
+    )
+    .map_err(SettingsError::Apply)?;
+    toml::from_str(&text).map_err(SettingsError::Config)
 }
 
 /// A temporary store folder removed when dropped.
