@@ -8,21 +8,10 @@ mod common;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
-use std::process::Command;
 
+/// `cycomatch ARGS` in `dir`: its standard output.
 fn cycomatch(dir: &Path, args: &[&str]) -> Vec<u8> {
-    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
-        .current_dir(dir)
-        .args(args)
-        .env_remove("CYCOMATCH_CACHE")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "cycomatch {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out.stdout
+    common::cycomatch(dir, args).stdout
 }
 
 /// Per stage, the labels of `status --json --all`.
@@ -58,8 +47,8 @@ fn graph(dir: &Path) -> (BTreeSet<String>, BTreeSet<String>) {
 fn status_graph_and_run_list_the_same_instances() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    // Overrides of per-shape stages that the k-nearest graph does not read (it ranks shapes by
-    // eigenvalues of the global [eigenbasis] settings).
+    // Overrides of every per-shape stage, the eigenbasis included: the k-nearest graph ranks
+    // each shape by its own eigenbasis, so the run makes no entry status does not list.
     std::fs::write(
         d.join("p.toml"),
         "[collection]\nsynthetic = { shapes = 5, subdivisions = 3 }\n\
@@ -68,6 +57,7 @@ fn status_graph_and_run_list_the_same_instances() {
          [consistent_zoomout]\nenabled = true\nk_final = 30\n\
          [eigenbasis]\nk = 40\n[refine]\nk = 40\n[zoomout]\nk_end = 30\n\
          [descriptor_fit]\ndescriptor_k = 40\n\
+         [shapes.synth_01.eigenbasis]\ntolerance = 1e-9\n\
          [shapes.synth_02.shot]\nradius_factor = 0.12\n\
          [shapes.synth_03.geodesics]\nmethod = \"edge_dijkstra\"\n",
     )
@@ -105,6 +95,7 @@ fn status_graph_and_run_list_the_same_instances() {
         "start_selection",
         "zoomout",
         "cycle_basis",
+        "cycle_weights",
         "consistency",
         "consistent_pointmaps",
         "consistent_zoomout",
