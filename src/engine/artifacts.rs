@@ -92,7 +92,7 @@ pub(crate) fn output<T: cycomatch_cache::Element>(
     Ok(store.open_array::<T>(r)?)
 }
 
-fn shape_error(
+pub(crate) fn shape_error(
     m: &Manifest,
     output: &'static str,
     shape: &[usize],

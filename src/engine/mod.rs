@@ -32,6 +32,7 @@ pub mod edge_stages;
 pub mod evaluation_stage;
 pub mod keys;
 pub mod repairs;
+pub mod sampled_geodesics;
 pub mod shape_stages;
 pub mod sharing;
 pub mod store_access;

@@ -43,6 +43,13 @@ impl Engine {
         params: &GeodesicParams,
     ) -> Result<GeodesicArtifact, EngineError> {
         let stage = <Geodesics as cycomatch_stages::Stage>::NAME;
+        if params.samples > 0 {
+            return Err(EngineError::stage(
+                stage,
+                &shape.name,
+                "geodesics.samples > 0 has no full matrix: read it with Engine::sampled_geodesics",
+            ));
+        }
         let desc = keys::geodesics(shape.digest, params)?;
         self.cached(
             stage,

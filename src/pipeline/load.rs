@@ -139,6 +139,14 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
             c.zoomout.k_end, c.eigenbasis.k
         ));
     }
+    // (A per-shape override with samples is stopped by the engine: `Engine::geodesics`.)
+    if c.geodesics.samples > 0 {
+        return invalid(
+            "geodesics.samples (large shapes through sampled geodesics) is supported by \
+             `cycomatch match` only so far; a pipeline's edges and evaluation read full matrices"
+                .into(),
+        );
+    }
     if c.run.max_concurrent_geodesics == 0 {
         return invalid("run.max_concurrent_geodesics must be at least 1".into());
     }

@@ -18,6 +18,8 @@ use crate::stages::fmap::algorithm1::IterationReport;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+mod sampled;
+
 /// The initial map of a pair.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PairInit {
@@ -282,6 +284,9 @@ struct Pair<'a> {
 impl Pair<'_> {
     /// One pass over the pair's stages.
     fn attempt(&self) -> anyhow::Result<PairResult> {
+        if self.config.geodesics.samples > 0 {
+            return sampled::attempt(self);
+        }
         let (engine, sa, sb, config) = (self.engine, self.sa, self.sb, self.config);
         let edge = EdgeName {
             source: sa.name.clone(),

@@ -2,6 +2,7 @@
 //! maps, and CQC curves (docs/algorithm.md, Evaluation).
 
 use crate::fmap::DistanceMatrix;
+use crate::geodesic::DistanceOracle;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -56,11 +57,15 @@ pub struct ErrorSummary {
 
 /// Geodesic error of `map` (source → target) on the ground-truth pairs
 /// `(source vertex, true target vertex)`, with the target's distances, diameter and area.
+///
+/// Each distance is asked from the true target vertex, `d(T*(x), T(x))`: exact for the full
+/// (symmetric) matrix, and exact for sampled rows marched from the true targets
+/// (`geodesic::SampledGeodesics`, what the large-shape evaluation does).
 pub fn geodesic_error(
     map: &[u32],
     truth: &[(u32, u32)],
     n_source: usize,
-    target: DistanceMatrix,
+    target: impl DistanceOracle,
     target_diameter: f64,
     target_area: f64,
 ) -> Result<ErrorSummary, EvalError> {
@@ -83,7 +88,7 @@ pub fn geodesic_error(
                 n_target: target.n(),
             });
         }
-        raw.push(target.get(map[s as usize] as usize, t as usize) as f64);
+        raw.push(target.distance(t as usize, map[s as usize] as usize) as f64);
     }
     let mean = raw.iter().sum::<f64>() / raw.len() as f64;
     Ok(ErrorSummary {

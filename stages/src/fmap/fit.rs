@@ -321,6 +321,23 @@ fn problem(
     Ok((p, (ti.area / tj.area).sqrt()))
 }
 
+/// The fitted `k × k` map alone (raw bases' convention), before any upsampling or point map:
+/// what a large shape's pair fits on the full meshes and then upsamples on its samples
+/// (`sampled.rs`).
+pub fn fitted_map(
+    source: &FitShape,
+    target: &FitShape,
+    params: &DescriptorFitParams,
+) -> Result<Mat<f64>, FmapError> {
+    let (p, to_raw) = problem(source, target, params)?;
+    let unit = p.solve().ok_or(FmapError::Parameter {
+        name: "descriptor_fit",
+        value: format!("{params:?}"),
+        expected: "weights that make the fit's system positive definite (raise laplacian_weight)",
+    })?;
+    Ok(unit * faer::Scale(to_raw))
+}
+
 /// Fits the `k × k` map (raw bases' convention, see `fmap`), upsamples it to `upsample_to`
 /// when that is larger, and returns the map with the point map it induces.
 pub fn descriptor_fit(
@@ -328,17 +345,11 @@ pub fn descriptor_fit(
     target: &FitShape,
     params: &DescriptorFitParams,
 ) -> Result<(Mat<f64>, Vec<u32>), FmapError> {
-    let (p, to_raw) = problem(source, target, params)?;
+    let c = fitted_map(source, target, params)?;
     let upsample_to = params
         .upsample_to
         .min(source.spectrum.k())
         .min(target.spectrum.k());
-    let unit = p.solve().ok_or(FmapError::Parameter {
-        name: "descriptor_fit",
-        value: format!("{params:?}"),
-        expected: "weights that make the fit's system positive definite (raise laplacian_weight)",
-    })?;
-    let c = unit * faer::Scale(to_raw);
     if upsample_to > c.nrows() {
         return super::zoomout::upsample(
             &source.spectrum,

@@ -18,6 +18,7 @@
 //! | Algorithm 1 from several initial maps, the least distorted result kept | `multistart.rs` |
 //! | SVD and Cholesky with a thread-count-independent result | `dense.rs` |
 //! | ZoomOut (Melzi et al. 2019) | `zoomout.rs` |
+//! | large shapes: the basis at the samples, the final map extended to every vertex | `sampled.rs` |
 //! | WKS / HKS descriptors | `descriptors.rs` |
 //! | the orientation operator `g ↦ ⟨n × ∇f, ∇g⟩` on the eigenbasis | `orientation.rs` |
 //! | a point map's orientation agreement (does it mirror triangles?) | `orientation_agreement.rs` |
@@ -37,6 +38,7 @@ pub mod multistart;
 pub mod mwp;
 pub mod orientation;
 pub mod orientation_agreement;
+pub mod sampled;
 #[cfg(test)]
 mod test_spectra;
 pub mod zoomout;

@@ -15,6 +15,9 @@
 //! | all-pairs, symmetrisation, diameter | `matrix.rs` | caller-provided buffer, O(n) extra per thread |
 //! | edge-graph Dijkstra | `dijkstra.rs` | the baseline fast marching must beat |
 //! | the stage | `stage.rs` | `geodesics`, method = fast marching by default |
+//! | farthest-point samples | `sampling.rs` | large shapes: which vertices to march from |
+//! | rows from samples, cells | `sampled.rs` | large shapes: O(n · s) instead of n² |
+//! | distance oracle | `oracle.rs` | the evaluation reads either form |
 //!
 //! Robustness, and what the output means on imperfect meshes:
 //! * **Several components / unreferenced vertices**: a vertex no edge path links to a source is
@@ -41,6 +44,9 @@ mod dijkstra;
 mod heap;
 mod march;
 mod matrix;
+mod oracle;
+mod sampled;
+mod sampling;
 mod solver;
 mod stage;
 mod unfold;
@@ -51,6 +57,9 @@ mod tests;
 pub use dijkstra::EdgeGraph;
 pub use march::Workspace;
 pub use matrix::{diameter, symmetrize_in_place};
+pub use oracle::DistanceOracle;
+pub use sampled::{SampledDistances, SampledGeodesics, SampledShapeError};
+pub use sampling::farthest_point_samples;
 pub use solver::{GeodesicSolver, SolverStats};
 pub use stage::{GeodesicMethod, GeodesicParams, Geodesics};
 

@@ -23,6 +23,15 @@ pub enum GeodesicMethod {
 #[serde(default, deny_unknown_fields)]
 pub struct GeodesicParams {
     pub method: GeodesicMethod,
+    /// 0 (the default): the full n × n matrix. N > 0: rows from N farthest-point samples only
+    /// (`sampled.rs`, docs/algorithm.md §2b), for large shapes. Left out of the key's JSON
+    /// when 0, so that full-matrix entries keep the keys they had before the option existed.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub samples: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// The per-shape stage computing the dense, symmetrised geodesic distance matrix.
@@ -48,6 +57,18 @@ impl Geodesics {
         }
     }
 
+    /// The sampled form (`params.samples > 0`): rows from that many farthest-point samples.
+    pub fn run_sampled(
+        mesh: &Mesh,
+        params: &GeodesicParams,
+    ) -> Result<super::SampledGeodesics, GeodesicError> {
+        let samples = super::farthest_point_samples(mesh, params.samples);
+        if samples.is_empty() {
+            return Err(GeodesicError::NoSources);
+        }
+        super::SampledGeodesics::compute(mesh, params.method, samples)
+    }
+
     /// As [`Geodesics::run_into`], allocating the matrix.
     pub fn run(mesh: &Mesh, params: &GeodesicParams) -> Result<Vec<f32>, GeodesicError> {
         let mut out = vec![0.0f32; super::matrix::matrix_len(mesh.n_vertices())?];
@@ -66,6 +87,16 @@ mod tests {
         assert_eq!(p.method, GeodesicMethod::FastMarching);
         let json = serde_json::to_string(&p).unwrap();
         assert_eq!(json, r#"{"method":"fast_marching"}"#);
+        let sampled = GeodesicParams {
+            samples: 2000,
+            ..p.clone()
+        };
+        let json = serde_json::to_string(&sampled).unwrap();
+        assert_eq!(json, r#"{"method":"fast_marching","samples":2000}"#);
+        assert_eq!(
+            serde_json::from_str::<GeodesicParams>(&json).unwrap(),
+            sampled
+        );
         let back: GeodesicParams = serde_json::from_str(r#"{"method":"edge_dijkstra"}"#).unwrap();
         assert_eq!(back.method, GeodesicMethod::EdgeDijkstra);
         assert_eq!(serde_json::from_str::<GeodesicParams>("{}").unwrap(), p);
