@@ -180,3 +180,83 @@ pub fn extend_map(
         })
         .collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eigen::{eigenbasis, EigenParams};
+    use crate::fmap::convert::{fmap_to_pointmap, pointmap_to_fmap};
+    use crate::geodesic::farthest_point_samples;
+    use crate::primitives;
+
+    fn basis(mesh: &Mesh, k: usize) -> crate::Eigenbasis {
+        eigenbasis(
+            mesh,
+            &EigenParams {
+                k,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    }
+
+    fn spectrum(b: &crate::Eigenbasis) -> Spectrum<'_> {
+        Spectrum {
+            values: &b.values,
+            vectors: b.vectors.as_ref(),
+            mass: &b.mass,
+        }
+    }
+
+    /// The extension finds what the exact n_i × n_j search finds, from the samples and a
+    /// descent: the identity map of a shape onto itself, and the map of a stretched copy.
+    #[test]
+    fn extension_agrees_with_the_full_search() {
+        let mesh = primitives::icosphere(3);
+        let k = 30;
+        let b = basis(&mesh, k);
+        let s = spectrum(&b);
+        let samples = farthest_point_samples(&mesh, 120);
+        let identity = Mat::<f64>::identity(k, k);
+        let map = extend_map(&s, &s, &mesh, &samples, identity.as_ref()).unwrap();
+        let n = mesh.n_vertices();
+        let fixed = (0..n).filter(|&x| map[x] == x as u32).count();
+        assert_eq!(fixed, n, "a shape onto itself by the identity map");
+
+        // A stretched copy (same numbering): its map from the true correspondence, then
+        // its point map by the full search and by the extension.
+        let stretched = mesh
+            .map_vertices(|p| [1.3 * p[0], p[1], 0.8 * p[2]])
+            .unwrap();
+        let bt = basis(&stretched, k);
+        let t = spectrum(&bt);
+        let truth: Vec<u32> = (0..n as u32).collect();
+        let c = pointmap_to_fmap(&s, &t, &truth, k, k).unwrap();
+        let full = fmap_to_pointmap(&s, &t, c.as_ref(), None).unwrap();
+        let tsamples = farthest_point_samples(&stretched, 120);
+        let ext = extend_map(&s, &t, &stretched, &tsamples, c.as_ref()).unwrap();
+        let same = (0..n).filter(|&x| full[x] == ext[x]).count();
+        assert!(same as f64 >= 0.97 * n as f64, "{same} of {n} agree");
+    }
+
+    #[test]
+    fn restriction_and_cells() {
+        let mesh = primitives::icosphere(2);
+        let b = basis(&mesh, 10);
+        let s = spectrum(&b);
+        let samples = vec![3u32, 7, 11];
+        let r = SampledBasis::restrict(&s, &samples, vec![1.0, 2.0, 3.0]);
+        let rs = r.spectrum();
+        assert_eq!((rs.n_vertices(), rs.k()), (3, 10));
+        assert_eq!(rs.vectors[(1, 4)], s.vectors[(7, 4)]);
+        assert_eq!(rs.mass, &[1.0, 2.0, 3.0]);
+        let m = Mat::from_fn(12, 2, |r, c| (r * 2 + c) as f32);
+        assert_eq!(restrict_rows(m.as_ref(), &samples)[(2, 1)], 23.0);
+        // Vertices 0, 1 in cell 0, vertex 2 in cell 1; sample map 0 → 1, 1 → 0.
+        assert_eq!(extend_by_cells(&[1, 0], &[0, 0, 1], &[5, 9]), vec![9, 9, 5]);
+        let (off, nb) = vertex_neighbours(&mesh);
+        assert_eq!(off.len(), mesh.n_vertices() + 1);
+        assert!((0..mesh.n_vertices()).all(|v| (5..=6).contains(&(off[v + 1] - off[v]))));
+        assert!(nb[off[0]..off[1]].windows(2).all(|w| w[0] < w[1]));
+    }
+}

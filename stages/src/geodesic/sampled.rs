@@ -224,3 +224,7 @@ impl<'a> SampledDistances<'a> {
         self.row(r)[y]
     }
 }
+
+#[cfg(test)]
+#[path = "sampled_tests.rs"]
+mod tests;
