@@ -13,7 +13,7 @@ use crate::stages::eval;
 use crate::stages::fmap::multistart::{self, StartSelection};
 use crate::stages::fmap::sampled::{extend_by_cells, extend_map, restrict_rows, SampledBasis};
 use crate::stages::fmap::{self, DistanceMatrix, FitShape};
-use crate::stages::geodesic::SampledGeodesics;
+use crate::stages::geodesic::{DistanceOracle, GeodesicMethod, PairDistances, SampledGeodesics};
 use crate::stages::knn;
 use std::collections::BTreeMap;
 
@@ -301,19 +301,41 @@ fn errors(
     };
     let pairs = at_samples(&truth.pairs);
     let symmetric = truth.symmetric.as_deref().map(at_samples);
-    let mut sources: Vec<u32> = pairs
-        .iter()
-        .chain(symmetric.iter().flatten())
-        .map(|&(_, t)| t)
-        .collect();
-    sources.sort_unstable();
-    sources.dedup();
-    let marched = SampledGeodesics::compute(&sb.mesh, pair.config.geodesics.method, sources)?;
-    let oracle = marched.view();
     let area = sb.mesh.total_area();
     let n = sa.mesh.n_vertices();
+    let oracle: Box<dyn DistanceOracle> =
+        if pair.config.geodesics.method == GeodesicMethod::FastMarching {
+            // Each needed distance by a march from the true target stopped at the image:
+            // exact, and covering only the ball of the error (at 63k vertices a full march
+            // per point cost more than the rest of the pair).
+            let mut needed: Vec<(u32, u32)> = Vec::new();
+            for map in [final_map, initial_map] {
+                needed.extend(pairs.iter().map(|&(x, t)| (t, map[x as usize])));
+            }
+            needed.extend(
+                symmetric
+                    .iter()
+                    .flatten()
+                    .map(|&(x, t)| (t, final_map[x as usize])),
+            );
+            Box::new(PairDistances::compute(&sb.mesh, &needed)?)
+        } else {
+            // Edge Dijkstra: whole rows from the true targets.
+            let mut sources: Vec<u32> = pairs
+                .iter()
+                .chain(symmetric.iter().flatten())
+                .map(|&(_, t)| t)
+                .collect();
+            sources.sort_unstable();
+            sources.dedup();
+            Box::new(SampledGeodesics::compute(
+                &sb.mesh,
+                pair.config.geodesics.method,
+                sources,
+            )?)
+        };
     let error = |map: &[u32], pairs: &[(u32, u32)]| {
-        eval::geodesic_error(map, pairs, n, oracle, target_diameter, area)
+        eval::geodesic_error(map, pairs, n, oracle.as_ref(), target_diameter, area)
     };
     let e = error(final_map, &pairs)?;
     let e0 = error(initial_map, &pairs)?;

@@ -85,6 +85,13 @@ fn two_point(inc: &Stencil, da: f64, db: f64) -> Option<f64> {
 impl GeodesicSolver {
     /// Marches from `sources` (input indices, already checked) into `ws.dist`, in internal order.
     pub(crate) fn march(&self, sources: &[u32], ws: &mut Workspace) {
+        self.march_until(sources, None, ws);
+    }
+
+    /// [`GeodesicSolver::march`], stopped once the vertex `stop` (internal order) is accepted:
+    /// its distance is then final and bit-identical to the full march's, and the march has
+    /// only covered the ball of that radius (what a geodesic error needs: small for a good map).
+    pub(crate) fn march_until(&self, sources: &[u32], stop: Option<u32>, ws: &mut Workspace) {
         ws.reset(self.n);
         let Workspace {
             accepted,
@@ -102,6 +109,9 @@ impl GeodesicSolver {
                 continue; // stale entry (lazy deletion)
             }
             accepted[vi] = true;
+            if stop == Some(v) {
+                break;
+            }
             // The range includes the next vertex's first target (or the sentinel), whose
             // `start` ends the last target's stencils.
             let targets = &self.targets[self.offsets[vi]..=self.offsets[vi + 1]];
@@ -141,6 +151,26 @@ impl GeodesicSolver {
         let mut out = vec![0.0; self.n];
         self.distances_from_into(sources, &mut Workspace::new(self.n), &mut out)?;
         Ok(out)
+    }
+
+    /// The distance from `from` to `to` for each pair, each by a march stopped at `to` (in
+    /// parallel): exactly the value the full march from `from` gives at `to`.
+    pub fn distances_between(&self, pairs: &[(u32, u32)]) -> Result<Vec<f64>, GeodesicError> {
+        use rayon::prelude::*;
+        for &(a, b) in pairs {
+            check_sources(self.n, &[a, b])?;
+        }
+        Ok(pairs
+            .par_iter()
+            .map_init(
+                || Workspace::new(self.n),
+                |ws, &(a, b)| {
+                    let stop = self.rank[b as usize];
+                    self.march_until(&[a], Some(stop), ws);
+                    ws.dist[stop as usize]
+                },
+            )
+            .collect())
     }
 
     /// As [`GeodesicSolver::distances_from`], into `out` (length n) with caller-owned scratch,

@@ -57,7 +57,7 @@ mod tests;
 pub use dijkstra::EdgeGraph;
 pub use march::Workspace;
 pub use matrix::{diameter, symmetrize_in_place};
-pub use oracle::DistanceOracle;
+pub use oracle::{DistanceOracle, PairDistances};
 pub use sampled::{SampledDistances, SampledGeodesics, SampledShapeError};
 pub use sampling::farthest_point_samples;
 pub use solver::{GeodesicSolver, SolverStats};

@@ -3,6 +3,7 @@
 
 use super::sampled::SampledDistances;
 use crate::fmap::DistanceMatrix;
+use std::collections::HashMap;
 
 /// Geodesic distances between vertices of one shape.
 pub trait DistanceOracle {
@@ -23,11 +24,70 @@ impl DistanceOracle for DistanceMatrix<'_> {
     }
 }
 
+impl<T: DistanceOracle + ?Sized> DistanceOracle for &T {
+    fn n(&self) -> usize {
+        (**self).n()
+    }
+    fn distance(&self, from: usize, to: usize) -> f32 {
+        (**self).distance(from, to)
+    }
+}
+
+impl DistanceOracle for super::SampledGeodesics {
+    fn n(&self) -> usize {
+        self.nearest.len()
+    }
+    fn distance(&self, from: usize, to: usize) -> f32 {
+        self.view().distance(from, to)
+    }
+}
+
 impl DistanceOracle for SampledDistances<'_> {
     fn n(&self) -> usize {
         SampledDistances::n(self)
     }
     fn distance(&self, from: usize, to: usize) -> f32 {
         SampledDistances::distance(self, from, to)
+    }
+}
+
+/// The distances of a given list of vertex pairs only, each marched exactly
+/// ([`super::GeodesicSolver::distances_between`]): what evaluating maps at a few points on a
+/// large shape needs. Asking for a pair that was not computed is a programming error (panics).
+#[derive(Debug, Clone)]
+pub struct PairDistances {
+    n: usize,
+    known: HashMap<(u32, u32), f32>,
+}
+
+impl PairDistances {
+    /// Marches `pairs` (from, to) on `mesh` by fast marching.
+    pub fn compute(
+        mesh: &crate::mesh::Mesh,
+        pairs: &[(u32, u32)],
+    ) -> Result<Self, super::GeodesicError> {
+        let mut unique = pairs.to_vec();
+        unique.sort_unstable();
+        unique.dedup();
+        let d = super::GeodesicSolver::new(mesh).distances_between(&unique)?;
+        Ok(PairDistances {
+            n: mesh.n_vertices(),
+            known: unique
+                .into_iter()
+                .zip(d.into_iter().map(|d| d as f32))
+                .collect(),
+        })
+    }
+}
+
+impl DistanceOracle for PairDistances {
+    fn n(&self) -> usize {
+        self.n
+    }
+    fn distance(&self, from: usize, to: usize) -> f32 {
+        *self
+            .known
+            .get(&(from as u32, to as u32))
+            .expect("PairDistances: a pair that was not computed")
     }
 }

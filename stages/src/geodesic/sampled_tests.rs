@@ -150,3 +150,22 @@ fn parts_that_do_not_fit_are_refused() {
     assert!(SampledDistances::new(&[0, 3], &d, &[0, 1, 1]).is_err());
     assert!(SampledDistances::new(&[], &[], &[]).is_err());
 }
+
+/// A march stopped at the target gives the full march's value there, bit for bit, and the
+/// pair oracle serves exactly those.
+#[test]
+fn stopped_marches_give_the_full_values() {
+    use crate::geodesic::{DistanceOracle, GeodesicSolver, PairDistances};
+    let mesh = primitives::icosphere(3);
+    let solver = GeodesicSolver::new(&mesh);
+    let pairs = [(0u32, 5u32), (17, 300), (300, 17), (42, 42), (100, 641)];
+    let got = solver.distances_between(&pairs).unwrap();
+    for (&(a, b), d) in pairs.iter().zip(&got) {
+        let row = solver.distances_from(&[a]).unwrap();
+        assert_eq!(d.to_bits(), row[b as usize].to_bits(), "({a}, {b})");
+    }
+    let oracle = PairDistances::compute(&mesh, &pairs).unwrap();
+    assert_eq!(oracle.distance(17, 300), got[1] as f32);
+    assert_eq!(oracle.distance(42, 42), 0.0);
+    assert!(solver.distances_between(&[(0, 100_000)]).is_err());
+}
