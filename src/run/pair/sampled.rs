@@ -1,7 +1,8 @@
 //! A pair of large shapes through sampled geodesics (`[geodesics] samples = N`,
 //! docs/algorithm.md §2b): the per-shape stages through the cache (the eigenbasis on the full
-//! mesh, the sampled geodesics, SHOT), then the pair's stages on the farthest-point samples
-//! (`fmap::sampled`), the final functional map extended to every vertex, and with ground truth
+//! mesh, the sampled geodesics), then the pair's stages on the farthest-point samples
+//! (`fmap::sampled`; SHOT computed at the samples only), the final functional map extended
+//! to every vertex, and with ground truth
 //! the exact geodesic error at the source's samples.
 //!
 //! The edge stages here are not cached entries (the engine's edge stages read full
@@ -11,10 +12,11 @@ use super::{FunctionalMap, Pair, PairErrors, PairInit, PairRefiner, PairResult};
 use crate::engine::edge_stages::StartChoice;
 use crate::stages::eval;
 use crate::stages::fmap::multistart::{self, StartSelection};
-use crate::stages::fmap::sampled::{extend_by_cells, extend_map, restrict_rows, SampledBasis};
+use crate::stages::fmap::sampled::{extend_by_cells, extend_map, SampledBasis};
 use crate::stages::fmap::{self, DistanceMatrix, FitShape};
 use crate::stages::geodesic::{DistanceOracle, GeodesicMethod, PairDistances, SampledGeodesics};
 use crate::stages::knn;
+use crate::stages::shot;
 use std::collections::BTreeMap;
 
 /// One shape's view at its samples.
@@ -60,25 +62,12 @@ pub(super) fn attempt(pair: &Pair) -> anyhow::Result<PairResult> {
         engine.sampled_geodesics(sa, &config.geodesics)?,
         engine.sampled_geodesics(sb, &config.geodesics)?,
     );
-    let needs_shot = matches!(pair.init, PairInit::Shot | PairInit::FitAndShot);
-    let shots = if needs_shot {
-        Some((
-            engine.shot(sa, &config.shot)?,
-            engine.shot(sb, &config.shot)?,
-        ))
-    } else {
-        None
-    };
-    let mut read = vec![
+    engine.verify_inputs(&[
         &ea.provenance,
         &eb.provenance,
         &ga.provenance,
         &gb.provenance,
-    ];
-    if let Some((ha, hb)) = &shots {
-        read.extend([&ha.provenance, &hb.provenance]);
-    }
-    engine.verify_inputs(&read)?;
+    ])?;
     let (full_a, full_b) = (ea.spectrum(), eb.spectrum());
     let at = |full: &fmap::Spectrum,
               g: &crate::engine::sampled_geodesics::SampledGeodesicArtifact| {
@@ -92,12 +81,18 @@ pub(super) fn attempt(pair: &Pair) -> anyhow::Result<PairResult> {
     };
     let (a, b) = (at(&full_a, &ga), at(&full_b, &gb));
     let (ra, rb) = (a.basis.spectrum(), b.basis.spectrum());
-    let descriptors = shots.as_ref().map(|(ha, hb)| {
-        (
-            restrict_rows(ha.matrix(), &a.samples),
-            restrict_rows(hb.matrix(), &b.samples),
-        )
-    });
+    // SHOT at the samples only (not a cache entry: at 63k vertices all descriptors cost a
+    // minute of CPU, the samples' a second).
+    let needs_shot = matches!(pair.init, PairInit::Shot | PairInit::FitAndShot);
+    let descriptors = if needs_shot {
+        let at = |shape: &crate::engine::ShapeInput, samples: &[u32]| {
+            shot::shot_at(&shape.mesh, &config.shot, samples)
+                .map(|d| faer::Mat::from_fn(d.n, d.dim, |r, c| d.row(r)[c]))
+        };
+        Some((at(sa, &a.samples)?, at(sb, &b.samples)?))
+    } else {
+        None
+    };
     let shot_start = || -> anyhow::Result<SampleMap> {
         let (da, db) = descriptors.as_ref().expect("SHOT computed");
         Ok(SampleMap {

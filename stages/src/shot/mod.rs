@@ -175,12 +175,23 @@ pub fn normalize(mesh: &Mesh, params: &ShotParams) -> Result<Normalized, ShotErr
 /// The neighbours of every vertex within `radius`, excluding coincident points, sorted by
 /// (distance, position); as vertex indices.
 pub fn neighborhoods(points: &[[f64; 3]], radius: f64) -> Result<Vec<Vec<u32>>, ShotError> {
+    let all: Vec<u32> = (0..points.len() as u32).collect();
+    neighborhoods_at(points, &all, radius)
+}
+
+/// [`neighborhoods`] of the vertices `at` only, in that order.
+fn neighborhoods_at(
+    points: &[[f64; 3]],
+    at: &[u32],
+    radius: f64,
+) -> Result<Vec<Vec<u32>>, ShotError> {
     let tree: ImmutableKdTree<f64, 3> =
         ImmutableKdTree::new_from_slice(points).map_err(|e| ShotError::Tree(format!("{e:?}")))?;
     let r2 = radius * radius;
-    Ok(points
+    Ok(at
         .par_iter()
-        .map(|p| {
+        .map(|&v| {
+            let p = &points[v as usize];
             let found = tree
                 .query(p)
                 .within::<SquaredEuclidean<f64>>(r2)
@@ -249,14 +260,21 @@ fn frame_at(m: &Normalized, nb: &[u32], i: usize, params: &ShotParams) -> Option
 /// SHOT descriptors at every vertex (see the module documentation): an `n × descriptor_len`
 /// row-major f32 matrix; each row has unit L2 norm or is zero.
 pub fn shot(mesh: &Mesh, params: &ShotParams) -> Result<ShotDescriptors, ShotError> {
+    let all: Vec<u32> = (0..mesh.n_vertices() as u32).collect();
+    shot_at(mesh, params, &all)
+}
+
+/// SHOT descriptors at the vertices `at` only (row r is vertex `at[r]`'s descriptor, the
+/// same bits as row `at[r]` of [`shot`]): a large shape's samples need 1000 of its 63k.
+pub fn shot_at(mesh: &Mesh, params: &ShotParams, at: &[u32]) -> Result<ShotDescriptors, ShotError> {
     let m = normalize(mesh, params)?;
-    let nbhd = neighborhoods(&m.points, m.radius)?;
+    let nbhd = neighborhoods_at(&m.points, at, m.radius)?;
     let dim = params.descriptor_len();
-    let mut values = vec![0f32; mesh.n_vertices() * dim];
+    let mut values = vec![0f32; at.len() * dim];
     values.par_chunks_mut(dim).enumerate().for_each_init(
         || vec![0f64; dim],
-        |hist, (i, out)| {
-            let nb = &nbhd[i];
+        |hist, (r, out)| {
+            let (nb, i) = (&nbhd[r], at[r] as usize);
             let Some(frame) = frame_at(&m, nb, i, params) else {
                 return;
             };
@@ -288,7 +306,7 @@ pub fn shot(mesh: &Mesh, params: &ShotParams) -> Result<ShotDescriptors, ShotErr
         },
     );
     Ok(ShotDescriptors {
-        n: mesh.n_vertices(),
+        n: at.len(),
         dim,
         values,
     })

@@ -252,3 +252,18 @@ fn stage_identity() {
     assert_eq!(ShotParams::default().descriptor_len(), 352);
     assert_eq!(ShotParams::default().radius_factor, 0.05);
 }
+
+/// Descriptors at a few vertices are those rows of the full computation, bit for bit.
+#[test]
+fn descriptors_at_some_vertices_are_those_rows() {
+    let mesh = crate::primitives::icosphere(3);
+    let params = ShotParams::default();
+    let all = shot(&mesh, &params).unwrap();
+    let at = [5u32, 600, 17, 5];
+    let some = shot_at(&mesh, &params, &at).unwrap();
+    assert_eq!((some.n, some.dim), (4, all.dim));
+    for (r, &v) in at.iter().enumerate() {
+        let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(some.row(r)), bits(all.row(v as usize)), "vertex {v}");
+    }
+}
