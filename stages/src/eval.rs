@@ -58,9 +58,9 @@ pub struct ErrorSummary {
 /// Geodesic error of `map` (source → target) on the ground-truth pairs
 /// `(source vertex, true target vertex)`, with the target's distances, diameter and area.
 ///
-/// Each distance is asked from the true target vertex, `d(T*(x), T(x))`: exact for the full
-/// (symmetric) matrix, and exact for sampled rows marched from the true targets
-/// (`geodesic::SampledGeodesics`, what the large-shape evaluation does).
+/// Each distance is asked from the true target vertex, `d(T*(x), T(x))`: the full matrix's
+/// entry (T(x), T*(x)) as before, and exact for marches from the true targets (the
+/// large-shape evaluation's `geodesic::PairDistances`).
 pub fn geodesic_error(
     map: &[u32],
     truth: &[(u32, u32)],

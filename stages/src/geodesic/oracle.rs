@@ -15,12 +15,15 @@ pub trait DistanceOracle {
     fn distance(&self, from: usize, to: usize) -> f32;
 }
 
+/// Entry (to, from): the one the evaluation has always read, `d(T(x), T*(x))` at row T(x),
+/// so a caller's matrix that is not exactly symmetric (Python's `geodesic_error` takes any)
+/// gives the bits it gave before; the stage's matrices are symmetric anyway.
 impl DistanceOracle for DistanceMatrix<'_> {
     fn n(&self) -> usize {
         DistanceMatrix::n(self)
     }
     fn distance(&self, from: usize, to: usize) -> f32 {
-        self.get(from, to)
+        self.get(to, from)
     }
 }
 
