@@ -197,15 +197,7 @@ impl<'a> SampledDistances<'a> {
     /// The largest finite distance from a sample: a lower bound of the geodesic diameter,
     /// short of it by at most [`SampledDistances::radius`].
     pub fn diameter(&self) -> f64 {
-        self.distances
-            .par_chunks(4096)
-            .map(|c| {
-                c.iter()
-                    .copied()
-                    .filter(|d| d.is_finite())
-                    .fold(0.0f32, f32::max)
-            })
-            .reduce(|| 0.0, f32::max) as f64
+        super::matrix::diameter(self.distances) as f64
     }
 
     /// The covering radius: the largest distance from a vertex to its cell's sample
