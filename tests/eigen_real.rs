@@ -23,8 +23,19 @@ fn data(rel: &str) -> Option<PathBuf> {
 }
 
 fn check(rel: &str, k: usize) {
-    let Some(path) = data(rel) else { return };
+    check_mesh(rel, k, false);
+}
+
+/// [`check`], on the mesh as loaded or (`canonical`) renumbered as every stage sees it.
+/// Returns the solver's statistics.
+fn check_mesh(rel: &str, k: usize, canonical: bool) -> Option<cycomatch_stages::eigen::SolveStats> {
+    let path = data(rel)?;
     let mesh = read_mesh(&path).expect("mesh loads");
+    let mesh = if canonical {
+        mesh.canonical_order().0
+    } else {
+        mesh
+    };
     let report = topology::report(&mesh);
     let t = Instant::now();
     let (basis, stats) = eigenbasis_with_stats(
@@ -91,6 +102,7 @@ fn check(rel: &str, k: usize) {
     }
     assert!(worst_res <= 1e-6, "relative residual {worst_res:e}");
     println!("  max |ΦᵀAΦ − I| = {worst_orth:.1e}, max relative residual = {worst_res:.1e}");
+    Some(stats)
 }
 
 #[test]
@@ -119,4 +131,22 @@ fn faust_r_three_spectrum_slices() {
 #[test]
 fn scape_orig_two_spectrum_slices() {
     check("SCAPE_orig/off/mesh000.off", 200);
+}
+
+/// The raw TOSCA cat at the default k = 500 and tolerance, in the canonical vertex order the
+/// stages use. Its interior LDLᵀ solves used to put a floor of 2.1e-8 under the residuals of
+/// one slice, above the default tolerance 1e-8, and the stage failed; the slice is now rerun
+/// with refined solves (`refined_slices` says whether that was needed on this machine).
+#[test]
+fn tosca_orig_cat_at_default_k_and_tolerance() {
+    let Some(stats) = check_mesh("TOSCA_orig/off/cat0.off", 500, true) else {
+        return;
+    };
+    let tolerance = EigenParams::default().tolerance;
+    assert!(
+        stats.max_residual <= tolerance,
+        "solver residual {:e} above the default tolerance {tolerance:e}",
+        stats.max_residual
+    );
+    println!("  refined slices: {}", stats.refined_slices);
 }

@@ -99,6 +99,9 @@ pub struct SolveStats {
     /// Eigenvalue count below the inertia cut, and the cut.
     pub inertia_count: usize,
     pub inertia_cut: f64,
+    /// Slices whose plain shift-invert solves stalled above the tolerance and were run again
+    /// with iterative refinement (`slices::ShiftInvert`).
+    pub refined_slices: usize,
 }
 
 #[derive(Debug, Error, Clone, PartialEq)]

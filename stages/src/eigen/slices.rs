@@ -28,6 +28,7 @@ use super::problem::ActiveProblem;
 use super::{residuals, EigenError, EigenParams, SolveStats};
 use faer::linalg::matmul::matmul;
 use faer::prelude::*;
+use faer::sparse::linalg::matmul::sparse_dense_matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 /// Pairs per slice aimed at (the number of slices is k / SLICE_PAIRS, rounded, at least 1).
@@ -54,6 +55,79 @@ impl Factor {
     }
 }
 
+/// The shift-invert operator of one slice in ψ = A^{1/2} φ coordinates,
+/// `y = A^{1/2} (W − sA)⁻¹ A^{1/2} x`.
+///
+/// Why the refinement: the interior factor is an LDLᵀ without pivoting, and on some meshes
+/// (badly shaped triangles, so large cotangent weights) its solves carry an error that puts a
+/// floor under the true residuals of the pairs found: TOSCA_orig cat0 in canonical vertex order
+/// stalls at 2.1e-8 against the default tolerance 1e-8 however far the Krylov basis grows.
+/// One step of iterative refinement (`z += F⁻¹ (b − (W − sA) z)`) removes that error. It
+/// costs a second solve and a sparse product per application, so a slice uses it only when its
+/// plain run stalled: meshes that converge without it get the same bits as before.
+struct ShiftInvert<'a> {
+    problem: &'a ActiveProblem,
+    factor: Factor,
+    /// `W − sA`, present when the solves are refined.
+    refine_with: Option<faer::sparse::SparseColMat<usize, f64>>,
+}
+
+impl ShiftInvert<'_> {
+    fn apply(&self, x: MatRef<'_, f64>, mut y: MatMut<'_, f64>) {
+        let n = self.problem.n();
+        let d = &self.problem.sqrt_mass;
+        for j in 0..x.ncols() {
+            for i in 0..n {
+                y[(i, j)] = d[i] * x[(i, j)];
+            }
+        }
+        match &self.refine_with {
+            None => self.factor.solve_in_place(y.rb_mut()),
+            Some(shifted) => {
+                let rhs = y.to_owned();
+                self.factor.solve_in_place(y.rb_mut());
+                // r = b − M z, then z += M⁻¹ r.
+                let mut r = rhs;
+                sparse_dense_matmul(
+                    r.as_mut(),
+                    Accum::Add,
+                    shifted.as_ref(),
+                    y.rb(),
+                    -1.0,
+                    Par::rayon(0),
+                );
+                self.factor.solve_in_place(r.as_mut());
+                for j in 0..y.ncols() {
+                    for i in 0..n {
+                        y[(i, j)] += r[(i, j)];
+                    }
+                }
+            }
+        }
+        for j in 0..y.ncols() {
+            for i in 0..n {
+                y[(i, j)] *= d[i];
+            }
+        }
+    }
+}
+
+/// Why a Lanczos run gave up: `stalled` when every pair converged in the Krylov sense but the
+/// true residuals stayed above the tolerance through every tightening (the solves' floor).
+struct RunFailure {
+    error: EigenError,
+    stalled: bool,
+}
+
+impl From<EigenError> for RunFailure {
+    fn from(error: EigenError) -> Self {
+        RunFailure {
+            error,
+            stalled: false,
+        }
+    }
+}
+
 /// The k smallest pairs (λ ascending, vectors A-orthonormal on the active vertices).
 pub(super) fn solve(
     problem: &ActiveProblem,
@@ -74,7 +148,6 @@ pub(super) fn solve_sliced(
 ) -> Result<(Vec<f64>, Mat<f64>), EigenError> {
     let n = problem.n();
     let k = params.k;
-    let b = params.block_size;
     let slices = ((k as f64 / slice_pairs.max(1) as f64).round() as usize).max(1);
     let per_slice = k.div_ceil(slices);
     // Found so far: every eigenvalue below `lo`, ascending, with orthonormal ψ = A^{1/2} φ.
@@ -84,10 +157,6 @@ pub(super) fn solve_sliced(
     let mut slice = 0usize;
     // One symbolic LDLᵀ for every interior shift and inertia count (all share W's pattern).
     let symbolic = ldlt_symbolic(&problem.shifted(sigma)).map_err(EigenError::Factorisation)?;
-    let ldlt = |s: f64| {
-        Ldlt::with_symbolic(symbolic.clone(), &problem.shifted(s))
-            .map_err(EigenError::Factorisation)
-    };
     while lambda.len() < k {
         let remaining = k - lambda.len();
         // Run the rest as one slice when it is not much more than a slice.
@@ -97,96 +166,28 @@ pub(super) fn solve_sliced(
             per_slice
         };
         let last = p == remaining;
-        let margin = (p / 10).max(b);
         // The cut must leave at least this many new pairs below it.
         let min_new = if last { remaining } else { (3 * p) / 4 };
-        let (shift, factor, overlap) = if slice == 0 {
-            let chol = Cholesky::new(&problem.shifted(sigma)).map_err(EigenError::Factorisation)?;
-            (sigma, Factor::Cholesky(Box::new(chol)), 0)
-        } else {
-            let spacing = mean_spacing(&lambda);
-            let overlap = b;
-            let window = p + margin + overlap;
-            let mut shift = lo + spacing * (window as f64 / 2.0 - overlap as f64);
-            let mut factor = ldlt(shift);
-            for _ in 0..3 {
-                match &factor {
-                    Ok(f) if f.pivot_ratio() >= MIN_PIVOT_RATIO => break,
-                    _ => {
-                        shift += 0.137 * spacing;
-                        factor = ldlt(shift);
-                    }
-                }
-            }
-            (shift, Factor::Ldlt(factor?), overlap)
-        };
-        let d = &problem.sqrt_mass;
-        let op = |x: MatRef<'_, f64>, mut y: MatMut<'_, f64>| {
-            for j in 0..x.ncols() {
-                for i in 0..n {
-                    y[(i, j)] = d[i] * x[(i, j)];
-                }
-            }
-            factor.solve_in_place(y.rb_mut());
-            for j in 0..y.ncols() {
-                for i in 0..n {
-                    y[(i, j)] *= d[i];
-                }
-            }
-        };
-        let below_required = slice > 0;
-        let accept = |l: &[f64]| {
-            let above = l.iter().filter(|&&v| v > lo).count();
-            above > min_new && (!below_required || l.iter().any(|&v| v < lo))
-        };
-        let run = Run {
+        let slice_run = SliceRun {
             problem,
             params,
             sigma,
-            shift,
-            seed: 0x5eed + 97 * slice as u64,
+            slice,
+            lo,
+            p,
+            min_new,
+            lambda: &lambda,
+            symbolic: &symbolic,
         };
-        let wanted = p + margin + overlap;
-        let (mut sl, mut sp, dim) =
-            run.lanczos(&op, psi.as_ref().get(.., 0..0), wanted, &accept)?;
-        stats.krylov_dims.push(dim);
-        let mut accepted = None;
-        for round in 1..=4 {
-            keep_above(&mut sl, &mut sp, lo);
-            let (cut_at, tau) = cut(&sl, min_new, sigma);
-            let count = ldlt(tau)?.negative_count();
-            stats.inertia_count = count;
-            stats.inertia_cut = tau;
-            let expected = lambda.len() + cut_at;
-            if count == expected {
-                accepted = Some((cut_at, tau));
-                break;
+        // A stalled slice is run once more with refined solves (see `ShiftInvert`).
+        let (sl, sp, cut_at, tau) = match slice_run.run(false, stats) {
+            Err(RunFailure { stalled: true, .. }) => {
+                stats.refined_slices += 1;
+                slice_run.run(true, stats).map_err(|f| f.error)?
             }
-            if count < expected {
-                return Err(EigenError::NotConverged(format!(
-                    "inertia counts {count} eigenvalues below {tau:.6e} but {expected} were found"
-                )));
-            }
-            // Missed pairs in (lo, τ): search again, deflated against this slice's pairs.
-            let missing = count - expected;
-            let locked = sp.clone();
-            let deflated = Run {
-                seed: run.seed + round as u64,
-                ..run
-            };
-            let (nl, np, dim) =
-                deflated.lanczos(&op, locked.as_ref(), missing + b.max(8), &|_: &[f64]| true)?;
-            stats.krylov_dims.push(dim);
-            let c0 = sp.ncols();
-            sp.resize_with(n, c0 + np.ncols(), |_, _| 0.0);
-            sp.as_mut().get_mut(.., c0..).copy_from(&np);
-            sl.extend(nl);
-        }
-        let Some((cut_at, tau)) = accepted else {
-            return Err(EigenError::NotConverged(
-                "eigenvalues still missing after 4 deflated runs".into(),
-            ));
+            other => other.map_err(|f| f.error)?,
         };
+        let mut sl = sl;
         sl.truncate(cut_at);
         let mut sp = sp.as_ref().get(.., 0..cut_at).to_owned();
         if !lambda.is_empty() {
@@ -208,6 +209,124 @@ pub(super) fn solve_sliced(
     let vectors = Mat::from_fn(n, k, |i, j| psi[(i, j)] * dinv[i]);
     lambda.truncate(k);
     Ok((lambda, vectors))
+}
+
+/// One spectrum slice: its shift, factor and Lanczos runs, up to the inertia-checked cut.
+struct SliceRun<'a> {
+    problem: &'a ActiveProblem,
+    params: &'a EigenParams,
+    sigma: f64,
+    slice: usize,
+    /// Every eigenvalue below `lo` is found already (`lambda`, ascending).
+    lo: f64,
+    lambda: &'a [f64],
+    /// Pairs aimed at, and the fewest new pairs the cut must leave below it.
+    p: usize,
+    min_new: usize,
+    symbolic: &'a std::sync::Arc<faer::sparse::linalg::cholesky::SymbolicCholesky<usize>>,
+}
+
+impl SliceRun<'_> {
+    /// The slice's new pairs above `lo` (λ ascending, ψ), how many lie below the cut, and the
+    /// cut τ (proved by the inertia count).
+    fn run(
+        &self,
+        refine: bool,
+        stats: &mut SolveStats,
+    ) -> Result<(Vec<f64>, Mat<f64>, usize, f64), RunFailure> {
+        let (problem, params, sigma, slice, lo) =
+            (self.problem, self.params, self.sigma, self.slice, self.lo);
+        let (p, min_new, lambda) = (self.p, self.min_new, self.lambda);
+        let n = problem.n();
+        let b = params.block_size;
+        let margin = (p / 10).max(b);
+        let ldlt = |s: f64| {
+            Ldlt::with_symbolic(self.symbolic.clone(), &problem.shifted(s))
+                .map_err(EigenError::Factorisation)
+        };
+        let (shift, factor, overlap) = if slice == 0 {
+            let chol = Cholesky::new(&problem.shifted(sigma)).map_err(EigenError::Factorisation)?;
+            (sigma, Factor::Cholesky(Box::new(chol)), 0)
+        } else {
+            let spacing = mean_spacing(&lambda);
+            let overlap = b;
+            let window = p + margin + overlap;
+            let mut shift = lo + spacing * (window as f64 / 2.0 - overlap as f64);
+            let mut factor = ldlt(shift);
+            for _ in 0..3 {
+                match &factor {
+                    Ok(f) if f.pivot_ratio() >= MIN_PIVOT_RATIO => break,
+                    _ => {
+                        shift += 0.137 * spacing;
+                        factor = ldlt(shift);
+                    }
+                }
+            }
+            (shift, Factor::Ldlt(factor?), overlap)
+        };
+        let operator = ShiftInvert {
+            problem,
+            factor,
+            refine_with: refine.then(|| problem.shifted(shift)),
+        };
+        let op = |x: MatRef<'_, f64>, y: MatMut<'_, f64>| operator.apply(x, y);
+        let below_required = slice > 0;
+        let accept = |l: &[f64]| {
+            let above = l.iter().filter(|&&v| v > lo).count();
+            above > min_new && (!below_required || l.iter().any(|&v| v < lo))
+        };
+        let run = Run {
+            problem,
+            params,
+            sigma,
+            shift,
+            seed: 0x5eed + 97 * slice as u64,
+        };
+        let wanted = p + margin + overlap;
+        let (mut sl, mut sp, dim) =
+            run.lanczos(&op, Mat::<f64>::zeros(n, 0).as_ref(), wanted, &accept)?;
+        stats.krylov_dims.push(dim);
+        let mut accepted = None;
+        for round in 1..=4 {
+            keep_above(&mut sl, &mut sp, lo);
+            let (cut_at, tau) = cut(&sl, min_new, sigma);
+            let count = ldlt(tau)?.negative_count();
+            stats.inertia_count = count;
+            stats.inertia_cut = tau;
+            let expected = lambda.len() + cut_at;
+            if count == expected {
+                accepted = Some((cut_at, tau));
+                break;
+            }
+            if count < expected {
+                return Err(EigenError::NotConverged(format!(
+                    "inertia counts {count} eigenvalues below {tau:.6e} but {expected} were found"
+                ))
+                .into());
+            }
+            // Missed pairs in (lo, τ): search again, deflated against this slice's pairs.
+            let missing = count - expected;
+            let locked = sp.clone();
+            let deflated = Run {
+                seed: run.seed + round as u64,
+                ..run
+            };
+            let (nl, np, dim) =
+                deflated.lanczos(&op, locked.as_ref(), missing + b.max(8), &|_: &[f64]| true)?;
+            stats.krylov_dims.push(dim);
+            let c0 = sp.ncols();
+            sp.resize_with(n, c0 + np.ncols(), |_, _| 0.0);
+            sp.as_mut().get_mut(.., c0..).copy_from(&np);
+            sl.extend(nl);
+        }
+        let Some((cut_at, tau)) = accepted else {
+            return Err(EigenError::NotConverged(
+                "eigenvalues still missing after 4 deflated runs".into(),
+            )
+            .into());
+        };
+        Ok((sl, sp, cut_at, tau))
+    }
 }
 
 /// Mean eigenvalue spacing over the upper half of the found eigenvalues (ascending).
@@ -268,7 +387,7 @@ impl Run<'_> {
         locked: MatRef<'_, f64>,
         wanted: usize,
         accept: &dyn Fn(&[f64]) -> bool,
-    ) -> Result<(Vec<f64>, Mat<f64>, usize), EigenError> {
+    ) -> Result<(Vec<f64>, Mat<f64>, usize), RunFailure> {
         let (problem, params) = (self.problem, self.params);
         let n = problem.n();
         let b = params.block_size;
@@ -321,17 +440,21 @@ impl Run<'_> {
                 tightenings += 1;
                 if tightenings > 3 {
                     let worst = res.iter().copied().fold(0.0, f64::max);
-                    return Err(EigenError::NotConverged(format!(
-                        "relative residual {worst:.2e} above the tolerance {:.2e} with a Krylov basis of {dim}",
-                        params.tolerance
-                    )));
+                    return Err(RunFailure {
+                        error: EigenError::NotConverged(format!(
+                            "relative residual {worst:.2e} above the tolerance {:.2e} with a Krylov basis of {dim}",
+                            params.tolerance
+                        )),
+                        stalled: true,
+                    });
                 }
                 est_tol *= 0.1;
             }
             if dim + b > cap || target >= cap {
                 return Err(EigenError::NotConverged(format!(
                     "{converged} of {wanted} pairs converged with a Krylov basis of {dim} (limit {cap})"
-                )));
+                ))
+                .into());
             }
             // Extrapolate the (roughly linear) growth of the converged count to the wanted
             // count, so that few expensive Rayleigh–Ritz checkpoints are spent.
