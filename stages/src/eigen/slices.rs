@@ -248,7 +248,7 @@ impl SliceRun<'_> {
             let chol = Cholesky::new(&problem.shifted(sigma)).map_err(EigenError::Factorisation)?;
             (sigma, Factor::Cholesky(Box::new(chol)), 0)
         } else {
-            let spacing = mean_spacing(&lambda);
+            let spacing = mean_spacing(lambda);
             let overlap = b;
             let window = p + margin + overlap;
             let mut shift = lo + spacing * (window as f64 / 2.0 - overlap as f64);
