@@ -76,13 +76,15 @@ fn print_summary(s: &RunSummary) {
         "pipeline {} on {} ({} shapes, {} directed edges) in {:.2} s",
         s.pipeline, s.collection, s.shapes, s.edges, s.seconds
     );
+    // The stage column is as wide as the longest name (`consistent_pointmaps` is 20).
+    let w = s.stages.iter().map(|(name, _)| name.len()).fold(14, usize::max);
     println!(
-        "  {:<14} {:>9} {:>7} {:>10}",
+        "  {:<w$} {:>9} {:>7} {:>10}",
         "stage", "computed", "cached", "seconds"
     );
     for (name, c) in &s.stages {
         println!(
-            "  {:<14} {:>9} {:>7} {:>10.2}",
+            "  {:<w$} {:>9} {:>7} {:>10.2}",
             name, c.computed, c.cached, c.compute_seconds
         );
     }

@@ -47,12 +47,14 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             State::Waiting => 2,
         }] += 1;
     }
+    // The stage column is as wide as the longest name.
+    let w = counts.iter().map(|(s, _)| s.len()).fold(14, usize::max);
     println!(
-        "{:<14} {:>6} {:>6} {:>8}",
+        "{:<w$} {:>6} {:>6} {:>8}",
         "stage", "fresh", "stale", "waiting"
     );
     for (s, c) in &counts {
-        println!("{:<14} {:>6} {:>6} {:>8}", s, c[0], c[1], c[2]);
+        println!("{:<w$} {:>6} {:>6} {:>8}", s, c[0], c[1], c[2]);
     }
     for t in st.iter().filter(|t| a.all || t.state != State::Fresh) {
         let state = format!("{:?}", t.state).to_lowercase();
