@@ -41,26 +41,25 @@ impl Task {
     }
 }
 
-/// The stages' names, from their `stages/` markers (the one place each is spelled).
+/// The stages' names, from their definitions (`engine::stages`, each its `stages/` marker's
+/// `NAME`: the one place each is spelled).
 pub mod stage {
-    use cycomatch_stages::Stage;
-    pub const EIGENBASIS: &str = cycomatch_stages::eigen::EigenbasisStage::NAME;
-    pub const GEODESICS: &str = cycomatch_stages::geodesic::Geodesics::NAME;
-    pub const SHOT: &str = cycomatch_stages::shot::Shot::NAME;
-    pub const INITIAL_MAP: &str = cycomatch_stages::fmap::initial::InitialMap::NAME;
-    pub const ALGORITHM1: &str = cycomatch_stages::fmap::algorithm1::Algorithm1::NAME;
-    pub const ZOOMOUT: &str = cycomatch_stages::fmap::zoomout::ZoomOut::NAME;
-    pub const START_SELECTION: &str = cycomatch_stages::fmap::multistart::StartSelectionStage::NAME;
-    pub const CYCLE_BASIS: &str = cycomatch_stages::cycles::CycleBasisStage::NAME;
-    pub const CYCLE_WEIGHTS: &str = cycomatch_stages::cycles::CycleWeightsStage::NAME;
-    pub const CONSISTENCY: &str = cycomatch_stages::cycles::ConsistencyStage::NAME;
-    pub const CONSISTENT_POINTMAPS: &str = cycomatch_stages::cycles::ConsistentPointMapsStage::NAME;
-    pub const CONSISTENT_ZOOMOUT: &str =
-        cycomatch_stages::cycles::consistent_zoomout::ConsistentZoomOutStage::NAME;
-    pub const EVALUATION: &str = cycomatch_stages::eval::EvaluationStage::NAME;
-    /// A map given by the caller (`match --init-map`): an entry keyed by its content, with no
-    /// `stages/` marker since nothing is computed.
-    pub const GIVEN_MAP: &str = "given_map";
+    use crate::engine::stages::{self as s, name};
+    pub const EIGENBASIS: &str = name::<s::eigenbasis::Eigenbasis>();
+    pub const GEODESICS: &str = name::<s::geodesics::GeodesicsStage>();
+    pub const SHOT: &str = name::<s::shot::ShotStage>();
+    pub const INITIAL_MAP: &str = name::<s::initial_map::InitialMapStage>();
+    pub const ALGORITHM1: &str = name::<s::algorithm1::Algorithm1Stage>();
+    pub const ZOOMOUT: &str = name::<s::zoomout::ZoomOutStage>();
+    pub const START_SELECTION: &str = name::<s::start_selection::StartSelectionStep>();
+    pub const CYCLE_BASIS: &str = name::<s::cycle_basis::CycleBasis>();
+    pub const CYCLE_WEIGHTS: &str = name::<s::cycle_weights::CycleWeights>();
+    pub const CONSISTENCY: &str = name::<s::consistency::ConsistencySolve>();
+    pub const CONSISTENT_POINTMAPS: &str = name::<s::consistent_pointmaps::ConsistentPointMaps>();
+    pub const CONSISTENT_ZOOMOUT: &str = name::<s::consistent_zoomout::ConsistentZoomOut>();
+    pub const EVALUATION: &str = name::<s::evaluation::Evaluation>();
+    /// A map given by the caller (`match --init-map`): an entry keyed by its content.
+    pub const GIVEN_MAP: &str = name::<s::given_map::GivenMapStage>();
 }
 
 /// The suffix of the second start's instances on a two-start edge (`A->B (shot)`).

@@ -2,7 +2,7 @@
 //! the terminal and as CSV / JSON files (`<export dir>/eval/`).
 
 use super::table;
-use crate::engine::edge_stages::EdgeName;
+use crate::engine::EdgeName;
 use crate::evaluation::{MethodMaps, RunEvaluation};
 use crate::io;
 use crate::report::{cqc_png, cqc_svg, CqcSeries, PlotOptions};

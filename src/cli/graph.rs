@@ -1,5 +1,6 @@
 //! `cycomatch graph PIPELINE`: the DAG of stage instances as Graphviz DOT, drawn from the one
-//! derivation of the pipeline's instances (`crate::instances`) that the scheduler runs.
+//! derivation of the pipeline's instances (`crate::instances`) that the scheduler runs, with
+//! each stage's section from the stage table (`engine::stages::ALL`).
 
 use crate::collection::load_collection;
 use crate::instances::{instances, needs_geodesics, Pipeline as Instances};
@@ -52,9 +53,11 @@ pub fn dot(
         .collect::<Result<_, _>>()?;
     for i in &all {
         let id = i.label();
-        let over = match i.shape {
-            Some(s) => params[s].overridden_in(i.stage),
-            None => Vec::new(),
+        // A per-shape node lists its shape's overrides of its stage's section (the stage table's).
+        let section = crate::engine::stages::find(i.stage).and_then(|s| s.section);
+        let over = match (i.shape, section) {
+            (Some(s), Some(section)) => params[s].overridden_in(section),
+            _ => Vec::new(),
         };
         if over.is_empty() {
             let _ = writeln!(dot, "  {};", quoted(&id));

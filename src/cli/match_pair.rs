@@ -105,7 +105,7 @@ struct MatchReport {
     /// With two initial maps: which refined map was kept (0: the fit, 1: SHOT), and each one's
     /// coverage and mean distortion (`fmap::multistart`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    start_choice: Option<crate::engine::edge_stages::StartChoice>,
+    start_choice: Option<crate::engine::stages::start_selection::StartChoice>,
     seconds: f64,
     stages: std::collections::BTreeMap<String, crate::engine::counters::StageCount>,
     /// Entries found damaged, quarantined and recomputed.

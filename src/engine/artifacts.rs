@@ -316,7 +316,7 @@ pub struct MapArtifact {
     /// What each outer iteration of Algorithm 1 did (landmarks, dimension), when it made this map.
     pub rounds: Option<Vec<cycomatch_stages::fmap::algorithm1::IterationReport>>,
     /// Which start Algorithm 1 kept, when it refined two.
-    pub start: Option<super::edge_stages::StartChoice>,
+    pub start: Option<super::stages::start_selection::StartChoice>,
 }
 
 impl MapArtifact {

@@ -23,7 +23,7 @@
 //! Inputs are digests of the upstream *outputs*, never of upstream keys: a recomputation
 //! that reproduces the same bytes leaves everything downstream valid.
 
-use super::edge_stages::SelectionInputs;
+use super::stages::start_selection::SelectionInputs;
 use super::{describe, EngineError};
 use cycomatch_cache::{Digest, KeyDescription};
 use cycomatch_stages::eigen::EigenbasisStage;
@@ -171,7 +171,13 @@ pub fn start_selection_from_digests(
         <StartSelectionStage as cycomatch_stages::Stage>::VERSION,
         &Params { criterion, lmd },
     )
-    .map_err(|e| EngineError::stage("start_selection", "parameters", e))?
+    .map_err(|e| {
+        EngineError::stage(
+            <StartSelectionStage as cycomatch_stages::Stage>::NAME,
+            "parameters",
+            e,
+        )
+    })?
     .input("first", first)
     .input("second", second);
     Ok(match criterion {
@@ -282,7 +288,10 @@ pub fn cycle_weights(
             shapes: c.names,
             edges: c.edge_list(),
         })?
-        .input("cycle_basis", cycle_basis),
+        .input(
+            <cycomatch_stages::cycles::CycleBasisStage as cycomatch_stages::Stage>::NAME,
+            cycle_basis,
+        ),
     )
 }
 
@@ -290,7 +299,8 @@ pub fn cycle_weights(
 /// `cycle_weights` stage's output) as an input. It is the name of the stage that made those
 /// cycles up to its version 2, when basis and weights were one stage: the output is the same
 /// value under the same output name, so its digest, and with it the solve's and the point maps'
-/// keys, are those of a store filled before the split (their entries still hit).
+/// keys, are those of a store filled before the split (their entries still hit). It is written
+/// out rather than taken from a marker because it is frozen: renaming a stage must not rename it.
 const CYCLES_INPUT: &str = "cycle_basis";
 
 /// The parameters of the Eq. 12 solve (`consistency` minus the point-map extraction's).
@@ -390,30 +400,15 @@ pub fn consistent_pointmaps(
         edges: c.edge_list(),
     })?
     .input(CYCLES_INPUT, cycles)
-    .input("consistency", solve);
+    .input(
+        <cycomatch_stages::cycles::ConsistencyStage as cycomatch_stages::Stage>::NAME,
+        solve,
+    );
     Ok(c.with_meshes(c.with_eigen(c.with_pairwise(d))))
 }
 
 /// Consistent ZoomOut: parameters include the graph, inputs every edge's pairwise output, every
 /// eigenbasis and every mesh (its farthest-point subsamples).
-pub fn consistent_zoomout(
-    edges: &[(usize, usize)],
-    names: &[String],
-    pairwise: &[std::sync::Arc<super::MapArtifact>],
-    eigen: &[std::sync::Arc<super::EigenArtifact>],
-    meshes: &[Digest],
-    p: &cycomatch_stages::cycles::ConsistentZoomOutParams,
-) -> Result<KeyDescription, EngineError> {
-    consistent_zoomout_from_digests(
-        edges,
-        names,
-        &pairwise.iter().map(|m| m.digest).collect::<Vec<_>>(),
-        &eigen.iter().map(|e| e.digest).collect::<Vec<_>>(),
-        meshes,
-        p,
-    )
-}
-
 pub fn consistent_zoomout_from_digests(
     edges: &[(usize, usize)],
     names: &[String],
@@ -439,7 +434,13 @@ pub fn consistent_zoomout_from_digests(
         <ConsistentZoomOutStage as cycomatch_stages::Stage>::VERSION,
         &params,
     )
-    .map_err(|e| EngineError::stage("consistent_zoomout", "parameters", e))?;
+    .map_err(|e| {
+        EngineError::stage(
+            <ConsistentZoomOutStage as cycomatch_stages::Stage>::NAME,
+            "parameters",
+            e,
+        )
+    })?;
     for (e, digest) in pairwise.iter().enumerate() {
         d = d.input(
             &format!("pairwise/{}->{}", names[edges[e].0], names[edges[e].1]),
@@ -455,7 +456,7 @@ pub fn consistent_zoomout_from_digests(
     Ok(d)
 }
 
-/// The evaluation of one method's maps (`evaluation_stage.rs`): the shapes and edges, and as
+/// The evaluation of one method's maps (`stages/evaluation.rs`): the shapes and edges, and as
 /// inputs each edge's map (`maps`, the digests `MapArtifact` and `status` give) and the digests
 /// of its ground-truth pairs (and symmetric pairs), each shape's mesh (vertex count and area)
 /// and, where computed, its geodesic outputs (matrix and diameter).

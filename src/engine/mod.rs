@@ -5,16 +5,13 @@
 //! | what | file |
 //! |---|---|
 //! | typed views of stored outputs | `artifacts.rs` |
-//! | per-shape stages (eigenbasis, geodesics, SHOT) | `shape_stages.rs` |
-//! | per-edge stages (initial map, Algorithm 1, ZoomOut) | `edge_stages.rs` |
-//! | the cycle basis and the cycle weights (collection stages that read no map) | `cycle_stages.rs` |
-//! | the Eq. 12 solve and the consistent point maps | `consistency_stages.rs` |
-//! | Consistent ZoomOut, and the maps every collection stage stores | `collection_stages.rs` |
+//! | one file per stage, the table of all stages, the one cached path they run by | `stages/` |
+//! | what enters each key | `keys.rs` |
+//! | an edge's name in labels and messages | `edge_name.rs` |
 //! | counting what ran and what was reused | `counters.rs` |
 //! | entries found damaged and recomputed | `repairs.rs` |
 //! | opening the store (full verification, read-only stores, overlays) | `store_access.rs` |
 //! | claims: sharing work with other processes on the store | `sharing.rs` |
-//! | the evaluation of each method's maps | `evaluation_stage.rs` |
 //! | cancelling a run at a stage boundary | `cancel.rs` |
 //!
 //! Which instances a pipeline has, and what each reads, is derived once in `crate::instances`;
@@ -28,18 +25,22 @@
 
 pub mod artifacts;
 pub mod cancel;
-pub mod collection_stages;
-pub mod consistency_stages;
 pub mod counters;
-pub mod cycle_stages;
-pub mod edge_stages;
-pub mod evaluation_stage;
+mod edge_name;
 pub mod keys;
 pub mod repairs;
-pub mod sampled_geodesics;
-pub mod shape_stages;
 pub mod sharing;
+pub mod stages;
 pub mod store_access;
+
+pub use edge_name::EdgeName;
+
+/// The edge stages' shared types where they were before each stage had its own file
+/// (`bench/` and the integration tests import them from here).
+pub mod edge_stages {
+    pub use super::stages::start_selection::{Selection, SelectionInputs, StartChoice};
+    pub use super::EdgeName;
+}
 
 pub use artifacts::{
     ArtifactError, EigenArtifact, GeodesicArtifact, MapArtifact, Provenance, ShotArtifact,

@@ -9,7 +9,8 @@
 use super::store::open_for_compute;
 use super::CancelToken;
 use crate::engine::artifacts::ShotArtifact;
-use crate::engine::edge_stages::{EdgeName, StartChoice};
+use crate::engine::stages::start_selection::StartChoice;
+use crate::engine::EdgeName;
 use crate::engine::{Engine, EngineError, MapArtifact, ShapeInput};
 use crate::instances::{self, stage};
 use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
@@ -352,7 +353,7 @@ impl Pair<'_> {
             PairRefiner::Algorithm1 => {
                 let (ga, gb) = geo.as_ref().expect("geodesics computed for Algorithm 1");
                 let selection = alternative.as_ref().map(|(m, ha, hb)| {
-                    let s = crate::engine::edge_stages::Selection {
+                    let s = crate::engine::stages::start_selection::Selection {
                         criterion: config.pairwise.start_selection,
                         shot: (ha, hb),
                     };

@@ -19,7 +19,7 @@ pub mod shard;
 pub use progress::Progress;
 pub use shard::{Phase, Shard, ShardRun};
 
-use crate::engine::edge_stages::EdgeName;
+use crate::engine::EdgeName;
 use crate::engine::sharing::with_miss_policy;
 use crate::engine::sharing::CLAIM_POLL;
 use crate::engine::{ClaimMode, MissPolicy};
@@ -244,7 +244,7 @@ fn execute(
             let (ei, ej) = (get(&out.eigen[i]), get(&out.eigen[j]));
             let selection = out.alternative_initial[e].get().map(|a| {
                 let shot = (get(&out.shot[i]).as_ref(), get(&out.shot[j]).as_ref());
-                let s = crate::engine::edge_stages::Selection {
+                let s = crate::engine::stages::start_selection::Selection {
                     criterion: c.pairwise.start_selection,
                     shot,
                 };

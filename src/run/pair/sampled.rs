@@ -9,7 +9,7 @@
 //! matrices); they cost what a pair of s-vertex shapes costs, seconds at s = 2000.
 
 use super::{FunctionalMap, Pair, PairErrors, PairInit, PairRefiner, PairResult};
-use crate::engine::edge_stages::StartChoice;
+use crate::engine::stages::start_selection::StartChoice;
 use crate::stages::eval;
 use crate::stages::fmap::multistart::{self, StartSelection};
 use crate::stages::fmap::sampled::{extend_by_cells, extend_map, SampledBasis};
@@ -70,7 +70,7 @@ pub(super) fn attempt(pair: &Pair) -> anyhow::Result<PairResult> {
     ])?;
     let (full_a, full_b) = (ea.spectrum(), eb.spectrum());
     let at = |full: &fmap::Spectrum,
-              g: &crate::engine::sampled_geodesics::SampledGeodesicArtifact| {
+              g: &crate::engine::stages::sampled_geodesics::SampledGeodesicArtifact| {
         let v = g.view();
         AtSamples {
             basis: SampledBasis::restrict(full, v.samples(), v.cell_areas(full.mass)),

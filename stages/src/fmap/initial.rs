@@ -35,3 +35,13 @@ impl crate::Stage for InitialMap {
     const VERSION: u32 = 1;
     type Params = InitialMapParams;
 }
+
+/// A point map given by the caller (`match --init-map`): nothing is computed, and the entry is
+/// keyed by the map's content, so refiners downstream cache on it like on a computed one.
+pub struct GivenMap;
+
+impl crate::Stage for GivenMap {
+    const NAME: &'static str = "given_map";
+    const VERSION: u32 = 1;
+    type Params = ();
+}
