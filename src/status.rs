@@ -192,8 +192,9 @@ pub fn status(
 
 /// The table row of `inst`'s stage (`engine::stages::ALL`).
 fn info(inst: &Instance) -> Result<&'static stages::StageInfo, EngineError> {
-    stages::find(inst.stage)
-        .ok_or_else(|| EngineError::stage("status", &inst.label(), "a stage missing from the table"))
+    stages::find(inst.stage).ok_or_else(|| {
+        EngineError::stage("status", &inst.label(), "a stage missing from the table")
+    })
 }
 
 /// Derives each instance's key from the instance list and the digests found so far.
@@ -240,7 +241,8 @@ impl Keyer<'_> {
     /// derives it with the same `engine::keys` function as a run).
     fn key(&self, n: usize, p: &Probe) -> Result<KeyDescription, EngineError> {
         let inst = &self.list[n];
-        let per_shape = |stage: &str, s: usize| self.shape_instance(stage, s).and_then(|x| self.fresh[x]);
+        let per_shape =
+            |stage: &str, s: usize| self.shape_instance(stage, s).and_then(|x| self.fresh[x]);
         let inputs = KeyInputs {
             config: &self.pipeline.config,
             collection: self.collection,
@@ -255,7 +257,11 @@ impl Keyer<'_> {
                 .iter()
                 .map(|&x| self.fresh[x].expect("a key is derived only from fresh inputs"))
                 .collect(),
-            input_manifests: inst.inputs.iter().map(|&x| self.manifests[x].as_ref()).collect(),
+            input_manifests: inst
+                .inputs
+                .iter()
+                .map(|&x| self.manifests[x].as_ref())
+                .collect(),
             per_shape: &per_shape,
         };
         (info(inst)?.key)(&inputs)

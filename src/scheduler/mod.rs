@@ -19,9 +19,9 @@ pub mod shard;
 pub use progress::Progress;
 pub use shard::{Phase, Shard, ShardRun};
 
-use crate::engine::EdgeName;
 use crate::engine::sharing::with_miss_policy;
 use crate::engine::sharing::CLAIM_POLL;
+use crate::engine::EdgeName;
 use crate::engine::{ClaimMode, MissPolicy};
 use crate::engine::{
     EigenArtifact, Engine, EngineError, GeodesicArtifact, MapArtifact, ShapeInput, ShotArtifact,

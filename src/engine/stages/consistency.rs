@@ -115,9 +115,8 @@ impl PipelineStage for ConsistencySolve {
             .chain(eigen.iter().map(|e| &e.provenance))
             .collect();
         engine.verify_inputs(&read)?;
-        let fail = |e: &dyn std::fmt::Display| {
-            EngineError::stage(name::<Self>(), "the collection", e)
-        };
+        let fail =
+            |e: &dyn std::fmt::Display| EngineError::stage(name::<Self>(), "the collection", e);
         let maps: Vec<Mat<f64>> = pairwise
             .iter()
             .enumerate()

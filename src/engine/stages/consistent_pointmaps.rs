@@ -140,13 +140,11 @@ impl PipelineStage for ConsistentPointMaps {
                 let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
                 let consistent = cycles::consistent_pointmaps(graph, &refs, &spectra, k, m)
                     .map_err(|e| fail(&e))?;
-                let mesh_areas: Vec<f64> =
-                    shapes.iter().map(|s| s.mesh.total_area()).collect();
+                let mesh_areas: Vec<f64> = shapes.iter().map(|s| s.mesh.total_area()).collect();
                 let (t, r) = match params.repair {
                     cycles::RepairRule::Vote => {
                         let own: Vec<&[u32]> = pairwise.iter().map(|p| p.map()).collect();
-                        let cons: Vec<&[u32]> =
-                            consistent.iter().map(|c| c.as_slice()).collect();
+                        let cons: Vec<&[u32]> = consistent.iter().map(|c| c.as_slice()).collect();
                         let vertices: Vec<&[[f64; 3]]> =
                             shapes.iter().map(|s| s.mesh.vertices()).collect();
                         let input = cycles::VoteInput {

@@ -74,9 +74,8 @@ impl PipelineStage for ConsistentZoomOut {
             .chain(eigen.iter().map(|e| &e.provenance))
             .collect();
         engine.verify_inputs(&read)?;
-        let fail = |e: &dyn std::fmt::Display| {
-            EngineError::stage(name::<Self>(), "the collection", e)
-        };
+        let fail =
+            |e: &dyn std::fmt::Display| EngineError::stage(name::<Self>(), "the collection", e);
         let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
         let samples: Option<Vec<Vec<u32>>> = (params.subsample > 0).then(|| {
             i.on.shapes
@@ -85,14 +84,9 @@ impl PipelineStage for ConsistentZoomOut {
                 .collect()
         });
         let initial: Vec<&[u32]> = pairwise.iter().map(|p| p.map()).collect();
-        let report = cycles::consistent_zoomout(
-            &i.on.graph,
-            &spectra,
-            &initial,
-            samples.as_deref(),
-            params,
-        )
-        .map_err(|e| fail(&e))?;
+        let report =
+            cycles::consistent_zoomout(&i.on.graph, &spectra, &initial, samples.as_deref(), params)
+                .map_err(|e| fail(&e))?;
         let mut out = put_edge_maps(store, &report.maps, &report.pointmaps)?;
         let summary = ConsistentZoomOutSummary {
             sizes: report.sizes.clone(),

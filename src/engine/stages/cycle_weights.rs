@@ -59,7 +59,11 @@ impl PipelineStage for CycleWeights {
 
     /// Input: the cycle basis.
     fn key(k: &KeyInputs) -> Result<KeyDescription, EngineError> {
-        keys::cycle_weights(&k.collection_digests(&[], &[]), k.input(0), &k.config.cycles)
+        keys::cycle_weights(
+            &k.collection_digests(&[], &[]),
+            k.input(0),
+            &k.config.cycles,
+        )
     }
 
     fn compute(_: &Engine, store: &Store, i: &Self::Inputs<'_>) -> Result<Outputs, EngineError> {

@@ -49,7 +49,11 @@ impl PipelineStage for Eigenbasis {
         ]))
     }
 
-    fn open(store: &Store, m: &Manifest, _: &Self::Inputs<'_>) -> Result<EigenArtifact, ArtifactError> {
+    fn open(
+        store: &Store,
+        m: &Manifest,
+        _: &Self::Inputs<'_>,
+    ) -> Result<EigenArtifact, ArtifactError> {
         EigenArtifact::open(store, m)
     }
 }

@@ -11,8 +11,8 @@ use super::{find, name, value, KeyInputs, Outputs, PipelineStage, Scope};
 use crate::collection::Collection;
 use crate::engine::artifacts::{named_map_digest, ArtifactError, Provenance};
 use crate::engine::{keys, Engine, EngineError, GeodesicArtifact, StageEvent};
-use crate::evaluation::{assemble, evaluate_method, geodesics_read, MethodEvaluation, MethodMaps};
 use crate::evaluation::RunEvaluation;
+use crate::evaluation::{assemble, evaluate_method, geodesics_read, MethodEvaluation, MethodMaps};
 use cycomatch_cache::{KeyDescription, Lookup, Manifest, Store};
 use cycomatch_stages::eval::EvaluationStage;
 use std::collections::BTreeMap;
@@ -81,7 +81,11 @@ impl PipelineStage for Evaluation {
 
     fn describe(i: &Self::Inputs<'_>) -> Result<KeyDescription, EngineError> {
         let digests: Vec<_> = i.method.maps.iter().map(|m| m.digest).collect();
-        let geo: Vec<_> = i.geodesics.iter().map(|g| g.get().map(|g| g.digest)).collect();
+        let geo: Vec<_> = i
+            .geodesics
+            .iter()
+            .map(|g| g.get().map(|g| g.digest))
+            .collect();
         keys::evaluation(i.collection, i.edges, &digests, &geo)
     }
 
@@ -103,7 +107,11 @@ impl PipelineStage for Evaluation {
         keys::evaluation(k.collection, k.edges, &maps, &geo)
     }
 
-    fn compute(engine: &Engine, store: &Store, i: &Self::Inputs<'_>) -> Result<Outputs, EngineError> {
+    fn compute(
+        engine: &Engine,
+        store: &Store,
+        i: &Self::Inputs<'_>,
+    ) -> Result<Outputs, EngineError> {
         Ok(BTreeMap::from([(
             FIGURES.to_string(),
             store.put_value(&i.figures(engine)?)?,

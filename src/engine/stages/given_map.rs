@@ -4,7 +4,7 @@
 
 use super::{map_outputs, name, KeyInputs, Outputs, PipelineStage, Scope};
 use crate::engine::artifacts::{ArtifactError, MapArtifact};
-use crate::engine::{describe, Engine, EngineError, EdgeName};
+use crate::engine::{describe, EdgeName, Engine, EngineError};
 use cycomatch_cache::{Digest, KeyDescription, Manifest, Store};
 use cycomatch_stages::fmap::initial::GivenMap;
 
@@ -51,7 +51,11 @@ impl PipelineStage for GivenMapStage {
         map_outputs(store, i.map, None)
     }
 
-    fn open(store: &Store, m: &Manifest, i: &Self::Inputs<'_>) -> Result<MapArtifact, ArtifactError> {
+    fn open(
+        store: &Store,
+        m: &Manifest,
+        i: &Self::Inputs<'_>,
+    ) -> Result<MapArtifact, ArtifactError> {
         MapArtifact::open(store, m, (i.map.len(), i.target_vertices))
     }
 }

@@ -56,10 +56,7 @@ impl KeyInputs<'_> {
     pub fn edge(&self) -> (usize, usize) {
         match self.instance.task {
             Some(Task::Initial(e) | Task::Refine(e, _)) => self.edges[e],
-            t => unreachable!(
-                "{} is not an edge stage ({t:?})",
-                self.instance.label()
-            ),
+            t => unreachable!("{} is not an edge stage ({t:?})", self.instance.label()),
         }
     }
 

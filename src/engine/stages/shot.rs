@@ -42,14 +42,22 @@ impl PipelineStage for ShotStage {
         )]))
     }
 
-    fn open(store: &Store, m: &Manifest, _: &Self::Inputs<'_>) -> Result<ShotArtifact, ArtifactError> {
+    fn open(
+        store: &Store,
+        m: &Manifest,
+        _: &Self::Inputs<'_>,
+    ) -> Result<ShotArtifact, ArtifactError> {
         ShotArtifact::open(store, m)
     }
 }
 
 impl Engine {
     /// The SHOT descriptors of `shape` with `params`.
-    pub fn shot(&self, shape: &ShapeInput, params: &ShotParams) -> Result<ShotArtifact, EngineError> {
+    pub fn shot(
+        &self,
+        shape: &ShapeInput,
+        params: &ShotParams,
+    ) -> Result<ShotArtifact, EngineError> {
         self.run_stage::<ShotStage>(&OnShape { shape, params })
     }
 }
