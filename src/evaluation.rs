@@ -13,6 +13,14 @@ use std::sync::{Arc, OnceLock};
 
 /// The method the others are compared with edge by edge ([`EdgeComparison`]).
 pub const PAIRWISE: &str = "pairwise";
+/// The initial maps, as a method.
+pub const INITIAL: &str = "initial";
+/// The consistency refinement's point maps, as a method.
+pub const REFINED: &str = "refined";
+/// Consistent ZoomOut's maps, as a method. A method's name is written here and not taken from
+/// its stage's marker: it names output folders (`maps/<method>/`) and report columns, which a
+/// renamed stage must not move.
+pub const CONSISTENT_ZOOMOUT: &str = "consistent_zoomout";
 
 /// One method's point maps, one per edge in the edge order.
 #[derive(Clone)]

@@ -250,7 +250,7 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
                 &mut out,
                 collection(stage::CONSISTENT_POINTMAPS, Task::Consistency, inputs),
             );
-            collection_maps.push(("refined", maps));
+            collection_maps.push((crate::evaluation::REFINED, maps));
         }
         if c.consistent_zoomout.enabled {
             let maps = push(
@@ -261,12 +261,12 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
                     pairwise_and_eigen.clone(),
                 ),
             );
-            collection_maps.push(("consistent_zoomout", maps));
+            collection_maps.push((crate::evaluation::CONSISTENT_ZOOMOUT, maps));
         }
     }
     // No edge yet (a k-nearest graph before its eigenbases): nothing to evaluate.
     if p.evaluation && p.geodesics && !p.edges.is_empty() {
-        let mut methods: Vec<(&str, Vec<usize>)> = vec![("initial", initial)];
+        let mut methods: Vec<(&str, Vec<usize>)> = vec![(crate::evaluation::INITIAL, initial)];
         for (ri, (r, maps)) in c.pairwise.refiners.iter().zip(refined).enumerate() {
             let name = match ri {
                 0 => crate::evaluation::PAIRWISE,
@@ -401,5 +401,66 @@ mod tests {
             stages(&zoomout),
             [EIGENBASIS, SHOT, EIGENBASIS, SHOT, INITIAL_MAP, ZOOMOUT]
         );
+    }
+
+    /// Every instance's stage has a row in the stage table (`engine::stages::ALL`) of its
+    /// scope, and reads only stages that row declares as inputs: the table's input lists are
+    /// checked against the one derivation of the DAG, on a pipeline with every stage (both
+    /// initial maps, two refiners, both collection stages, the evaluation) and on `match`'s
+    /// pairs (a given map in the initial map's place).
+    #[test]
+    fn instances_read_only_what_their_table_row_declares() {
+        use crate::engine::stages::{find, Scope};
+        let (config, _) = crate::pipeline::load::config_from(
+            "[collection]\nsynthetic = {}\n\
+             [pairwise]\ninit = \"fit_and_shot\"\nrefiners = [\"algorithm1\", \"zoomout\"]\n\
+             [consistent_zoomout]\nenabled = true\n",
+            &[],
+            std::path::Path::new("p.toml"),
+        )
+        .unwrap();
+        let shapes: Vec<String> = (0..4).map(|s| format!("s{s}")).collect();
+        let edges: Vec<(usize, usize)> = (0..4)
+            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
+            .collect();
+        let all = instances(&Pipeline {
+            config: &config,
+            shapes: &shapes,
+            edges: &edges,
+            geodesics: true,
+            evaluation: true,
+        });
+        let given = pair(&config, None, Some(RefinerKind::Zoomout), true);
+        let mut seen = std::collections::BTreeSet::new();
+        for list in [&all, &given] {
+            for i in list.iter() {
+                let row = find(i.stage).unwrap_or_else(|| panic!("{} has no row", i.stage));
+                seen.insert(i.stage);
+                assert_eq!(
+                    i.shape.is_some(),
+                    row.scope == Scope::Shape,
+                    "{}",
+                    i.label()
+                );
+                assert_eq!(
+                    i.task.is_none(),
+                    row.scope == Scope::Method,
+                    "{}",
+                    i.label()
+                );
+                for &k in &i.inputs {
+                    assert!(
+                        row.inputs.contains(&list[k].stage),
+                        "{} reads {}, which its row does not declare",
+                        i.label(),
+                        list[k].label()
+                    );
+                }
+            }
+        }
+        // Every row of the table is met above, so none of its input lists goes unchecked.
+        let rows: std::collections::BTreeSet<&str> =
+            crate::engine::stages::ALL.iter().map(|s| s.name).collect();
+        assert_eq!(seen, rows, "every stage of the table is exercised");
     }
 }

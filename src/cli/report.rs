@@ -250,7 +250,8 @@ fn cycle_picture(
 
 /// The methods worth a picture: the final one of each kind that ran.
 fn pictured_methods(x: &Executed) -> Vec<usize> {
-    let order = ["initial", "pairwise", "refined", "consistent_zoomout"];
+    use crate::evaluation::{CONSISTENT_ZOOMOUT, INITIAL, PAIRWISE, REFINED};
+    let order = [INITIAL, PAIRWISE, REFINED, CONSISTENT_ZOOMOUT];
     let mut out: Vec<usize> = order
         .iter()
         .filter_map(|n| x.methods.iter().position(|m| m.name == *n))
@@ -299,7 +300,8 @@ pub fn build(x: &Executed, a: &Args) -> anyhow::Result<html::Report> {
 
     if let Some(e) = &evaluation {
         let mut tables = vec![methods_table(e)];
-        let last = ["refined", "consistent_zoomout", "pairwise"]
+        use crate::evaluation::{CONSISTENT_ZOOMOUT, PAIRWISE, REFINED};
+        let last = [REFINED, CONSISTENT_ZOOMOUT, PAIRWISE]
             .iter()
             .find(|m| e.methods.contains_key(**m));
         if let Some(t) = last.and_then(|m| worst_cycles_table(e, m, 10)) {

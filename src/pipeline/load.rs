@@ -197,13 +197,13 @@ fn check_overrides(
         let needs = [
             (
                 uses(RefinerKind::Algorithm1),
-                "algorithm1",
+                RefinerKind::Algorithm1.name(),
                 "refine.k",
                 c.refine.k,
             ),
             (
                 uses(RefinerKind::Zoomout),
-                "zoomout",
+                RefinerKind::Zoomout.name(),
                 "zoomout.k_end",
                 c.zoomout.k_end,
             ),

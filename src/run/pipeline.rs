@@ -155,12 +155,18 @@ pub fn execute_pipeline(pipeline: Pipeline, options: &RunOptions) -> anyhow::Res
         // (`Engine::evaluation`).
         let missing: Vec<String> = st
             .iter()
-            .filter(|t| t.state == crate::status::State::Stale && t.stage != "evaluation")
+            .filter(|t| {
+                t.state == crate::status::State::Stale
+                    && t.stage != crate::instances::stage::EVALUATION
+            })
             .map(|t| format!("{}: {}", t.label, t.reasons.join("; ")))
             .collect();
         let waiting = st
             .iter()
-            .filter(|t| t.state == crate::status::State::Waiting && t.stage != "evaluation")
+            .filter(|t| {
+                t.state == crate::status::State::Waiting
+                    && t.stage != crate::instances::stage::EVALUATION
+            })
             .count();
         if !missing.is_empty() {
             return Err(EngineError::ReadOnlyMiss {
@@ -313,7 +319,7 @@ fn methods_of(outputs: &scheduler::Outputs) -> Vec<MethodMaps> {
             .collect()
     };
     let mut methods = vec![MethodMaps {
-        name: "initial".into(),
+        name: crate::evaluation::INITIAL.into(),
         maps: finished(&outputs.initial),
     }];
     for (k, (r, slots)) in outputs.refined.iter().enumerate() {
@@ -329,13 +335,13 @@ fn methods_of(outputs: &scheduler::Outputs) -> Vec<MethodMaps> {
     }
     if let Some(maps) = outputs.consistent.get() {
         methods.push(MethodMaps {
-            name: "refined".into(),
+            name: crate::evaluation::REFINED.into(),
             maps: maps.clone(),
         });
     }
     if let Some(maps) = outputs.consistent_zoomout.get() {
         methods.push(MethodMaps {
-            name: "consistent_zoomout".into(),
+            name: crate::evaluation::CONSISTENT_ZOOMOUT.into(),
             maps: maps.clone(),
         });
     }
