@@ -9,6 +9,7 @@
 //! basis, cycle weights, solve and point maps). The evaluation's instances belong to no task: a run evaluates
 //! after the DAG.
 
+use crate::engine::stages;
 use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
 
 /// One unit of the scheduler's work.
@@ -149,7 +150,22 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
         );
     }
     let shots = |i: usize, j: usize| -> Vec<usize> { shot[i].into_iter().chain(shot[j]).collect() };
-    let geos = |i: usize, j: usize| -> Vec<usize> { geo[i].into_iter().chain(geo[j]).collect() };
+    // A refiner reads, besides its start, the per-shape stages its table row declares
+    // (`engine::stages::ALL`), in the row's order, the source's then the target's.
+    let shape_instance: std::collections::HashMap<(&str, usize), usize> = out
+        .iter()
+        .enumerate()
+        .filter_map(|(k, x)| x.shape.map(|s| ((x.stage, s), k)))
+        .collect();
+    let per_shape_inputs = |r: RefinerKind, i: usize, j: usize| -> Vec<usize> {
+        let row = stages::find(refiner_stage(r)).expect("every refiner has a row");
+        row.inputs
+            .iter()
+            .filter(|st| stages::find(st).is_some_and(|s| s.scope == stages::Scope::Shape))
+            .flat_map(|&st| [i, j].map(|s| shape_instance.get(&(st, s)).copied()))
+            .flatten()
+            .collect()
+    };
     // Per edge: the initial map, and each refiner's final instance.
     let mut initial = Vec::new();
     let mut refined: Vec<Vec<usize>> = vec![Vec::new(); c.pairwise.refiners.len()];
@@ -186,10 +202,8 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
         for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
             let task = Task::Refine(e, r);
             let refine = |start: usize| {
-                let mut inputs = vec![start, eigen[i], eigen[j]];
-                if r == RefinerKind::Algorithm1 {
-                    inputs.extend(geos(i, j));
-                }
+                let mut inputs = vec![start];
+                inputs.extend(per_shape_inputs(r, i, j));
                 inputs
             };
             let mut last = push(

@@ -27,8 +27,21 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use thiserror::Error;
 
-/// The sections that take per-shape overrides.
-pub const PER_SHAPE_SECTIONS: [&str; 3] = ["eigenbasis", "geodesics", "shot"];
+/// The sections that take per-shape overrides: the per-shape stages' (each stated in its stage's
+/// definition, `engine::stages`).
+pub const PER_SHAPE_SECTIONS: [&str; 3] = [EIGENBASIS, GEODESICS, SHOT];
+
+const EIGENBASIS: &str = section::<crate::engine::stages::eigenbasis::Eigenbasis>();
+const GEODESICS: &str = section::<crate::engine::stages::geodesics::GeodesicsStage>();
+const SHOT: &str = section::<crate::engine::stages::shot::ShotStage>();
+
+/// A per-shape stage's section.
+const fn section<S: crate::engine::stages::PipelineStage>() -> &'static str {
+    match S::SECTION {
+        Some(s) => s,
+        None => panic!("a per-shape stage has a section"),
+    }
+}
 
 /// `[shapes]` as written: shape → section → key → value, each value with its byte range in the
 /// (post-`--set`) text, so errors can name the line.
@@ -195,17 +208,17 @@ impl PipelineConfig {
         };
         for (section, keys) in sections {
             let section: &'static str = match section.as_str() {
-                "eigenbasis" => {
-                    p.eigenbasis = overlay(&self.eigenbasis, shape, "eigenbasis", keys)?;
-                    "eigenbasis"
+                EIGENBASIS => {
+                    p.eigenbasis = overlay(&self.eigenbasis, shape, EIGENBASIS, keys)?;
+                    EIGENBASIS
                 }
-                "geodesics" => {
-                    p.geodesics = overlay(&self.geodesics, shape, "geodesics", keys)?;
-                    "geodesics"
+                GEODESICS => {
+                    p.geodesics = overlay(&self.geodesics, shape, GEODESICS, keys)?;
+                    GEODESICS
                 }
-                "shot" => {
-                    p.shot = overlay(&self.shot, shape, "shot", keys)?;
-                    "shot"
+                SHOT => {
+                    p.shot = overlay(&self.shot, shape, SHOT, keys)?;
+                    SHOT
                 }
                 other => {
                     return Err(OverrideError {

@@ -218,6 +218,19 @@ mod tests {
         }
     }
 
+    /// Every stage's section is a section of the pipeline file (a field of `PipelineConfig`,
+    /// whose serde name is what users write).
+    #[test]
+    fn every_section_is_one_of_the_pipeline_file() {
+        let config = crate::run::pair::settings(&[]).unwrap();
+        let file = serde_json::to_value(&config).unwrap();
+        for s in ALL {
+            if let Some(section) = s.section {
+                assert!(file.get(section).is_some(), "{}: no [{section}]", s.name);
+            }
+        }
+    }
+
     /// The per-shape stages' sections are exactly those that take per-shape overrides.
     #[test]
     fn per_shape_sections_are_the_overridable_ones() {
