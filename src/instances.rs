@@ -418,7 +418,8 @@ mod tests {
     }
 
     /// Every instance's stage has a row in the stage table (`engine::stages::ALL`) of its
-    /// scope, and reads only stages that row declares as inputs: the table's input lists are
+    /// scope, shared by the other stages of its task, and reads only stages that row declares
+    /// as inputs: the table's input lists are
     /// checked against the one derivation of the DAG, on a pipeline with every stage (both
     /// initial maps, two refiners, both collection stages, the evaluation) and on `match`'s
     /// pairs (a given map in the initial map's place).
@@ -462,6 +463,10 @@ mod tests {
                     "{}",
                     i.label()
                 );
+                // A task's phase is its kind's scope (`scheduler::Phase::of`): its stages share it.
+                if let Some(t) = i.task {
+                    assert_eq!(find(t.kind()).map(|k| k.scope), Some(row.scope));
+                }
                 for &k in &i.inputs {
                     assert!(
                         row.inputs.contains(&list[k].stage),

@@ -35,11 +35,15 @@ impl Phase {
         }
     }
 
+    /// The phase of `task`: the scope of its stages (`Task::kind`'s row in the stage table;
+    /// the stages one task runs share their scope).
     pub fn of(task: Task) -> Phase {
-        match task {
-            Task::Eigenbasis(_) | Task::Geodesics(_) | Task::Shot(_) => Phase::Shapes,
-            Task::Initial(_) | Task::Refine(..) => Phase::Edges,
-            Task::Consistency | Task::ConsistentZoomOut => Phase::Collection,
+        use crate::engine::stages::{find, Scope};
+        match find(task.kind()).map(|s| s.scope) {
+            Some(Scope::Shape) => Phase::Shapes,
+            Some(Scope::Edge) => Phase::Edges,
+            Some(Scope::Collection | Scope::Method) => Phase::Collection,
+            None => unreachable!("{} has no row in the stage table", task.kind()),
         }
     }
 }

@@ -12,7 +12,8 @@
 //! instance's key and section from its table row ([`StageInfo::key`], [`StageInfo::section`]),
 //! `graph` labels per-shape nodes from it, and a test checks every instance reads only the stages
 //! its row declares ([`StageInfo::inputs`]). The scheduler runs the tasks `instances::tasks`
-//! derives from that list.
+//! derives from that list, a sharded run's phase of a task being its stages' scope
+//! (`scheduler::Phase::of`).
 //!
 //! | file | stage |
 //! |---|---|
