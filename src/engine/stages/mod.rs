@@ -242,4 +242,99 @@ mod tests {
             .collect();
         assert_eq!(sections, crate::pipeline::overrides::PER_SHAPE_SECTIONS);
     }
+
+    /// Every row's dry-run key names its stage and its marker's VERSION, on every instance of a
+    /// pipeline with every stage: bumping a marker's VERSION changes the key of each instance
+    /// of its stage, and no stage is keyed under another's name. (The given map, which no dry
+    /// run can key, says so.)
+    #[test]
+    fn every_key_names_its_stage_and_version() {
+        use crate::instances::{instances, pair, Pipeline};
+        let (config, _) = crate::pipeline::load::config_from(
+            "[collection]\nsynthetic = {}\n\
+             [pairwise]\ninit = \"fit_and_shot\"\nrefiners = [\"algorithm1\", \"zoomout\"]\n\
+             [consistent_zoomout]\nenabled = true\n",
+            &[],
+            std::path::Path::new("p.toml"),
+        )
+        .unwrap();
+        let shapes: Vec<crate::engine::ShapeInput> = (0..3)
+            .map(|s| {
+                let mesh = cycomatch_stages::primitives::icosphere(1);
+                crate::engine::ShapeInput::new(format!("s{s}"), mesh)
+            })
+            .collect();
+        let collection = crate::collection::Collection {
+            shapes,
+            truth: crate::collection::GroundTruth::None,
+            symmetric: None,
+            source: "synthetic".into(),
+        };
+        let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
+        let meshes: Vec<_> = collection.shapes.iter().map(|s| s.digest).collect();
+        let params: Vec<_> = names
+            .iter()
+            .map(|n| config.shape_params(n).unwrap())
+            .collect();
+        let edges = [(0, 1), (1, 2), (2, 0), (1, 0)];
+        let list = instances(&Pipeline {
+            config: &config,
+            shapes: &names,
+            edges: &edges,
+            geodesics: true,
+            evaluation: true,
+        });
+        // Each instance's output digest stands in for what a store would hold; a collection
+        // entry's manifest (whose per-edge maps the evaluation names) is an empty one.
+        let digest = |x: usize| cycomatch_cache::Digest::of_bytes(&(x as u64).to_le_bytes());
+        let empty = cycomatch_cache::KeyDescription::from_serialize("test", 1, &()).unwrap();
+        let manifest = Manifest {
+            key: empty.key(),
+            description: empty,
+            label: "test/collection".into(),
+            outputs: BTreeMap::new(),
+            created: 0,
+            compute_seconds: None,
+        };
+        let per_shape = |st: &str, s: usize| {
+            list.iter()
+                .position(|i| i.stage == st && i.shape == Some(s))
+                .map(digest)
+        };
+        let key_of = |list: &[crate::instances::Instance], n: usize| {
+            let inst = &list[n];
+            let row = find(inst.stage).unwrap();
+            let k = KeyInputs {
+                config: &config,
+                collection: &collection,
+                names: &names,
+                edges: &edges,
+                meshes: &meshes,
+                list,
+                instance: inst,
+                shape_params: inst.shape.map(|s| &params[s]),
+                inputs: inst.inputs.iter().map(|&x| digest(x)).collect(),
+                input_manifests: inst
+                    .inputs
+                    .iter()
+                    .map(|&x| {
+                        (find(list[x].stage).unwrap().scope == Scope::Collection)
+                            .then_some(&manifest)
+                    })
+                    .collect(),
+                per_shape: &per_shape,
+            };
+            ((row.key)(&k), row)
+        };
+        for n in 0..list.len() {
+            let (d, row) = key_of(&list, n);
+            let d = d.unwrap_or_else(|e| panic!("{}: {e}", list[n].label()));
+            assert_eq!((d.stage.as_str(), d.version), (row.name, row.version));
+        }
+        let given = pair(&config, None, None, false);
+        let at = given
+            .iter()
+            .position(|i| i.stage == name::<given_map::GivenMapStage>());
+        assert!(key_of(&given, at.unwrap()).0.is_err());
+    }
 }
