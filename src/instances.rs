@@ -9,6 +9,7 @@
 //! basis, cycle weights, solve and point maps). The evaluation's instances belong to no task: a run evaluates
 //! after the DAG.
 
+use crate::engine::stages;
 use crate::pipeline::config::{InitKind, PipelineConfig, RefinerKind};
 
 /// One unit of the scheduler's work.
@@ -41,26 +42,25 @@ impl Task {
     }
 }
 
-/// The stages' names, from their `stages/` markers (the one place each is spelled).
+/// The stages' names, from their definitions (`engine::stages`, each its `stages/` marker's
+/// `NAME`: the one place each is spelled).
 pub mod stage {
-    use cycomatch_stages::Stage;
-    pub const EIGENBASIS: &str = cycomatch_stages::eigen::EigenbasisStage::NAME;
-    pub const GEODESICS: &str = cycomatch_stages::geodesic::Geodesics::NAME;
-    pub const SHOT: &str = cycomatch_stages::shot::Shot::NAME;
-    pub const INITIAL_MAP: &str = cycomatch_stages::fmap::initial::InitialMap::NAME;
-    pub const ALGORITHM1: &str = cycomatch_stages::fmap::algorithm1::Algorithm1::NAME;
-    pub const ZOOMOUT: &str = cycomatch_stages::fmap::zoomout::ZoomOut::NAME;
-    pub const START_SELECTION: &str = cycomatch_stages::fmap::multistart::StartSelectionStage::NAME;
-    pub const CYCLE_BASIS: &str = cycomatch_stages::cycles::CycleBasisStage::NAME;
-    pub const CYCLE_WEIGHTS: &str = cycomatch_stages::cycles::CycleWeightsStage::NAME;
-    pub const CONSISTENCY: &str = cycomatch_stages::cycles::ConsistencyStage::NAME;
-    pub const CONSISTENT_POINTMAPS: &str = cycomatch_stages::cycles::ConsistentPointMapsStage::NAME;
-    pub const CONSISTENT_ZOOMOUT: &str =
-        cycomatch_stages::cycles::consistent_zoomout::ConsistentZoomOutStage::NAME;
-    pub const EVALUATION: &str = cycomatch_stages::eval::EvaluationStage::NAME;
-    /// A map given by the caller (`match --init-map`): an entry keyed by its content, with no
-    /// `stages/` marker since nothing is computed.
-    pub const GIVEN_MAP: &str = "given_map";
+    use crate::engine::stages::{self as s, name};
+    pub const EIGENBASIS: &str = name::<s::eigenbasis::Eigenbasis>();
+    pub const GEODESICS: &str = name::<s::geodesics::GeodesicsStage>();
+    pub const SHOT: &str = name::<s::shot::ShotStage>();
+    pub const INITIAL_MAP: &str = name::<s::initial_map::InitialMapStage>();
+    pub const ALGORITHM1: &str = name::<s::algorithm1::Algorithm1Stage>();
+    pub const ZOOMOUT: &str = name::<s::zoomout::ZoomOutStage>();
+    pub const START_SELECTION: &str = name::<s::start_selection::StartSelectionStep>();
+    pub const CYCLE_BASIS: &str = name::<s::cycle_basis::CycleBasis>();
+    pub const CYCLE_WEIGHTS: &str = name::<s::cycle_weights::CycleWeights>();
+    pub const CONSISTENCY: &str = name::<s::consistency::ConsistencySolve>();
+    pub const CONSISTENT_POINTMAPS: &str = name::<s::consistent_pointmaps::ConsistentPointMaps>();
+    pub const CONSISTENT_ZOOMOUT: &str = name::<s::consistent_zoomout::ConsistentZoomOut>();
+    pub const EVALUATION: &str = name::<s::evaluation::Evaluation>();
+    /// A map given by the caller (`match --init-map`): an entry keyed by its content.
+    pub const GIVEN_MAP: &str = name::<s::given_map::GivenMapStage>();
 }
 
 /// The suffix of the second start's instances on a two-start edge (`A->B (shot)`).
@@ -150,7 +150,22 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
         );
     }
     let shots = |i: usize, j: usize| -> Vec<usize> { shot[i].into_iter().chain(shot[j]).collect() };
-    let geos = |i: usize, j: usize| -> Vec<usize> { geo[i].into_iter().chain(geo[j]).collect() };
+    // A refiner reads, besides its start, the per-shape stages its table row declares
+    // (`engine::stages::ALL`), in the row's order, the source's then the target's.
+    let shape_instance: std::collections::HashMap<(&str, usize), usize> = out
+        .iter()
+        .enumerate()
+        .filter_map(|(k, x)| x.shape.map(|s| ((x.stage, s), k)))
+        .collect();
+    let per_shape_inputs = |r: RefinerKind, i: usize, j: usize| -> Vec<usize> {
+        let row = stages::find(refiner_stage(r)).expect("every refiner has a row");
+        row.inputs
+            .iter()
+            .filter(|st| stages::find(st).is_some_and(|s| s.scope == stages::Scope::Shape))
+            .flat_map(|&st| [i, j].map(|s| shape_instance.get(&(st, s)).copied()))
+            .flatten()
+            .collect()
+    };
     // Per edge: the initial map, and each refiner's final instance.
     let mut initial = Vec::new();
     let mut refined: Vec<Vec<usize>> = vec![Vec::new(); c.pairwise.refiners.len()];
@@ -187,10 +202,8 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
         for (ri, &r) in c.pairwise.refiners.iter().enumerate() {
             let task = Task::Refine(e, r);
             let refine = |start: usize| {
-                let mut inputs = vec![start, eigen[i], eigen[j]];
-                if r == RefinerKind::Algorithm1 {
-                    inputs.extend(geos(i, j));
-                }
+                let mut inputs = vec![start];
+                inputs.extend(per_shape_inputs(r, i, j));
                 inputs
             };
             let mut last = push(
@@ -251,7 +264,7 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
                 &mut out,
                 collection(stage::CONSISTENT_POINTMAPS, Task::Consistency, inputs),
             );
-            collection_maps.push(("refined", maps));
+            collection_maps.push((crate::evaluation::REFINED, maps));
         }
         if c.consistent_zoomout.enabled {
             let maps = push(
@@ -262,12 +275,12 @@ pub fn instances(p: &Pipeline) -> Vec<Instance> {
                     pairwise_and_eigen.clone(),
                 ),
             );
-            collection_maps.push(("consistent_zoomout", maps));
+            collection_maps.push((crate::evaluation::CONSISTENT_ZOOMOUT, maps));
         }
     }
     // No edge yet (a k-nearest graph before its eigenbases): nothing to evaluate.
     if p.evaluation && p.geodesics && !p.edges.is_empty() {
-        let mut methods: Vec<(&str, Vec<usize>)> = vec![("initial", initial)];
+        let mut methods: Vec<(&str, Vec<usize>)> = vec![(crate::evaluation::INITIAL, initial)];
         for (ri, (r, maps)) in c.pairwise.refiners.iter().zip(refined).enumerate() {
             let name = match ri {
                 0 => crate::evaluation::PAIRWISE,
@@ -402,5 +415,71 @@ mod tests {
             stages(&zoomout),
             [EIGENBASIS, SHOT, EIGENBASIS, SHOT, INITIAL_MAP, ZOOMOUT]
         );
+    }
+
+    /// Every instance's stage has a row in the stage table (`engine::stages::ALL`) of its
+    /// scope, shared by the other stages of its task, and reads only stages that row declares
+    /// as inputs: the table's input lists are
+    /// checked against the one derivation of the DAG, on a pipeline with every stage (both
+    /// initial maps, two refiners, both collection stages, the evaluation) and on `match`'s
+    /// pairs (a given map in the initial map's place).
+    #[test]
+    fn instances_read_only_what_their_table_row_declares() {
+        use crate::engine::stages::{find, Scope};
+        let (config, _) = crate::pipeline::load::config_from(
+            "[collection]\nsynthetic = {}\n\
+             [pairwise]\ninit = \"fit_and_shot\"\nrefiners = [\"algorithm1\", \"zoomout\"]\n\
+             [consistent_zoomout]\nenabled = true\n",
+            &[],
+            std::path::Path::new("p.toml"),
+        )
+        .unwrap();
+        let shapes: Vec<String> = (0..4).map(|s| format!("s{s}")).collect();
+        let edges: Vec<(usize, usize)> = (0..4)
+            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
+            .collect();
+        let all = instances(&Pipeline {
+            config: &config,
+            shapes: &shapes,
+            edges: &edges,
+            geodesics: true,
+            evaluation: true,
+        });
+        let given = pair(&config, None, Some(RefinerKind::Zoomout), true);
+        let mut seen = std::collections::BTreeSet::new();
+        for list in [&all, &given] {
+            for i in list.iter() {
+                let row = find(i.stage).unwrap_or_else(|| panic!("{} has no row", i.stage));
+                seen.insert(i.stage);
+                assert_eq!(
+                    i.shape.is_some(),
+                    row.scope == Scope::Shape,
+                    "{}",
+                    i.label()
+                );
+                assert_eq!(
+                    i.task.is_none(),
+                    row.scope == Scope::Method,
+                    "{}",
+                    i.label()
+                );
+                // A task's phase is its kind's scope (`scheduler::Phase::of`): its stages share it.
+                if let Some(t) = i.task {
+                    assert_eq!(find(t.kind()).map(|k| k.scope), Some(row.scope));
+                }
+                for &k in &i.inputs {
+                    assert!(
+                        row.inputs.contains(&list[k].stage),
+                        "{} reads {}, which its row does not declare",
+                        i.label(),
+                        list[k].label()
+                    );
+                }
+            }
+        }
+        // Every row of the table is met above, so none of its input lists goes unchecked.
+        let rows: std::collections::BTreeSet<&str> =
+            crate::engine::stages::ALL.iter().map(|s| s.name).collect();
+        assert_eq!(seen, rows, "every stage of the table is exercised");
     }
 }
