@@ -77,11 +77,7 @@ fn print_summary(s: &RunSummary) {
         s.pipeline, s.collection, s.shapes, s.edges, s.seconds
     );
     // The stage column is as wide as the longest name (`consistent_pointmaps` is 20).
-    let w = s
-        .stages
-        .iter()
-        .map(|(name, _)| name.len())
-        .fold(14, usize::max);
+    let w = s.stages.keys().map(|name| name.len()).fold(14, usize::max);
     println!(
         "  {:<w$} {:>9} {:>7} {:>10}",
         "stage", "computed", "cached", "seconds"

@@ -48,7 +48,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }] += 1;
     }
     // The stage column is as wide as the longest name.
-    let w = counts.iter().map(|(s, _)| s.len()).fold(14, usize::max);
+    let w = counts.keys().map(|s| s.len()).fold(14, usize::max);
     println!(
         "{:<w$} {:>6} {:>6} {:>8}",
         "stage", "fresh", "stale", "waiting"
