@@ -182,7 +182,15 @@ pub fn match_pair(
     let init = init_of(init, init_map)?;
     let refiner = refiner_of(refiner)?;
     let set = convert::overrides(overrides)?;
-    let config = pair::settings(&set).or_py()?;
+    let mut config = pair::settings(&set).or_py()?;
+    if let Some(note) = pair::auto_samples::apply(
+        &mut config,
+        pair::auto_samples::samples_chosen(&set),
+        [source.mesh.n_vertices(), target.mesh.n_vertices()],
+        refiner,
+    ) {
+        eprintln!("cycomatch: {note}");
+    }
     let truth = truth_of(gt, source.mesh.n_vertices(), target.mesh.n_vertices())?;
     let cancel = CancelToken::new();
     let options = PairOptions {

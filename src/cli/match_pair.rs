@@ -116,7 +116,7 @@ struct MatchReport {
 
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let started = std::time::Instant::now();
-    let config = pair::settings(&a.set)?;
+    let mut config = pair::settings(&a.set)?;
     let load = |p: &Path| -> anyhow::Result<ShapeInput> {
         let mesh = io::read_mesh(p)?;
         let name = p
@@ -148,6 +148,15 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         RefinerArg::Zoomout => PairRefiner::Zoomout,
         RefinerArg::None => PairRefiner::None,
     };
+    let auto_note = pair::auto_samples::apply(
+        &mut config,
+        pair::auto_samples::samples_chosen(&a.set),
+        [sa.mesh.n_vertices(), sb.mesh.n_vertices()],
+        refiner,
+    );
+    if let Some(note) = &auto_note {
+        eprintln!("note: {note}");
+    }
     let truth = ground_truth(&a, &sa, &sb)?;
     let options = PairOptions {
         store: Some(crate::run::store::store_dir(a.cache.as_deref())),
@@ -190,7 +199,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         seconds: started.elapsed().as_secs_f64(),
         stages: result.stages,
         repaired: result.repaired,
-        warnings: result.warnings,
+        warnings: result.warnings.into_iter().chain(auto_note).collect(),
     };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

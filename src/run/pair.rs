@@ -20,6 +20,7 @@ use crate::stages::fmap::algorithm1::IterationReport;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+pub mod auto_samples;
 mod sampled;
 
 /// The initial map of a pair.
