@@ -18,7 +18,7 @@ use cycomatch_stages::cycles::{
     self, ConsistencyParams, ConsistentPointMapsStage, PointMapExtraction,
 };
 use cycomatch_stages::fmap;
-use faer::Mat;
+use faer::MatRef;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -104,9 +104,9 @@ impl PipelineStage for ConsistentPointMaps {
         engine.verify_inputs(&read)?;
         let fail =
             |e: &dyn std::fmt::Display| EngineError::stage(name::<Self>(), "the collection", e);
-        let refined: Vec<Mat<f64>> = (0..edges.len())
-            .map(|e| solved.fmap(e).to_owned())
-            .collect();
+        // Views of the stored (mapped) maps: at 80 shapes an owned copy was 1.2 GB of the
+        // collection phase's anonymous memory.
+        let refined: Vec<MatRef<'_, f64>> = (0..edges.len()).map(|e| solved.fmap(e)).collect();
         let mut repaired = None;
         let (point_maps, latent) = match params.point_maps {
             PointMapExtraction::Pairwise => (
@@ -114,12 +114,7 @@ impl PipelineStage for ConsistentPointMaps {
                     .par_iter()
                     .zip(refined.par_iter())
                     .map(|(&(i, j), c)| {
-                        fmap::fmap_to_pointmap(
-                            &eigen[i].spectrum(),
-                            &eigen[j].spectrum(),
-                            c.as_ref(),
-                            None,
-                        )
+                        fmap::fmap_to_pointmap(&eigen[i].spectrum(), &eigen[j].spectrum(), *c, None)
                     })
                     .collect::<Result<Vec<Vec<u32>>, _>>()
                     .map_err(|e| fail(&e))?,
@@ -136,9 +131,8 @@ impl PipelineStage for ConsistentPointMaps {
                     k => k.min(full),
                 };
                 let m = ((params.latent_ratio * k as f64).floor() as usize).max(1);
-                let refs: Vec<_> = refined.iter().map(|c| c.as_ref()).collect();
                 let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
-                let consistent = cycles::consistent_pointmaps(graph, &refs, &spectra, k, m)
+                let consistent = cycles::consistent_pointmaps(graph, &refined, &spectra, k, m)
                     .map_err(|e| fail(&e))?;
                 let mesh_areas: Vec<f64> = shapes.iter().map(|s| s.mesh.total_area()).collect();
                 let (t, r) = match params.repair {

@@ -87,7 +87,11 @@ impl PipelineStage for ConsistentZoomOut {
         let report =
             cycles::consistent_zoomout(&i.on.graph, &spectra, &initial, samples.as_deref(), params)
                 .map_err(|e| fail(&e))?;
-        let mut out = put_edge_maps(store, &report.maps, &report.pointmaps)?;
+        let mut out = put_edge_maps(
+            store,
+            &report.maps.iter().map(|c| c.as_ref()).collect::<Vec<_>>(),
+            &report.pointmaps,
+        )?;
         let summary = ConsistentZoomOutSummary {
             sizes: report.sizes.clone(),
             latent_residual: report.latent_residual.clone(),

@@ -6,7 +6,7 @@ use super::Outputs;
 use crate::engine::artifacts::{row_major, ArtifactError, MapArtifact};
 use crate::engine::{EngineError, ShapeInput};
 use cycomatch_cache::{Manifest, Store};
-use faer::Mat;
+use faer::MatRef;
 use serde::de::DeserializeOwned;
 use std::collections::BTreeMap;
 
@@ -29,14 +29,14 @@ pub(crate) fn map_outputs(
 /// A collection stage's per-edge outputs: `fmap/{e}` and `map/{e}` for every edge `e`.
 pub(crate) fn put_edge_maps(
     store: &Store,
-    fmaps: &[Mat<f64>],
+    fmaps: &[MatRef<'_, f64>],
     point_maps: &[Vec<u32>],
 ) -> Result<Outputs, EngineError> {
     let mut out = BTreeMap::new();
     for (e, (c, t)) in fmaps.iter().zip(point_maps).enumerate() {
         out.insert(
             format!("fmap/{e}"),
-            store.put_array(&row_major(c.as_ref()), &[c.nrows(), c.ncols()])?,
+            store.put_array(&row_major(*c), &[c.nrows(), c.ncols()])?,
         );
         out.insert(format!("map/{e}"), store.put_array(t, &[t.len()])?);
     }
