@@ -25,7 +25,7 @@ use crate::engine::artifacts::{
 use crate::engine::{keys, Engine, EngineError, ShapeInput};
 use cycomatch_cache::{ArrayBlob, Digest, KeyDescription, Manifest, Store};
 use cycomatch_stages::cycles::{self, ConsistencyParams, ConsistencyStage, CycleWeightsParams};
-use faer::{Mat, MatRef};
+use faer::MatRef;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -117,11 +117,12 @@ impl PipelineStage for ConsistencySolve {
         engine.verify_inputs(&read)?;
         let fail =
             |e: &dyn std::fmt::Display| EngineError::stage(name::<Self>(), "the collection", e);
-        let maps: Vec<Mat<f64>> = pairwise
+        // Views of the stored (mapped) maps, not copies: the solve makes its own unit-area copy.
+        let maps: Vec<MatRef<'_, f64>> = pairwise
             .iter()
             .enumerate()
             .map(|(e, p)| {
-                p.fmap().map(|c| c.to_owned()).ok_or_else(|| {
+                p.fmap().ok_or_else(|| {
                     fail(&format!("edge {e} has no functional map: use a refiner (algorithm1 or zoomout) before the consistency stage"))
                 })
             })

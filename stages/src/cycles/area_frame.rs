@@ -13,7 +13,7 @@
 use super::graph::ShapeGraph;
 use super::refine::{refine_consistency, ConsistencyParams, ConsistencyReport};
 use super::{CyclesError, WeightedCycle};
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 /// `s_ij = √(a_i / a_j)` of every edge, from the shapes' total areas (1 where an area is not a
 /// positive finite number, so a degenerate input leaves the maps as they are).
@@ -43,7 +43,7 @@ pub fn edge_scales(graph: &ShapeGraph, areas: &[f64]) -> Result<Vec<f64>, Cycles
 /// bases' convention again (`× s_e`). With equal areas this is [`refine_consistency`] itself.
 pub fn refine_consistency_at_unit_area(
     graph: &ShapeGraph,
-    maps: &[Mat<f64>],
+    maps: &[MatRef<'_, f64>],
     areas: &[f64],
     cycles: &[WeightedCycle],
     params: &ConsistencyParams,
@@ -61,7 +61,7 @@ pub fn refine_consistency_at_unit_area(
         .zip(&scales)
         .map(|(c, &s)| {
             if s == 1.0 {
-                c.clone()
+                c.to_owned()
             } else {
                 c * faer::Scale(1.0 / s)
             }
@@ -81,6 +81,10 @@ mod tests {
     use super::*;
     use crate::cycles::{weighted_cycles, CycleWeightsParams};
     use crate::synth::SplitMix64;
+
+    fn views(maps: &[Mat<f64>]) -> Vec<MatRef<'_, f64>> {
+        maps.iter().map(|c| c.as_ref()).collect()
+    }
 
     fn rotation(rng: &mut SplitMix64, k: usize) -> Mat<f64> {
         let g = Mat::from_fn(k, k, |_, _| rng.range(-1.0, 1.0));
@@ -125,7 +129,7 @@ mod tests {
         };
         let reference = refine_consistency(&graph, &unit, &set.cycles, &params).unwrap();
         let scaled =
-            refine_consistency_at_unit_area(&graph, &raw, &areas, &set.cycles, &params).unwrap();
+            refine_consistency_at_unit_area(&graph, &views(&raw), &areas, &set.cycles, &params).unwrap();
         let naive = refine_consistency(&graph, &raw, &set.cycles, &params).unwrap();
         let gap = |report: &ConsistencyReport| -> f64 {
             report
@@ -142,7 +146,7 @@ mod tests {
             gap(&scaled)
         );
         assert!(gap(&naive) > 1e-3, "raw refinement: {}", gap(&naive));
-        let equal = refine_consistency_at_unit_area(&graph, &unit, &[1.0; 5], &set.cycles, &params)
+        let equal = refine_consistency_at_unit_area(&graph, &views(&unit), &[1.0; 5], &set.cycles, &params)
             .unwrap();
         assert_eq!(equal.maps, reference.maps, "equal areas change nothing");
     }
