@@ -2,7 +2,9 @@
 //! iterations and seconds each tolerance costs, and how much the point maps it gives move.
 //!
 //! `cargo bench -p cycomatch-stages --bench latent_real -- --fmaps DIR [--eigenbases DIR]
-//! [--k K] [--guard G] [--max-iterations N] [--compare E] [--dense] tolerance…`
+//! [--k K] [--guard G] [--max-iterations N] [--compare E] [--dense] [--trace-every T]
+//! [--objective O]… tolerance…` (every tolerance with every objective tolerance `O`; default the
+//! solver's).
 //!
 //! * `--fmaps DIR`: the `*.fmap.npy` files `cycomatch export --what fmaps --format npy --method
 //!   refined` writes (`{source}-to-{target}.fmap.npy`); shapes are numbered in name order and the
@@ -12,11 +14,12 @@
 //!   tolerance's latent bases and compared with those of the tightest tolerance (and of the dense
 //!   solver with `--dense`): the fraction of vertices whose image differs.
 //!
-//! Every tolerance is solved from the same start, loosest first; the residual history of the
-//! tightest is printed every 10 iterations.
+//! Every tolerance is solved from the same start, loosest first; the residual history of each is
+//! printed every 10 iterations, and with `--trace-every T` every T-th iteration's residual,
+//! objective and last Ritz values go to stderr as it runs.
 
 use cycomatch_stages::cycles::latent_lobpcg::{
-    block_size, lobpcg, start_block, LatentOperator, Preconditioner,
+    block_size, lobpcg_observed, start_block, LatentOperator, Preconditioner, Progress,
 };
 use cycomatch_stages::cycles::{
     latent_bases_with, IterativeParams, LatentBases, LatentSolver, ShapeGraph,
@@ -113,6 +116,8 @@ fn main() {
     let mut args = std::env::args().skip(1);
     let (mut fmaps, mut eigen) = (None, None);
     let (mut k, mut compare, mut dense) = (200usize, 40usize, false);
+    let mut trace_every = 0usize;
+    let mut objectives: Vec<f64> = Vec::new();
     let mut params = IterativeParams::default();
     let mut tolerances = Vec::new();
     while let Some(a) = args.next() {
@@ -122,8 +127,10 @@ fn main() {
             "--k" => k = args.next().unwrap().parse().unwrap(),
             "--guard" => params.guard = args.next().unwrap().parse().unwrap(),
             "--max-iterations" => params.max_iterations = args.next().unwrap().parse().unwrap(),
+            "--objective" => objectives.push(args.next().unwrap().parse::<f64>().unwrap()),
             "--compare" => compare = args.next().unwrap().parse().unwrap(),
             "--dense" => dense = true,
+            "--trace-every" => trace_every = args.next().unwrap().parse().unwrap(),
             "--bench" => {}
             _ => tolerances.push(a.parse::<f64>().expect("tolerances")),
         }
@@ -152,21 +159,41 @@ fn main() {
     let pre = Preconditioner::new(params.preconditioner, &op, &graph, &refs, None).unwrap();
     let b = block_size(k, params.guard);
     let mut results = Vec::new();
-    println!("| tolerance | iterations | seconds | s / iteration | λ_1 | λ_m | Σλ |");
-    println!("|---|---|---|---|---|---|---|");
-    for &tol in &tolerances {
+    if objectives.is_empty() {
+        objectives.push(params.objective_tolerance);
+    }
+    objectives.sort_by(|a, b| b.partial_cmp(a).unwrap());
+    let settings: Vec<(f64, f64)> = tolerances
+        .iter()
+        .flat_map(|&t| objectives.iter().map(move |&o| (t, o)))
+        .collect();
+    println!("| tolerance | objective tolerance | iterations | stalled | residual | seconds | s / iteration | λ_1 | λ_m | Σλ |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for &(tol, obj) in &settings {
         let p = IterativeParams {
             tolerance: tol,
+            objective_tolerance: obj,
             ..params
         };
         let t = Instant::now();
         let start = start_block(&graph, &refs, k, b);
-        match lobpcg(&op, &pre, start, k, &p) {
+        let every = trace_every;
+        let mut observe = |q: &Progress| {
+            if every > 0 && q.iteration % every == 0 {
+                eprintln!(
+                    "  it {:4}  residual {:.2e}  Σθ {:.12e}  θ_m {:.6e}  θ_b {:.6e}  active {}",
+                    q.iteration, q.residual, q.objective, q.last_wanted, q.last_guard, q.active
+                );
+            }
+        };
+        match lobpcg_observed(&op, &pre, start, k, &p, &mut observe) {
             Ok(eig) => {
                 let secs = t.elapsed().as_secs_f64();
                 println!(
-                    "| {tol:.0e} | {} | {secs:.1} | {:.2} | {:.6e} | {:.6e} | {:.9e} |",
+                    "| {tol:.0e} | {obj:.0e} | {} | {} | {:.1e} | {secs:.1} | {:.2} | {:.6e} | {:.6e} | {:.9e} |",
                     eig.iterations,
+                    eig.stalled,
+                    eig.residual,
                     secs / eig.iterations.max(1) as f64,
                     eig.values[0],
                     eig.values[k - 1],
@@ -181,7 +208,7 @@ fn main() {
                 println!("  residual every 10 iterations: {}", h.join(" "));
                 let scale = (graph.n() as f64).sqrt();
                 results.push((
-                    tol,
+                    (tol, obj),
                     LatentBases {
                         bases: eig.vectors.iter().map(|v| v * faer::Scale(scale)).collect(),
                         eigenvalues: eig.values,
@@ -190,7 +217,7 @@ fn main() {
                 ));
             }
             Err(e) => println!(
-                "| {tol:.0e} | failed after {:.1} s: {e} | | | | | |",
+                "| {tol:.0e} | {obj:.0e} | failed after {:.1} s: {e} | | | | | | | |",
                 t.elapsed().as_secs_f64()
             ),
         }
@@ -211,10 +238,10 @@ fn main() {
         reference = Some(point_maps(&graph, &phi, &l, compare));
     }
     let reference = reference.expect("at least one solve");
-    for (tol, l) in &results {
+    for ((tol, obj), l) in &results {
         let maps = point_maps(&graph, &phi, l, compare);
         println!(
-            "tolerance {tol:.0e}: {:.4} % of the vertices of the first {compare} edges map elsewhere than with the reference",
+            "tolerance {tol:.0e}, objective tolerance {obj:.0e}: {:.4} % of the vertices of the first {compare} edges map elsewhere than with the reference",
             100.0 * differing(&maps, &reference)
         );
     }

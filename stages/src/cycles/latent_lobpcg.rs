@@ -29,8 +29,22 @@
 //! alternative. Both are SPD for any maps, so a poor preconditioner only costs iterations.
 //!
 //! Convergence: every wanted column has `‖M x − θ x‖ ≤ tolerance · ‖M‖₂` (‖M‖₂ from a short power
-//! iteration). Not converging within the iteration cap is [`CyclesError::LatentNotConverged`],
-//! never a silent answer.
+//! iteration), or the objective has stopped falling: `Σ θ` over the wanted columns (the
+//! `tr(Xᵀ M X)` that the latent bases minimise, and that LOBPCG lowers monotonically) fell by at
+//! most `objective_tolerance` of itself over the last [`STALL_WINDOW`] iterations.
+//!
+//! The second rule exists because of real maps at `m = k`. On synthetic, nearly consistent maps the
+//! wanted eigenvalues sit near 0, far below the rest, and the residuals reach 1e-9 in 10–30
+//! iterations. On the 80 FAUST_r shapes (k = m = 200) the high-frequency latent directions are
+//! inconsistent: `θ_m ≈ 0.444` against `θ_b ≈ 0.487` for the last guard vector, so the last wanted
+//! eigenvectors sit in a dense band of the spectrum and converge at a crawl (residual 2e-4 after
+//! 120 iterations; the run failed after 1000 at 8e-9). Inside such a band the individual
+//! eigenvectors are ill-determined by the maps themselves, while the objective, which is
+//! quadratic in the subspace error, settles early; measured there (BENCHMARKS.md, "Latent bases
+//! on real maps"), stopping at an objective tolerance of 1e-4 (86 iterations) moves 0.07 % of the
+//! point maps' vertices against a 10× tighter stop (120 iterations), 1e-3 (37 iterations) 0.42 %.
+//! The result records which rule stopped it ([`IterativeEigen::stalled`]). Reaching the iteration
+//! cap with neither rule met is [`CyclesError::LatentNotConverged`], never a silent answer.
 //!
 //! # Determinism
 //!
@@ -56,6 +70,14 @@ use rayon::prelude::*;
 /// implicitly updated products).
 pub const REFRESH: usize = 20;
 
+/// The iterations over which [`IterativeParams::objective_tolerance`] measures the objective's
+/// decrease.
+pub const STALL_WINDOW: usize = 10;
+
+/// The default [`IterativeParams::objective_tolerance`]: see BENCHMARKS.md, "Latent bases on real
+/// maps", for the point maps it gives against tighter solves.
+pub const OBJECTIVE_TOLERANCE: f64 = 1e-4;
+
 /// A block vector: `n` blocks of `k × c`, one per shape.
 type Blocks = Vec<Mat<f64>>;
 
@@ -64,6 +86,10 @@ type Blocks = Vec<Mat<f64>>;
 pub struct IterativeParams {
     /// Converged when every wanted residual `‖M x − θ x‖ ≤ tolerance · ‖M‖₂`.
     pub tolerance: f64,
+    /// Also converged when the objective `Σ θ` over the wanted columns fell by at most this
+    /// fraction of itself over the last [`STALL_WINDOW`] iterations (0 disables). See
+    /// [`lobpcg`] for why this is a stopping rule and not a failure.
+    pub objective_tolerance: f64,
     /// LOBPCG iterations before giving up with [`CyclesError::LatentNotConverged`].
     pub max_iterations: usize,
     /// Guard vectors as a fraction of `m` (at least 4): the last wanted eigenpairs converge at a
@@ -78,6 +104,7 @@ impl Default for IterativeParams {
     fn default() -> Self {
         IterativeParams {
             tolerance: 1e-9,
+            objective_tolerance: OBJECTIVE_TOLERANCE,
             max_iterations: 1000,
             guard: 0.1,
             preconditioner: PreconditionerKind::default(),
@@ -95,6 +122,8 @@ pub struct IterativeEigen {
     pub iterations: usize,
     /// Largest `‖M x − θ x‖ / ‖M‖₂` over the wanted columns, from an explicit product.
     pub residual: f64,
+    /// Whether the objective rule stopped the solve before every residual met the tolerance.
+    pub stalled: bool,
     /// That residual at every iteration (for benchmarks and diagnosis).
     pub history: Vec<f64>,
 }
@@ -264,6 +293,21 @@ fn rayleigh_ritz(s: &[Mat<f64>], as_: &[Mat<f64>]) -> Result<(Vec<f64>, Mat<f64>
     eigh_seq(sym.as_ref())
 }
 
+/// One iteration's state, for [`lobpcg_observed`].
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    pub iteration: usize,
+    /// Largest `‖M x − θ x‖ / ‖M‖₂` over the wanted columns (implicitly updated products).
+    pub residual: f64,
+    /// `Σ θ` over the wanted columns: the objective `tr(Xᵀ M X)` the solver minimises.
+    pub objective: f64,
+    /// The `m`-th (last wanted) and the last (`b`-th) Ritz value.
+    pub last_wanted: f64,
+    pub last_guard: f64,
+    /// Columns still iterated (not yet below the tolerance).
+    pub active: usize,
+}
+
 /// The `m` smallest eigenpairs of `op` by LOBPCG from `start` (`b ≥ m` columns per block).
 pub fn lobpcg(
     op: &LatentOperator<'_>,
@@ -271,6 +315,18 @@ pub fn lobpcg(
     start: Vec<Mat<f64>>,
     m: usize,
     params: &IterativeParams,
+) -> Result<IterativeEigen, CyclesError> {
+    lobpcg_observed(op, pre, start, m, params, &mut |_| {})
+}
+
+/// [`lobpcg`], calling `observe` once per iteration (benchmarks and diagnosis).
+pub fn lobpcg_observed(
+    op: &LatentOperator<'_>,
+    pre: &Preconditioner,
+    start: Vec<Mat<f64>>,
+    m: usize,
+    params: &IterativeParams,
+    observe: &mut dyn FnMut(&Progress),
 ) -> Result<IterativeEigen, CyclesError> {
     let b = start[0].ncols();
     let norm = op.norm_estimate();
@@ -286,6 +342,7 @@ pub fn lobpcg(
             vectors: columns(&x, &(0..m).collect::<Vec<_>>()),
             iterations: 0,
             residual: 0.0,
+            stalled: false,
             history: Vec::new(),
         });
     }
@@ -300,6 +357,7 @@ pub fn lobpcg(
     let mut since_refresh = 0usize;
     let mut worst = f64::INFINITY;
     let mut history = Vec::new();
+    let mut objectives: Vec<f64> = Vec::new();
     for iteration in 0..params.max_iterations {
         let mut r = ax.clone();
         let diag = Mat::from_fn(b, b, |a, c| if a == c { theta[a] } else { 0.0 });
@@ -307,7 +365,14 @@ pub fn lobpcg(
         let res = col_norms(&r);
         worst = res[..m].iter().fold(0.0f64, |w, &v| w.max(v));
         history.push(worst / norm);
-        if worst <= threshold || since_refresh >= REFRESH {
+        let objective: f64 = theta[..m].iter().sum();
+        objectives.push(objective);
+        let stalled = params.objective_tolerance > 0.0
+            && objectives.len() > STALL_WINDOW
+            && objectives[objectives.len() - 1 - STALL_WINDOW] - objective
+                <= params.objective_tolerance * objective.abs();
+        let done = worst <= threshold || stalled;
+        if done || since_refresh >= REFRESH {
             if since_refresh > 0 {
                 // Accept only on an explicit product; this also bounds the drift of the
                 // implicit updates and of the orthonormality of X.
@@ -323,18 +388,27 @@ pub fn lobpcg(
                 since_refresh = 0;
                 continue;
             }
-            if worst <= threshold {
+            if done {
                 return Ok(IterativeEigen {
                     values: theta[..m].to_vec(),
                     vectors: columns(&x, &(0..m).collect::<Vec<_>>()),
                     iterations: iteration,
                     residual: worst / norm,
+                    stalled: worst > threshold,
                     history,
                 });
             }
         }
         since_refresh += 1;
         let active: Vec<usize> = (0..b).filter(|&c| res[c] > threshold).collect();
+        observe(&Progress {
+            iteration,
+            residual: worst / norm,
+            objective: theta[..m].iter().sum(),
+            last_wanted: theta[m - 1],
+            last_guard: theta[b - 1],
+            active: active.len(),
+        });
         // Preconditioned residuals of the active columns.
         let mut w = pre.apply(&columns(&r, &active));
         if let Some((pp, ap)) = p.as_mut() {

@@ -64,6 +64,7 @@ fn refs(maps: &[Mat<f64>]) -> Vec<MatRef<'_, f64>> {
 fn iterative(tolerance: f64) -> LatentSolver {
     LatentSolver::Iterative(IterativeParams {
         tolerance,
+        objective_tolerance: 0.0,
         ..Default::default()
     })
 }
@@ -240,6 +241,7 @@ fn iterative_errors() {
     let r = refs(&maps);
     let capped = LatentSolver::Iterative(IterativeParams {
         tolerance: 1e-12,
+        objective_tolerance: 0.0,
         max_iterations: 2,
         ..Default::default()
     });
@@ -286,6 +288,7 @@ fn both_preconditioners_match_dense_also_on_inconsistent_maps() {
     ] {
         let solver = LatentSolver::Iterative(IterativeParams {
             tolerance: 1e-10,
+            objective_tolerance: 0.0,
             preconditioner: kind,
             ..Default::default()
         });
@@ -324,4 +327,47 @@ fn auto_is_the_iterative_solver_above_the_cutoff() {
     assert!(auto.iterations > 0);
     assert_eq!(auto.eigenvalues, it.eigenvalues);
     assert!(auto.bases.iter().zip(&it.bases).all(|(a, b)| a == b));
+}
+
+#[test]
+fn the_objective_rule_stops_a_solve_whose_residuals_cannot_reach_the_tolerance() {
+    // Heavy noise packs the wanted spectrum against the next eigenvalues (as real maps do at
+    // m = k): the last wanted eigenvectors converge very slowly, the objective Σθ fast. With an
+    // unattainable residual tolerance the objective rule must stop the solve, and the subspace it
+    // returns must be near-optimal: Σθ ≥ Σλ (Ritz values bound the eigenvalues from above) and
+    // within the rule's tolerance of it.
+    use super::latent_lobpcg::{block_size, lobpcg, start_block, LatentOperator, Preconditioner};
+    let k = 12;
+    let g = knn_like(30, 4, 5);
+    let maps = noisy_consistent(&g, k, 0.3, 17);
+    let r = refs(&maps);
+    let dense = latent_bases_with(&g, &r, k, k, None, LatentSolver::Dense).unwrap();
+    let optimum: f64 = dense.eigenvalues.iter().sum();
+    let params = IterativeParams {
+        tolerance: 1e-15,
+        ..Default::default()
+    };
+    let op = LatentOperator::new(&g, &r, k, None);
+    let pre = Preconditioner::new(params.preconditioner, &op, &g, &r, None).unwrap();
+    let start = start_block(&g, &r, k, block_size(k, params.guard));
+    let eig = lobpcg(&op, &pre, start, k, &params).unwrap();
+    assert!(eig.stalled, "{} iterations", eig.iterations);
+    assert!(eig.residual > params.tolerance);
+    let objective: f64 = eig.values.iter().sum();
+    assert!(objective >= optimum - 1e-9 * optimum, "{objective} < {optimum}");
+    // The rule bounds the last window's decrease; the distance to the optimum is a small
+    // multiple of it for a linearly converging solve.
+    let gap = (objective - optimum) / optimum;
+    assert!(gap < 50.0 * params.objective_tolerance, "relative gap {gap:.2e}");
+    // Without the rule the same solve runs into the iteration cap.
+    let strict = IterativeParams {
+        objective_tolerance: 0.0,
+        max_iterations: eig.iterations,
+        ..params
+    };
+    let start = start_block(&g, &r, k, block_size(k, strict.guard));
+    assert!(matches!(
+        lobpcg(&op, &pre, start, k, &strict),
+        Err(CyclesError::LatentNotConverged { .. })
+    ));
 }
