@@ -129,7 +129,8 @@ mod tests {
         };
         let reference = refine_consistency(&graph, &unit, &set.cycles, &params).unwrap();
         let scaled =
-            refine_consistency_at_unit_area(&graph, &views(&raw), &areas, &set.cycles, &params).unwrap();
+            refine_consistency_at_unit_area(&graph, &views(&raw), &areas, &set.cycles, &params)
+                .unwrap();
         let naive = refine_consistency(&graph, &raw, &set.cycles, &params).unwrap();
         let gap = |report: &ConsistencyReport| -> f64 {
             report
@@ -146,8 +147,9 @@ mod tests {
             gap(&scaled)
         );
         assert!(gap(&naive) > 1e-3, "raw refinement: {}", gap(&naive));
-        let equal = refine_consistency_at_unit_area(&graph, &views(&unit), &[1.0; 5], &set.cycles, &params)
-            .unwrap();
+        let equal =
+            refine_consistency_at_unit_area(&graph, &views(&unit), &[1.0; 5], &set.cycles, &params)
+                .unwrap();
         assert_eq!(equal.maps, reference.maps, "equal areas change nothing");
     }
 }

@@ -354,11 +354,17 @@ fn the_objective_rule_stops_a_solve_whose_residuals_cannot_reach_the_tolerance()
     assert!(eig.stalled, "{} iterations", eig.iterations);
     assert!(eig.residual > params.tolerance);
     let objective: f64 = eig.values.iter().sum();
-    assert!(objective >= optimum - 1e-9 * optimum, "{objective} < {optimum}");
+    assert!(
+        objective >= optimum - 1e-9 * optimum,
+        "{objective} < {optimum}"
+    );
     // The rule bounds the last window's decrease; the distance to the optimum is a small
     // multiple of it for a linearly converging solve.
     let gap = (objective - optimum) / optimum;
-    assert!(gap < 50.0 * params.objective_tolerance, "relative gap {gap:.2e}");
+    assert!(
+        gap < 50.0 * params.objective_tolerance,
+        "relative gap {gap:.2e}"
+    );
     // Without the rule the same solve runs into the iteration cap.
     let strict = IterativeParams {
         objective_tolerance: 0.0,
