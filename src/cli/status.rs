@@ -58,16 +58,41 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     }
     for t in st.iter().filter(|t| a.all || t.state != State::Fresh) {
         let state = format!("{:?}", t.state).to_lowercase();
-        println!(
-            "{:<8} {}: {}",
-            state,
-            t.label,
-            if t.reasons.is_empty() {
-                "-".to_string()
-            } else {
-                t.reasons.join("; ")
-            }
-        );
+        println!("{:<8} {}: {}", state, t.label, reasons_line(&t.reasons));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Reasons shown on one line of the table: a collection stage waiting on all of a large
+/// collection's edges would print hundreds (616 at 80 shapes), so after [`SHOWN_REASONS`] the line
+/// says how many more there are (`--json` lists them all).
+const SHOWN_REASONS: usize = 3;
+
+fn reasons_line(reasons: &[String]) -> String {
+    match reasons.len() {
+        0 => "-".to_string(),
+        n if n <= SHOWN_REASONS + 1 => reasons.join("; "),
+        n => format!(
+            "{}; and {} more (--json lists them)",
+            reasons[..SHOWN_REASONS].join("; "),
+            n - SHOWN_REASONS
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn long_reason_lists_are_cut_with_a_count() {
+        let r = |n: usize| -> Vec<String> { (0..n).map(|i| format!("waits on e{i}")).collect() };
+        assert_eq!(super::reasons_line(&r(0)), "-");
+        assert_eq!(
+            super::reasons_line(&r(4)),
+            "waits on e0; waits on e1; waits on e2; waits on e3"
+        );
+        assert_eq!(
+            super::reasons_line(&r(616)),
+            "waits on e0; waits on e1; waits on e2; and 613 more (--json lists them)"
+        );
+    }
 }
