@@ -179,7 +179,7 @@ fn main() {
         let start = start_block(&graph, &refs, k, b);
         let every = trace_every;
         let mut observe = |q: &Progress| {
-            if every > 0 && q.iteration % every == 0 {
+            if every > 0 && q.iteration.is_multiple_of(every) {
                 eprintln!(
                     "  it {:4}  residual {:.2e}  Σθ {:.12e}  θ_m {:.6e}  θ_b {:.6e}  active {}",
                     q.iteration, q.residual, q.objective, q.last_wanted, q.last_guard, q.active
