@@ -64,7 +64,7 @@ pub use refine::{
 pub use repair::{repair_pointmaps, EdgeMaps, RepairReport};
 pub use repair_vote::{vote_pointmaps, VoteInput};
 pub use residual::cycle_residuals;
-pub use sampling::{sample, SampledCycles, SamplingParams};
+pub use sampling::{default_target, sample, SampledCycles, SamplingParams, CYCLES_PER_DIMENSION};
 pub use weights::{cycle_weights, WeightParams, Weights};
 
 use serde::{Deserialize, Serialize};
@@ -214,7 +214,9 @@ impl crate::Stage for CycleBasisStage {
 pub struct CycleWeightsStage;
 impl crate::Stage for CycleWeightsStage {
     const NAME: &'static str = "cycle_weights";
-    const VERSION: u32 = 1;
+    // 2: the default sampling target is at most 4 cycles per dimension of the cycle space
+    // (`sampling::default_target`); complete graphs of up to 12 shapes keep every cycle, as before.
+    const VERSION: u32 = 2;
     type Params = CycleWeightsParams;
 }
 

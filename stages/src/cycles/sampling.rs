@@ -6,8 +6,17 @@
 //! the weighted sum over `C_orig`. `M = target − |C_min|` is the expected number of sampled
 //! cycles. When `η` is not given it is chosen as the reference does: the largest η on the grid
 //! 1, 0.99, …, 0 with `M ≤ Σ (w_c / w_max)^η`, which keeps every `p_c ≤ 1`.
-//! The reference's `target` is `n(n−1)(n−2)/2` (360 for 10 shapes), which exceeds the number
-//! of candidates on a complete graph, so nothing is dropped there.
+//!
+//! # The default target
+//!
+//! The reference's `target` is `n(n−1)(n−2)/2` (360 for 10 shapes). That is `n · d` on a complete
+//! graph (`d = |E| − |V| + 1`, the dimension of the cycle space), and `C_sup`, the union of `n`
+//! roots' bases of `d` cycles each, never has more than `n · d` members: so the reference never
+//! drops a cycle, on any graph. On sparse graphs `C_sup` grows like `n · d`, quadratically in the
+//! edges, and its cycles lengthen with the graph's diameter; Eq. 12's cost is their total length.
+//! The default here is therefore [`CYCLES_PER_DIMENSION`]` · d` when that is smaller: a number of
+//! cycles linear in the edges. On complete graphs of up to 12 shapes every triangle is still
+//! kept (`n(n−1)(n−2)/6 ≤ 4d` exactly when `n ≤ 12`), so their results are the reference's.
 
 use super::basis::CycleBasis;
 use super::CyclesError;
@@ -17,7 +26,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SamplingParams {
-    /// Total number of cycles wanted (C_min included); `None`: `n(n−1)(n−2)/2` as the reference.
+    /// Total number of cycles wanted (C_min included); `None`: [`default_target`].
     pub target: Option<usize>,
     /// The exponent η in (0, 1]; `None`: chosen as the reference does (see the module docs).
     pub eta: Option<f64>,
@@ -32,6 +41,20 @@ impl Default for SamplingParams {
             seed: 1,
         }
     }
+}
+
+/// The default target's cycles per dimension of the cycle space (module docs). Measured on the 80
+/// FAUST_r shapes' kNN graph (d = 229, 2688 candidates; BENCHMARKS.md, "The collection stage
+/// from 10 to 160 shapes"): 4 d cycles gave the refined maps of all 2688 to four digits of mean
+/// and cycle error, with the solve 3.5× faster.
+pub const CYCLES_PER_DIMENSION: usize = 4;
+
+/// The sampling target when none is given: the reference's `n(n−1)(n−2)/2`, or
+/// [`CYCLES_PER_DIMENSION`] per dimension of the cycle space if that is fewer.
+pub fn default_target(basis: &CycleBasis) -> usize {
+    let n = basis.vertices;
+    let reference = n * n.saturating_sub(1) * n.saturating_sub(2) / 2;
+    reference.min(CYCLES_PER_DIMENSION * basis.min.len())
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -72,10 +95,7 @@ pub fn sample(
             });
         }
     }
-    let n = basis.vertices;
-    let target = params
-        .target
-        .unwrap_or(n * n.saturating_sub(1) * n.saturating_sub(2) / 2);
+    let target = params.target.unwrap_or_else(|| default_target(basis));
     let mut in_min = vec![false; basis.sup.len()];
     for &c in &basis.min {
         in_min[c] = true;

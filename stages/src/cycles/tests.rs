@@ -475,9 +475,53 @@ fn sampling_keeps_everything_on_complete_graph_with_reference_settings() {
     assert_eq!(set.cycles.len(), 240);
 }
 
+/// The default target: every cycle on complete graphs of up to 12 shapes (the reference's
+/// result), and 4 per dimension of the cycle space where `C_sup` is larger, so that the cycles
+/// Eq. 12 runs over grow linearly with the edges.
+#[test]
+fn the_default_target_keeps_complete_graphs_whole_and_is_linear_on_sparse_ones() {
+    for n in [3, 5, 10, 12] {
+        let b = cycle_basis(&ShapeGraph::complete(n).unwrap());
+        assert!(default_target(&b) >= b.sup.len(), "n = {n}");
+    }
+    let b = cycle_basis(&ShapeGraph::complete(13).unwrap());
+    assert_eq!(default_target(&b), CYCLES_PER_DIMENSION * b.min.len());
+    assert!(default_target(&b) < b.sup.len());
+    // A sparse graph: 40 shapes on a ring, each also linked to the shapes 2 and 5 further on.
+    let n = 40;
+    let edges: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| {
+            [1, 2, 5]
+                .into_iter()
+                .flat_map(move |s| [(i, (i + s) % n), ((i + s) % n, i)])
+        })
+        .collect();
+    let g = ShapeGraph::new(n, edges).unwrap();
+    let b = cycle_basis(&g);
+    let d = b.min.len();
+    assert_eq!(d, g.undirected_edges().len() - n + 1);
+    assert_eq!(default_target(&b), CYCLES_PER_DIMENSION * d);
+    assert!(
+        b.sup.len() > CYCLES_PER_DIMENSION * d,
+        "{} candidates",
+        b.sup.len()
+    );
+    let w = cycle_weights(&g, &b, &WeightParams::default()).unwrap();
+    let s = sample(&b, &w.w, &SamplingParams::default()).unwrap();
+    assert_eq!(&s.cycles[..d], b.min.as_slice());
+    let kept = s.cycles.len() as f64;
+    let wanted = (CYCLES_PER_DIMENSION * d) as f64;
+    assert!(
+        (kept - wanted).abs() < 0.15 * wanted,
+        "{kept} cycles kept, {wanted} expected"
+    );
+    assert_eq!(s.dropped, b.sup.len() - s.cycles.len());
+}
+
 /// The `cycle_weights` stage runs on a basis read back from the store: a basis that went through
 /// serialisation gives exactly the cycles and weights of the one-step [`weighted_cycles`], on a
-/// graph that is not complete (where sampling drops cycles and the seed matters).
+/// graph that is not complete, with a target (12 of its 20 candidates) at which sampling drops
+/// cycles and the seed matters.
 #[test]
 fn weights_on_a_stored_basis_are_those_of_the_one_step_path() {
     let edges: Vec<(usize, usize)> = (0..7)
@@ -487,7 +531,13 @@ fn weights_on_a_stored_basis_are_those_of_the_one_step_path() {
         })
         .collect();
     let g = ShapeGraph::new(7, edges).unwrap();
-    let params = CycleWeightsParams::default();
+    let params = CycleWeightsParams {
+        sampling: SamplingParams {
+            target: Some(12),
+            ..SamplingParams::default()
+        },
+        ..CycleWeightsParams::default()
+    };
     let direct = weighted_cycles(&g, &params).unwrap();
     let stored: CycleBasis =
         serde_json::from_str(&serde_json::to_string(&cycle_basis(&g)).unwrap()).unwrap();
@@ -496,6 +546,8 @@ fn weights_on_a_stored_basis_are_those_of_the_one_step_path() {
     assert_eq!(split.weights, direct.weights);
     assert_eq!(split.sampled, direct.sampled);
     assert_eq!(split.cycles, direct.cycles);
+    assert_eq!(direct.basis.sup.len(), 20);
+    assert!(direct.sampled.dropped > 0);
     assert!(!direct.cycles.is_empty());
 }
 
