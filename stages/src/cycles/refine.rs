@@ -7,8 +7,9 @@
 //! `F(x + αd) ≤ F(x) + c₁ α ∇F·d` along a descent direction (`∇F·d < 0`; the L-BFGS direction
 //! falls back to steepest descent when it is not one), so the logged objective strictly
 //! decreases. Gradients are analytic: for `P = A_1 ⋯ A_m`,
-//! `∂‖P − I‖²/∂A_t = 2 (A_1 ⋯ A_{t−1})ᵀ (P − I) (A_{t+1} ⋯ A_m)ᵀ`, from prefix and suffix
-//! products; `∂‖XᵀX − I‖²/∂X = 4 X (XᵀX − I)`.
+//! `∂‖P − I‖²/∂A_t = 2 (A_1 ⋯ A_{t−1})ᵀ (P − I) (A_{t+1} ⋯ A_m)ᵀ`, from prefix products and
+//! a backward recursion; `∂‖XᵀX − I‖²/∂X = 4 X (XᵀX − I)`. A cycle of `m` maps costs `3 (m − 1)` block
+//! products for its value and all `m` gradients (`cycle_value_and_gradients`).
 //!
 //! **Only the leading `k × k` block of each map is optimised** (`k` = [`ConsistencyParams::k`],
 //! clipped to the smallest map dimension and reported as `block`); entries outside it are
@@ -62,6 +63,11 @@ pub struct ConsistencyParams {
     pub latent_k: usize,
     /// For [`PointMapExtraction::Latent`]: latent functions as a fraction of `latent_k`.
     pub latent_ratio: f64,
+    /// For [`PointMapExtraction::Latent`] on the iterative solver (collections with more than
+    /// [`super::latent::DENSE_MAX_NK`] latent unknowns): stop when the latent objective fell by at
+    /// most this fraction over the last [`super::latent_lobpcg::STALL_WINDOW`] iterations
+    /// ([`super::latent_lobpcg::IterativeParams::objective_tolerance`]).
+    pub latent_objective_tolerance: f64,
     /// For [`PointMapExtraction::Latent`]: how each vertex chooses between its edge's own image
     /// and the consistent one (`repair_vote.rs`, `repair.rs`).
     pub repair: RepairRule,
@@ -123,6 +129,7 @@ impl Default for ConsistencyParams {
             point_maps: PointMapExtraction::Latent,
             latent_k: 200,
             latent_ratio: 1.0,
+            latent_objective_tolerance: super::latent_lobpcg::OBJECTIVE_TOLERANCE,
             repair: RepairRule::Threshold,
             repair_threshold: 0.03,
         }
@@ -155,6 +162,37 @@ struct Objective<'a> {
     cycles: &'a [WeightedCycle],
     beta: f64,
     mu: f64,
+    /// Per edge, the (cycle, position) of every cycle gradient it receives, in cycle order: so
+    /// the gradient is summed edge by edge in parallel, in the order a sequential pass over the
+    /// cycles would add it.
+    uses: Vec<Vec<(usize, usize)>>,
+}
+
+impl<'a> Objective<'a> {
+    fn new(
+        k: usize,
+        edges: usize,
+        x0: Vec<f64>,
+        cycles: &'a [WeightedCycle],
+        beta: f64,
+        mu: f64,
+    ) -> Self {
+        let mut uses = vec![Vec::new(); edges];
+        for (c, cycle) in cycles.iter().enumerate() {
+            for (t, &e) in cycle.edges.iter().enumerate() {
+                uses[e].push((c, t));
+            }
+        }
+        Objective {
+            k,
+            edges,
+            x0,
+            cycles,
+            beta,
+            mu,
+            uses,
+        }
+    }
 }
 
 fn view(x: &[f64], e: usize, k: usize) -> MatRef<'_, f64> {
@@ -178,8 +216,29 @@ fn minus_identity_sq(p: &Mat<f64>) -> f64 {
     s
 }
 
+/// Entries per partial sum of [`dot`]: fixed, so the summation order (and the result) does not
+/// depend on the number of threads.
+const DOT_CHUNK: usize = 1 << 14;
+
+/// `aᵀ b`, over fixed chunks in parallel, the partial sums added in chunk order. The solve's
+/// vectors hold every edge's block (1.5 M entries at 616 edges and k = 50), and the L-BFGS
+/// recursion takes some 40 such products per iteration: sequential, they were a fifth of the
+/// solve.
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let partial: Vec<f64> = a
+        .par_chunks(DOT_CHUNK)
+        .zip(b.par_chunks(DOT_CHUNK))
+        .map(|(x, y)| x.iter().zip(y).map(|(p, q)| p * q).sum::<f64>())
+        .collect();
+    partial.iter().sum()
+}
+
+/// `y += a x`, in parallel (elementwise: no order to fix).
+fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
+    y.par_iter_mut()
+        .zip(x)
+        .with_min_len(DOT_CHUNK)
+        .for_each(|(yi, xi)| *yi += a * xi);
 }
 
 impl Objective<'_> {
@@ -254,53 +313,69 @@ impl Objective<'_> {
         let cycle_parts: Vec<(f64, Vec<Mat<f64>>)> = self
             .cycles
             .par_iter()
-            .map(|c| {
-                let m = c.edges.len();
-                let a: Vec<MatRef<'_, f64>> = c.edges.iter().map(|&e| view(x, e, k)).collect();
-                // prefix[t] = A_1 ⋯ A_t (prefix[0] = I), suffix[t] = A_{t+1} ⋯ A_m (suffix[m] = I).
-                let mut prefix = Vec::with_capacity(m + 1);
-                prefix.push(Mat::<f64>::identity(k, k));
-                for t in 0..m {
-                    let next = mul(prefix[t].as_ref(), a[t]);
-                    prefix.push(next);
-                }
-                let mut suffix = vec![Mat::<f64>::identity(k, k); m + 1];
-                for t in (0..m).rev() {
-                    suffix[t] = mul(a[t], suffix[t + 1].as_ref());
-                }
-                let mut r = prefix[m].clone();
-                for i in 0..k {
-                    r[(i, i)] -= 1.0;
-                }
-                let value = c.weight * minus_identity_sq(&prefix[m]);
-                let s = 2.0 * self.mu * c.weight;
-                let grads = (0..m)
-                    .map(|t| {
-                        let left = mul(prefix[t].transpose(), r.as_ref());
-                        let mut g = mul(left.as_ref(), suffix[t + 1].transpose());
-                        g *= faer::Scale(s);
-                        g
-                    })
-                    .collect();
-                (value, grads)
-            })
+            .map(|c| cycle_value_and_gradients(&c.edges, c.weight, self.mu, x, k))
             .collect();
-        let mut cyc = 0.0;
-        for (c, (value, grads)) in self.cycles.iter().zip(&cycle_parts) {
-            cyc += value;
-            for (&e, g) in c.edges.iter().zip(grads) {
-                let dst = &mut grad[e * kk..(e + 1) * kk];
-                for j in 0..k {
-                    for i in 0..k {
-                        dst[j * k + i] += g[(i, j)];
+        let cyc: f64 = cycle_parts.iter().map(|(value, _)| value).sum();
+        grad.par_chunks_mut(kk)
+            .zip(&self.uses)
+            .for_each(|(dst, uses)| {
+                for &(c, t) in uses {
+                    let g = &cycle_parts[c].1[t];
+                    for j in 0..k {
+                        for i in 0..k {
+                            dst[j * k + i] += g[(i, j)];
+                        }
                     }
                 }
-            }
-        }
+            });
         let data: f64 = edge_values.iter().map(|t| t.0).sum::<f64>() / self.edges as f64;
         let orth: f64 = self.beta * edge_values.iter().map(|t| t.1).sum::<f64>();
         (data + orth + self.mu * cyc, grad)
     }
+}
+
+/// One cycle's weighted term `w ‖A_1 ⋯ A_m − I‖²` and its gradients `2 μ w (A_1 ⋯ A_{t−1})ᵀ R
+/// (A_{t+1} ⋯ A_m)ᵀ` (`R = P − I`), one per position `t`, in `3 (m − 1)` products of `k × k`
+/// blocks: the prefixes `A_1 ⋯ A_t` forwards, then `Q_t = R (A_{t+1} ⋯ A_m)ᵀ` backwards by
+/// `Q_t = Q_{t+1} A_{t+1}ᵀ` (so no suffix products are formed), and `G_t = prefix_{t−1}ᵀ Q_t`.
+fn cycle_value_and_gradients(
+    edges: &[usize],
+    weight: f64,
+    mu: f64,
+    x: &[f64],
+    k: usize,
+) -> (f64, Vec<Mat<f64>>) {
+    let m = edges.len();
+    let a: Vec<MatRef<'_, f64>> = edges.iter().map(|&e| view(x, e, k)).collect();
+    // prefix[t] = A_1 ⋯ A_{t+1} (0-based: the product of the first t + 1 maps).
+    let mut prefix: Vec<Mat<f64>> = Vec::with_capacity(m);
+    prefix.push(a[0].to_owned());
+    for t in 1..m {
+        let next = mul(prefix[t - 1].as_ref(), a[t]);
+        prefix.push(next);
+    }
+    let value = weight * minus_identity_sq(&prefix[m - 1]);
+    let mut r = prefix[m - 1].clone();
+    for i in 0..k {
+        r[(i, i)] -= 1.0;
+    }
+    let s = 2.0 * mu * weight;
+    // q = R (A_{t+1} ⋯ A_m)ᵀ for the (0-based) position t, from t = m − 1 (q = R) down to 0.
+    let mut grads = vec![Mat::<f64>::zeros(0, 0); m];
+    let mut q = r;
+    for t in (0..m).rev() {
+        let mut g = if t == 0 {
+            q.clone()
+        } else {
+            mul(prefix[t - 1].transpose(), q.as_ref())
+        };
+        g *= faer::Scale(s);
+        grads[t] = g;
+        if t > 0 {
+            q = mul(q.as_ref(), a[t].transpose());
+        }
+    }
+    (value, grads)
 }
 
 fn check_params(p: &ConsistencyParams) -> Result<(), CyclesError> {
@@ -340,6 +415,13 @@ fn check_params(p: &ConsistencyParams) -> Result<(), CyclesError> {
     }
     if p.memory == 0 {
         return bad("consistency.memory", p.memory.to_string(), "at least 1");
+    }
+    if !(p.latent_objective_tolerance >= 0.0 && p.latent_objective_tolerance < 1.0) {
+        return bad(
+            "consistency.latent_objective_tolerance",
+            p.latent_objective_tolerance.to_string(),
+            "in [0, 1)",
+        );
     }
     if !(p.latent_ratio > 0.0 && p.latent_ratio <= 1.0) {
         return bad(
@@ -427,14 +509,7 @@ pub fn refine_consistency(
         }
     }
     let initial_cycle_residual: f64 = cycle_residuals(maps, cycles, k)?.iter().sum();
-    let objective = Objective {
-        k,
-        edges,
-        x0: x0.clone(),
-        cycles,
-        beta: params.beta,
-        mu: params.mu,
-    };
+    let objective = Objective::new(k, edges, x0.clone(), cycles, params.beta, params.mu);
 
     let mut x = x0;
     let (mut f, mut g) = objective.value_grad(&x);
@@ -464,8 +539,9 @@ pub fn refine_consistency(
         let mut accepted = None;
         for _ in 0..60 {
             let trial: Vec<f64> = x
-                .iter()
+                .par_iter()
                 .zip(&direction)
+                .with_min_len(DOT_CHUNK)
                 .map(|(a, d)| a + alpha * d)
                 .collect();
             let ft = objective.value(&trial);
@@ -486,8 +562,15 @@ pub fn refine_consistency(
         };
         let (f_new, g_new) = objective.value_grad(&x_new);
         iterations += 1;
-        let s: Vec<f64> = x_new.iter().zip(&x).map(|(a, b)| a - b).collect();
-        let y: Vec<f64> = g_new.iter().zip(&g).map(|(a, b)| a - b).collect();
+        let difference = |a: &[f64], b: &[f64]| -> Vec<f64> {
+            a.par_iter()
+                .zip(b)
+                .with_min_len(DOT_CHUNK)
+                .map(|(p, q)| p - q)
+                .collect()
+        };
+        let s = difference(&x_new, &x);
+        let y = difference(&g_new, &g);
         let sy = dot(&s, &y);
         if sy > 1e-12 * dot(&s, &s).sqrt() * dot(&y, &y).sqrt() {
             if memory.len() == params.memory {
@@ -533,24 +616,20 @@ fn lbfgs_direction(g: &[f64], memory: &VecDeque<(Vec<f64>, Vec<f64>, f64)>) -> V
     let mut alphas = Vec::with_capacity(memory.len());
     for (s, y, sy) in memory.iter().rev() {
         let a = dot(s, &q) / sy;
-        for (qi, yi) in q.iter_mut().zip(y) {
-            *qi -= a * yi;
-        }
+        axpy(&mut q, -a, y);
         alphas.push(a);
     }
     if let Some((_, y, sy)) = memory.back() {
         let gamma = sy / dot(y, y);
-        for qi in &mut q {
-            *qi *= gamma;
-        }
+        q.par_iter_mut()
+            .with_min_len(DOT_CHUNK)
+            .for_each(|qi| *qi *= gamma);
     }
     for ((s, y, sy), a) in memory.iter().zip(alphas.iter().rev()) {
         let b = dot(y, &q) / sy;
-        for (qi, si) in q.iter_mut().zip(s) {
-            *qi += (a - b) * si;
-        }
+        axpy(&mut q, a - b, s);
     }
-    q.iter().map(|v| -v).collect()
+    q.par_iter().with_min_len(DOT_CHUNK).map(|v| -v).collect()
 }
 
 #[doc(hidden)]
@@ -568,13 +647,6 @@ pub fn objective_and_gradient(
             .flat_map(|m| (0..k).flat_map(move |j| (0..k).map(move |i| m[(i, j)])))
             .collect()
     };
-    let objective = Objective {
-        k,
-        edges: maps.len(),
-        x0: flat(initial),
-        cycles,
-        beta,
-        mu,
-    };
+    let objective = Objective::new(k, maps.len(), flat(initial), cycles, beta, mu);
     objective.value_grad(&flat(maps))
 }
