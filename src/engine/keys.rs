@@ -14,7 +14,7 @@
 //! | cycle_basis | the edge list | – |
 //! | cycle_weights | `[cycles]`, the edge list | the cycle basis |
 //! | consistency (the Eq. 12 solve) | `[consistency]` `k beta mu max_iterations tolerance gradient_tolerance memory`, the edge list | the weighted cycles, every edge's pairwise map, every eigenbasis |
-//! | consistent_pointmaps | `[consistency]` `point_maps latent_k latent_ratio repair repair_threshold`, the edge list | the weighted cycles, the solve, every edge's pairwise map, every eigenbasis, every mesh |
+//! | consistent_pointmaps | `[consistency]` `point_maps latent_k latent_ratio latent_objective_tolerance repair repair_threshold` (the tolerance only where the iterative solver may run), the edge list | the weighted cycles, the solve, every edge's pairwise map, every eigenbasis, every mesh |
 //! | consistent_zoomout | `[consistent_zoomout]`, the edge list | every edge's pairwise map, every eigenbasis, every mesh |
 //!
 //! A shape's parameters come from `PipelineConfig::shape_params` (the global section with its
@@ -335,6 +335,11 @@ struct ExtractionParams {
     point_maps: cycomatch_stages::cycles::PointMapExtraction,
     latent_k: usize,
     latent_ratio: f64,
+    /// Absent where it cannot change the result ([`ExtractionParams::of`]), and at 1e-4, the
+    /// solver's fixed stopping rule before it was a parameter: the keys of stores filled then
+    /// still hit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    latent_objective_tolerance: Option<f64>,
     /// Absent when "threshold" (the default, and the only rule before the vote): the keys of
     /// stores filled before it existed still hit.
     #[serde(skip_serializing_if = "cycomatch_stages::cycles::RepairRule::is_threshold")]
@@ -342,12 +347,26 @@ struct ExtractionParams {
     repair_threshold: f64,
 }
 
+/// The latent solver's objective tolerance before `latent_objective_tolerance` existed.
+const FIXED_OBJECTIVE_TOLERANCE: f64 = 1e-4;
+
 impl ExtractionParams {
-    fn of(p: &cycomatch_stages::cycles::ConsistencyParams) -> Self {
+    /// For a collection of `shapes` shapes. The iterative solver's objective tolerance enters only
+    /// where that solver may run: not for pairwise extraction, and not where `shapes × latent_k`
+    /// is within the dense solver's range (the latent block can only be smaller than
+    /// `latent_k`; 0, the whole map, is of unknown size here), so that a small collection's
+    /// point maps do not rerun for a parameter they do not read.
+    fn of(p: &cycomatch_stages::cycles::ConsistencyParams, shapes: usize) -> Self {
+        use cycomatch_stages::cycles::{PointMapExtraction, DENSE_MAX_NK};
+        let dense = p.latent_k > 0 && shapes * p.latent_k <= DENSE_MAX_NK;
+        let read = p.point_maps == PointMapExtraction::Latent && !dense;
+        let tolerance = p.latent_objective_tolerance;
         ExtractionParams {
             point_maps: p.point_maps,
             latent_k: p.latent_k,
             latent_ratio: p.latent_ratio,
+            latent_objective_tolerance: (read && tolerance != FIXED_OBJECTIVE_TOLERANCE)
+                .then_some(tolerance),
             repair: p.repair,
             repair_threshold: p.repair_threshold,
         }
@@ -395,7 +414,7 @@ pub fn consistent_pointmaps(
         edges: Vec<[usize; 2]>,
     }
     let d = collection_key::<cycomatch_stages::cycles::ConsistentPointMapsStage>(&Params {
-        consistency: ExtractionParams::of(p),
+        consistency: ExtractionParams::of(p, c.names.len()),
         shapes: c.names,
         edges: c.edge_list(),
     })?
@@ -514,6 +533,7 @@ mod tests {
         // Every optional field at a value that enters the key.
         let p = cycomatch_stages::cycles::ConsistencyParams {
             repair: cycomatch_stages::cycles::RepairRule::Vote,
+            latent_objective_tolerance: 1e-3,
             ..Default::default()
         };
         let fields = |v: serde_json::Value| -> Vec<String> {
@@ -523,7 +543,7 @@ mod tests {
         };
         let all = fields(serde_json::to_value(&p).unwrap());
         let mut split = fields(serde_json::to_value(SolveParams::of(&p)).unwrap());
-        let extraction = fields(serde_json::to_value(ExtractionParams::of(&p)).unwrap());
+        let extraction = fields(serde_json::to_value(ExtractionParams::of(&p, 80)).unwrap());
         assert!(split.iter().all(|f| !extraction.contains(f)));
         split.extend(extraction);
         split.sort();
@@ -531,16 +551,44 @@ mod tests {
     }
 
     /// The default repair rule leaves the point maps' parameters as they were before the vote
-    /// existed, so stores filled then are still hits.
+    /// existed, and the latent solver's objective tolerance enters only where the iterative
+    /// solver may run and at a value other than its fixed one from before it was a parameter:
+    /// so stores filled before either existed are still hits.
     #[test]
     fn the_default_repair_rule_is_not_in_the_key() {
-        let p = cycomatch_stages::cycles::ConsistencyParams::default();
-        let v = serde_json::to_value(ExtractionParams::of(&p)).unwrap();
-        let mut names: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
-        names.sort();
-        assert_eq!(
-            names,
-            ["latent_k", "latent_ratio", "point_maps", "repair_threshold"]
-        );
+        use cycomatch_stages::cycles::{ConsistencyParams, PointMapExtraction};
+        let names = |p: &ConsistencyParams, shapes: usize| -> Vec<String> {
+            let v = serde_json::to_value(ExtractionParams::of(p, shapes)).unwrap();
+            let mut names: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+            names.sort();
+            names
+        };
+        let before = ["latent_k", "latent_ratio", "point_maps", "repair_threshold"];
+        let p = ConsistencyParams::default();
+        assert_eq!(p.latent_k, 200);
+        // 10 and 20 shapes × 200 latent unknowns: the dense solver, which has no such tolerance.
+        assert_eq!(names(&p, 10), before);
+        assert_eq!(names(&p, 20), before);
+        let tolerance = |p: &ConsistencyParams, shapes| {
+            serde_json::to_value(ExtractionParams::of(p, shapes)).unwrap()
+                ["latent_objective_tolerance"]
+                .as_f64()
+        };
+        assert_eq!(tolerance(&p, 21), Some(p.latent_objective_tolerance));
+        let fixed = ConsistencyParams {
+            latent_objective_tolerance: FIXED_OBJECTIVE_TOLERANCE,
+            ..p.clone()
+        };
+        assert_eq!(names(&fixed, 80), before);
+        let whole = ConsistencyParams {
+            latent_k: 0,
+            ..p.clone()
+        };
+        assert_eq!(tolerance(&whole, 10), Some(p.latent_objective_tolerance));
+        let pairwise = ConsistencyParams {
+            point_maps: PointMapExtraction::Pairwise,
+            ..p
+        };
+        assert_eq!(names(&pairwise, 80), before);
     }
 }

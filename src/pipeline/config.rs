@@ -287,6 +287,10 @@ pub struct ConsistencyConfig {
     /// Latent functions as a fraction of `latent_k`.
     #[serde(default = "default_latent_ratio")]
     pub latent_ratio: f64,
+    /// Large collections (more than 4000 latent unknowns: shapes × latent_k): the iterative
+    /// latent solver stops when its objective fell by at most this fraction over 10 iterations.
+    #[serde(default = "default_latent_objective_tolerance")]
+    pub latent_objective_tolerance: f64,
     /// How each vertex chooses between its edge's own image and the consistent one: "vote"
     /// (the other shapes' maps decide; `cycles::repair_vote`) or "threshold" (the consistent
     /// image wherever it is farther than `repair_threshold` from the edge's own).
@@ -316,6 +320,9 @@ fn default_latent_k() -> usize {
 fn default_latent_ratio() -> f64 {
     crate::stages::cycles::ConsistencyParams::default().latent_ratio
 }
+fn default_latent_objective_tolerance() -> f64 {
+    crate::stages::cycles::ConsistencyParams::default().latent_objective_tolerance
+}
 
 fn default_block() -> usize {
     crate::stages::cycles::ConsistencyParams::default().k
@@ -343,6 +350,7 @@ impl Default for ConsistencyConfig {
             point_maps: d.point_maps,
             latent_k: d.latent_k,
             latent_ratio: d.latent_ratio,
+            latent_objective_tolerance: d.latent_objective_tolerance,
             repair: d.repair,
             repair_threshold: d.repair_threshold,
         }
@@ -361,6 +369,7 @@ impl ConsistencyConfig {
             point_maps: self.point_maps,
             latent_k: self.latent_k,
             latent_ratio: self.latent_ratio,
+            latent_objective_tolerance: self.latent_objective_tolerance,
             repair: self.repair,
             repair_threshold: self.repair_threshold,
             ..Default::default()

@@ -3,7 +3,7 @@
 //! with the repair step (`cycles::latent`, `cycles::repair`; `point_maps = "pairwise"`
 //! extracts each edge alone, which throws most of the refinement's consistency away at the
 //! nearest-neighbour step); section `[consistency]` (the extraction's keys: `point_maps
-//! latent_k latent_ratio repair repair_threshold`). Outputs `map/{e}` and `fmap/{e}` per edge
+//! latent_k latent_ratio latent_objective_tolerance repair repair_threshold`). Outputs `map/{e}` and `fmap/{e}` per edge
 //! (the refined functional maps are the solve's blobs: the same bytes, stored once) and
 //! `summary`: what the pipeline reads, as the one collection entry held before the split.
 
@@ -132,8 +132,15 @@ impl PipelineStage for ConsistentPointMaps {
                 };
                 let m = ((params.latent_ratio * k as f64).floor() as usize).max(1);
                 let spectra: Vec<_> = eigen.iter().map(|e| e.spectrum()).collect();
-                let consistent = cycles::consistent_pointmaps(graph, &refined, &spectra, k, m)
-                    .map_err(|e| fail(&e))?;
+                let consistent = cycles::consistent_pointmaps(
+                    graph,
+                    &refined,
+                    &spectra,
+                    k,
+                    m,
+                    params.latent_objective_tolerance,
+                )
+                .map_err(|e| fail(&e))?;
                 let mesh_areas: Vec<f64> = shapes.iter().map(|s| s.mesh.total_area()).collect();
                 let (t, r) = match params.repair {
                     cycles::RepairRule::Vote => {

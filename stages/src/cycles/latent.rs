@@ -77,6 +77,8 @@ pub enum LatentSolver {
     /// whenever the LOBPCG block would be more than a quarter of `n · k`).
     #[default]
     Auto,
+    /// [`LatentSolver::Auto`] with these parameters for the iterative solver.
+    AutoWith(IterativeParams),
     /// Form `M` and diagonalise it completely.
     Dense,
     /// Matrix-free LOBPCG (`latent_lobpcg.rs`).
@@ -160,7 +162,7 @@ pub fn latent_bases_with(
             }
         }
     }
-    if let LatentSolver::Iterative(p) = solver {
+    if let LatentSolver::Iterative(p) | LatentSolver::AutoWith(p) = solver {
         if !(p.tolerance > 0.0 && p.tolerance < 1.0) {
             return Err(CyclesError::Parameter {
                 name: "latent solver tolerance",
@@ -170,15 +172,16 @@ pub fn latent_bases_with(
         }
     }
     let guard = match solver {
-        LatentSolver::Iterative(p) => p.guard,
+        LatentSolver::Iterative(p) | LatentSolver::AutoWith(p) => p.guard,
         _ => IterativeParams::default().guard,
     };
     let b = latent_lobpcg::block_size(m, guard);
     let fits = 4 * b <= n * k;
     let params = match solver {
         LatentSolver::Dense => None,
-        LatentSolver::Auto if n * k <= DENSE_MAX_NK || !fits => None,
+        LatentSolver::Auto | LatentSolver::AutoWith(_) if n * k <= DENSE_MAX_NK || !fits => None,
         LatentSolver::Auto => Some(IterativeParams::default()),
+        LatentSolver::AutoWith(p) => Some(p),
         LatentSolver::Iterative(_) if !fits => {
             return Err(CyclesError::Parameter {
                 name: "latent dimension m",
@@ -349,15 +352,21 @@ pub fn latent_pointmaps(
 }
 
 /// The consistent point maps of functional maps: latent bases of their leading `k × k` blocks
-/// with `m` latent functions, then [`latent_pointmaps`] on the full shapes.
+/// with `m` latent functions ([`LatentSolver::Auto`], the iterative solver stopping at
+/// `objective_tolerance`), then [`latent_pointmaps`] on the full shapes.
 pub fn consistent_pointmaps(
     graph: &ShapeGraph,
     maps: &[MatRef<'_, f64>],
     spectra: &[Spectrum<'_>],
     k: usize,
     m: usize,
+    objective_tolerance: f64,
 ) -> Result<Vec<Vec<u32>>, CyclesError> {
-    let latent = latent_bases(graph, maps, k, m, None)?;
+    let solver = LatentSolver::AutoWith(IterativeParams {
+        objective_tolerance,
+        ..IterativeParams::default()
+    });
+    let latent = latent_bases_with(graph, maps, k, m, None, solver)?;
     let embeddings = latent_embeddings(spectra, &latent, None)?;
     latent_pointmaps(graph, &embeddings)
 }

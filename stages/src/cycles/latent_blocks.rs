@@ -124,9 +124,15 @@ pub(super) fn hcat(parts: &[&[Mat<f64>]]) -> Vec<Mat<f64>> {
         .collect()
 }
 
+/// The squared condition number below which one SVQB pass is enough. A pass leaves `Zᵀ Z` within
+/// about `ε κ²` of the identity (Stathopoulos & Wu 2002), so `κ² ≤ 1e3` leaves it within ~1e-13,
+/// far below the solver's tolerances; a worse-conditioned block gets a second pass.
+const ONE_PASS_CONDITION: f64 = 1e3;
+
 /// SVQB: the `c × c'` matrix `Q` with `Zᵀ Z = I` for `Z ← Z Q`, dropping directions whose
-/// relative squared singular value is below `1e-12` (numerically dependent columns).
-pub(super) fn svqb(z: &[Mat<f64>]) -> Result<Mat<f64>, CyclesError> {
+/// relative squared singular value is below `1e-12` (numerically dependent columns); and whether
+/// `Z` was conditioned well enough ([`ONE_PASS_CONDITION`], nothing dropped) for one pass.
+pub(super) fn svqb(z: &[Mat<f64>]) -> Result<(Mat<f64>, bool), CyclesError> {
     let g = gram(z, z);
     let c = g.ncols();
     let d: Vec<f64> = (0..c)
@@ -143,12 +149,16 @@ pub(super) fn svqb(z: &[Mat<f64>]) -> Result<Mat<f64>, CyclesError> {
     let (vals, vecs) = eigh_seq(scaled.as_ref())?;
     let top = vals.last().copied().unwrap_or(0.0);
     let keep: Vec<usize> = (0..c).filter(|&j| vals[j] > 1e-12 * top).collect();
-    Ok(Mat::from_fn(c, keep.len(), |a, b| {
+    let bottom = vals.first().copied().unwrap_or(0.0);
+    let one_pass = keep.len() == c && bottom * ONE_PASS_CONDITION >= top;
+    let q = Mat::from_fn(c, keep.len(), |a, b| {
         d[a] * vecs[(a, keep[b])] / vals[keep[b]].sqrt()
-    }))
+    });
+    Ok((q, one_pass))
 }
 
-/// Orthonormalise `z` (and transform `az = M z` alike) by two SVQB passes.
+/// Orthonormalise `z` (and transform `az = M z` alike) by SVQB: a second pass where the first
+/// was ill-conditioned (`svqb`).
 pub(super) fn orthonormalise(
     z: &mut Vec<Mat<f64>>,
     mut az: Option<&mut Vec<Mat<f64>>>,
@@ -157,13 +167,62 @@ pub(super) fn orthonormalise(
         if z[0].ncols() == 0 {
             return Ok(());
         }
-        let q = svqb(z)?;
+        let (q, one_pass) = svqb(z)?;
         *z = times(z, q.as_ref());
         if let Some(az) = az.as_deref_mut() {
             *az = times(az, q.as_ref());
         }
+        if one_pass {
+            break;
+        }
     }
     Ok(())
+}
+
+/// A projection lost more than this fraction of a column's norm: rounding may have left that
+/// column with components along what was projected out, so the projection is repeated ("twice
+/// is enough", Kahan and Parlett: without such cancellation, once is).
+const CANCELLATION: f64 = std::f64::consts::FRAC_1_SQRT_2;
+
+/// Whether some column kept less than [`CANCELLATION`] of its norm.
+pub(super) fn cancelled(before: &[f64], after: &[f64]) -> bool {
+    before.iter().zip(after).any(|(b, a)| *a < CANCELLATION * b)
+}
+
+/// `Sᵀ (M S)` for `S = [S_1 … S_p]`, `M S = [A_1 … A_p]` given part by part, from its upper
+/// blocks only (`S_aᵀ A_b` for `a ≤ b`; the lower ones are their transposes, the diagonal
+/// ones symmetrised): `M` is symmetric, and this is two thirds of the work of the whole product
+/// for three parts.
+pub(super) fn symmetric_gram(s: &[&[Mat<f64>]], as_: &[&[Mat<f64>]]) -> Mat<f64> {
+    let widths: Vec<usize> = s.iter().map(|p| p[0].ncols()).collect();
+    let offsets: Vec<usize> = widths
+        .iter()
+        .scan(0, |at, w| {
+            let o = *at;
+            *at += w;
+            Some(o)
+        })
+        .collect();
+    let total: usize = widths.iter().sum();
+    let mut h = Mat::zeros(total, total);
+    for a in 0..s.len() {
+        for b in a..s.len() {
+            let g = gram(s[a], as_[b]);
+            let (oa, ob) = (offsets[a], offsets[b]);
+            for j in 0..widths[b] {
+                for i in 0..widths[a] {
+                    if a == b {
+                        let v = 0.5 * (g[(i, j)] + g[(j, i)]);
+                        h[(oa + i, ob + j)] = v;
+                    } else {
+                        h[(oa + i, ob + j)] = g[(i, j)];
+                        h[(ob + j, oa + i)] = g[(i, j)];
+                    }
+                }
+            }
+        }
+    }
+    h
 }
 
 /// Remove from `z` (and `az`) its components along the orthonormal `x` (with `ax = M x`).

@@ -16,12 +16,15 @@
 //! columns, `m` wanted plus guard vectors that speed up the convergence of the last wanted ones),
 //! the previous search directions `P`, and the preconditioned residuals `W = T (M X − X Θ)` of the
 //! columns not yet converged. `P` and `W` are orthogonalised against `X` (and `W` against `P`)
-//! twice and orthonormalised by SVQB, which drops directions that are numerically dependent
-//! instead of failing like a Cholesky-based orthonormalisation would. Rayleigh–Ritz on the
-//! orthonormal `S` gives the next `X` and `P`. `M X` and `M P` are updated by the same linear
-//! combinations as `X` and `P` (one operator product per iteration, on `W`), and recomputed
-//! explicitly every [`REFRESH`] iterations and before convergence is accepted, so the reported
-//! residuals are those of the returned vectors.
+//! and orthonormalised by SVQB, which drops directions that are numerically dependent instead of
+//! failing like a Cholesky-based orthonormalisation would; a projection is repeated only after
+//! cancellation and an SVQB pass only after an ill-conditioned one (`latent_blocks.rs`), which
+//! on the 80 FAUST_r shapes makes an iteration 17 % cheaper (1.69 → 1.40 s) at the same Σθ.
+//! Rayleigh–Ritz on the orthonormal `S` (from the upper blocks of `Sᵀ M S`) gives the next `X`
+//! and `P`. `M X` and `M P` are updated by the same linear combinations as `X` and `P` (one
+//! operator product per iteration, on `W`), and recomputed explicitly every [`REFRESH`]
+//! iterations and before convergence is accepted, so the reported residuals are those of the
+//! returned vectors.
 //!
 //! The preconditioner `T` (`latent_precond.rs`) is by default the shifted inverse of the
 //! connection Laplacian the maps would give if they were exactly consistent, built from frames
@@ -42,9 +45,12 @@
 //! eigenvectors are ill-determined by the maps themselves, while the objective, which is
 //! quadratic in the subspace error, settles early; measured there (BENCHMARKS.md, "Latent bases
 //! on real maps"), stopping at an objective tolerance of 1e-4 (86 iterations) moves 0.07 % of the
-//! point maps' vertices against a 10× tighter stop (120 iterations), 1e-3 (37 iterations) 0.42 %.
-//! The result records which rule stopped it ([`IterativeEigen::stalled`]). Reaching the iteration
-//! cap with neither rule met is [`CyclesError::LatentNotConverged`], never a silent answer.
+//! point maps' vertices against a 10× tighter stop (120 iterations), 1e-3 (37 iterations) 0.42 %;
+//! and the collection's errors against the ground truth are the same at 1e-3 as at 1e-4 (mean
+//! 0.01203, cycle error 0.01191, 419 against 418 edges better than pairwise), so 1e-3 is the
+//! default. The result records which rule stopped it ([`IterativeEigen::stalled`]). Reaching the
+//! iteration cap with neither rule met is [`CyclesError::LatentNotConverged`], never a silent
+//! answer.
 //!
 //! # Determinism
 //!
@@ -56,7 +62,8 @@
 
 use super::graph::ShapeGraph;
 use super::latent_blocks::{
-    col_norms, columns, eigh_seq, gram, hcat, orthonormalise, project_out, sub_times, times,
+    cancelled, col_norms, columns, eigh_seq, hcat, orthonormalise, project_out, sub_times,
+    symmetric_gram, times,
 };
 use super::latent_precond::tree_frames;
 pub use super::latent_precond::{Preconditioner, PreconditionerKind};
@@ -74,9 +81,10 @@ pub const REFRESH: usize = 20;
 /// decrease.
 pub const STALL_WINDOW: usize = 10;
 
-/// The default [`IterativeParams::objective_tolerance`]: see BENCHMARKS.md, "Latent bases on real
-/// maps", for the point maps it gives against tighter solves.
-pub const OBJECTIVE_TOLERANCE: f64 = 1e-4;
+/// The default [`IterativeParams::objective_tolerance`] (and of the pipeline key
+/// `consistency.latent_objective_tolerance`): see the module docs and BENCHMARKS.md, "Latent bases on real maps", for the point maps and
+/// errors it gives against tighter solves.
+pub const OBJECTIVE_TOLERANCE: f64 = 1e-3;
 
 /// A block vector: `n` blocks of `k × c`, one per shape.
 type Blocks = Vec<Mat<f64>>;
@@ -284,13 +292,13 @@ fn normal(rng: &mut SplitMix64) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Rayleigh–Ritz on an orthonormal `s` with `as_ = M s`: the ascending Ritz values and the
-/// coefficient matrix of the Ritz vectors.
-fn rayleigh_ritz(s: &[Mat<f64>], as_: &[Mat<f64>]) -> Result<(Vec<f64>, Mat<f64>), CyclesError> {
-    let h = gram(s, as_);
-    let c = h.ncols();
-    let sym = Mat::from_fn(c, c, |a, b| 0.5 * (h[(a, b)] + h[(b, a)]));
-    eigh_seq(sym.as_ref())
+/// Rayleigh–Ritz on an orthonormal `S = [S_1 …]` with `M S = [A_1 …]`, given part by part: the
+/// ascending Ritz values and the coefficient matrix of the Ritz vectors.
+fn rayleigh_ritz(
+    s: &[&[Mat<f64>]],
+    as_: &[&[Mat<f64>]],
+) -> Result<(Vec<f64>, Mat<f64>), CyclesError> {
+    eigh_seq(symmetric_gram(s, as_).as_ref())
 }
 
 /// One iteration's state, for [`lobpcg_observed`].
@@ -348,7 +356,7 @@ pub fn lobpcg_observed(
     }
     let threshold = params.tolerance * norm;
     let mut ax = op.apply(&x);
-    let (mut theta, v) = rayleigh_ritz(&x, &ax)?;
+    let (mut theta, v) = rayleigh_ritz(&[&x], &[&ax])?;
     x = times(&x, v.as_ref());
     ax = times(&ax, v.as_ref());
     let b = b.min(x[0].ncols());
@@ -378,7 +386,7 @@ pub fn lobpcg_observed(
                 // implicit updates and of the orthonormality of X.
                 orthonormalise(&mut x, None)?;
                 ax = op.apply(&x);
-                let (values, v) = rayleigh_ritz(&x, &ax)?;
+                let (values, v) = rayleigh_ritz(&[&x], &[&ax])?;
                 x = times(&x, v.as_ref());
                 ax = times(&ax, v.as_ref());
                 theta = values;
@@ -411,27 +419,42 @@ pub fn lobpcg_observed(
         });
         // Preconditioned residuals of the active columns.
         let mut w = pre.apply(&columns(&r, &active));
+        // P and W against X (and W against P): a projection is repeated only where it cancelled
+        // most of a column (`cancelled`), and orthonormalisation takes a second pass only where
+        // the first was ill-conditioned.
         if let Some((pp, ap)) = p.as_mut() {
             for _ in 0..2 {
+                let before = col_norms(pp);
                 project_out(pp, Some(ap), &x, Some(&ax));
+                if !cancelled(&before, &col_norms(pp)) {
+                    break;
+                }
             }
             orthonormalise(pp, Some(ap))?;
         }
         for _ in 0..2 {
+            let before = col_norms(&w);
             project_out(&mut w, None, &x, None);
             if let Some((pp, _)) = p.as_ref() {
                 if pp[0].ncols() > 0 {
                     project_out(&mut w, None, pp, None);
                 }
             }
+            let again = cancelled(&before, &col_norms(&w));
             orthonormalise(&mut w, None)?;
+            if !again {
+                break;
+            }
         }
         let aw = op.apply(&w);
+        let (values, v) = match p.as_ref() {
+            Some((pp, ap)) => rayleigh_ritz(&[&x, pp, &w], &[&ax, ap, &aw])?,
+            None => rayleigh_ritz(&[&x, &w], &[&ax, &aw])?,
+        };
         let (s, as_) = match p.as_ref() {
             Some((pp, ap)) => (hcat(&[&x, pp, &w]), hcat(&[&ax, ap, &aw])),
             None => (hcat(&[&x, &w]), hcat(&[&ax, &aw])),
         };
-        let (values, v) = rayleigh_ritz(&s, &as_)?;
         let total = v.nrows();
         let coef_x = v.as_ref().submatrix(0, 0, total, b);
         // The new directions: the non-X part of the new Ritz vectors of the active columns.

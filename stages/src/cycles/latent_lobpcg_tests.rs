@@ -323,10 +323,16 @@ fn auto_is_the_iterative_solver_above_the_cutoff() {
     let maps = noisy_consistent(&g, k, 0.01, 2);
     let r = refs(&maps);
     let auto = latent_bases(&g, &r, k, m, None).unwrap();
-    let it = latent_bases_with(&g, &r, k, m, None, iterative(1e-9)).unwrap();
+    let default = LatentSolver::Iterative(IterativeParams::default());
+    let it = latent_bases_with(&g, &r, k, m, None, default).unwrap();
     assert!(auto.iterations > 0);
     assert_eq!(auto.eigenvalues, it.eigenvalues);
     assert!(auto.bases.iter().zip(&it.bases).all(|(a, b)| a == b));
+    // And the default stopping rules leave it at the eigenvalues of a tight solve.
+    let tight = latent_bases_with(&g, &r, k, m, None, iterative(1e-9)).unwrap();
+    for (a, b) in auto.eigenvalues.iter().zip(&tight.eigenvalues) {
+        assert!((a - b).abs() <= 1e-12 * b.abs(), "{a} vs {b}");
+    }
 }
 
 #[test]

@@ -316,7 +316,7 @@ fn latent_point_maps_repair_a_corrupted_edge_on_the_synthetic_collection() {
     fmaps[bad] = mul(fmaps[bad].as_ref(), random_orthogonal(&mut rng, k).as_ref());
     let pairwise = pairwise_pointmaps(&c, &fmaps);
     let refs: Vec<MatRef<'_, f64>> = fmaps.iter().map(|m| m.as_ref()).collect();
-    let latent = consistent_pointmaps(&c.graph, &refs, &sp, k, k).unwrap();
+    let latent = consistent_pointmaps(&c.graph, &refs, &sp, k, k, OBJECTIVE_TOLERANCE).unwrap();
     let (pe, pc) = (c.map_error(&pairwise), c.cycle_error(&pairwise));
     let (le, lc) = (c.map_error(&latent), c.cycle_error(&latent));
     let bad_err = |maps: &[Vec<u32>]| {

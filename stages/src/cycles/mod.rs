@@ -56,7 +56,7 @@ pub use latent::{
     consistent_pointmaps, latent_bases, latent_bases_with, latent_embeddings, latent_maps,
     latent_pointmaps, LatentBases, LatentSolver, DENSE_MAX_NK,
 };
-pub use latent_lobpcg::IterativeParams;
+pub use latent_lobpcg::{IterativeParams, OBJECTIVE_TOLERANCE};
 pub use latent_precond::PreconditionerKind;
 pub use refine::{
     refine_consistency, ConsistencyParams, ConsistencyReport, PointMapExtraction, RepairRule,
