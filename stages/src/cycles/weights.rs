@@ -110,8 +110,8 @@ impl Problem {
         self.q.ncols()
     }
 
-    /// Eigenpairs of `Qᵀ (J diag(w) Jᵀ) Q`, the middle factor assembled sparsely.
-    fn eval(&self, w: &[f64]) -> Result<Eval, CyclesError> {
+    /// `Qᵀ (J diag(w) Jᵀ) Q`, the middle factor assembled sparsely.
+    fn restricted(&self, w: &[f64]) -> Mat<f64> {
         let (ne, d) = (self.q.nrows(), self.q.ncols());
         let mut a = Mat::<f64>::zeros(ne, ne);
         for (col, &wc) in self.columns.iter().zip(w) {
@@ -135,9 +135,28 @@ impl Problem {
             1.0,
             Par::Seq,
         );
-        let evd = m
+        m
+    }
+
+    /// The eigenvalues of [`Problem::restricted`], ascending: all that the objective at a trial
+    /// point needs (half of the solver's evaluations), at a fraction of the cost of the
+    /// eigenvectors.
+    fn values(&self, w: &[f64]) -> Result<Vec<f64>, CyclesError> {
+        let mut values = self
+            .restricted(w)
+            .self_adjoint_eigenvalues(Side::Lower)
+            .map_err(|_| CyclesError::Eigen)?;
+        values.sort_by(f64::total_cmp);
+        Ok(values)
+    }
+
+    /// The eigenpairs of [`Problem::restricted`] (for the gradient).
+    fn eval(&self, w: &[f64]) -> Result<Eval, CyclesError> {
+        let evd = self
+            .restricted(w)
             .self_adjoint_eigen(Side::Lower)
             .map_err(|_| CyclesError::Eigen)?;
+        let (ne, d) = (self.q.nrows(), self.q.ncols());
         let mut edge_vectors = Mat::zeros(ne, d);
         faer::linalg::matmul::matmul(
             &mut edge_vectors,
@@ -299,16 +318,16 @@ pub fn cycle_weights(
 
     // Start: the lower bounds plus the free mass spread evenly.
     let mut w: Vec<f64> = problem.lower.iter().map(|l| l + free / nc as f64).collect();
-    let start = problem.eval(&w)?;
-    let initial_spread = spread(&start.values);
-    let scale = start.values.iter().sum::<f64>() / d as f64;
+    let start = problem.values(&w)?;
+    let initial_spread = spread(&start);
+    let scale = start.iter().sum::<f64>() / d as f64;
     // The gap allowed: relative to the spread, floored by the mean eigenvalue (the optimum
     // can be 0, e.g. on complete graphs without active lower bounds).
     let target = |best: f64| params.tolerance * best.max(scale);
 
     let mut best_w = w.clone();
     let mut best = initial_spread;
-    let mut best_values = start.values.clone();
+    let mut best_values = start.clone();
     let mut lower_bound = 0.0f64;
     let mut iterations = 0;
     if d > 1 {
@@ -321,7 +340,7 @@ pub fn cycle_weights(
             let mut x = w.clone();
             let mut y = w.clone();
             let mut theta = 1.0f64;
-            let mut fx = smoothed(&problem.eval(&x)?.values, t).0;
+            let mut fx = smoothed(&problem.values(&x)?, t).0;
             let mut stage_lb = f64::NEG_INFINITY;
             loop {
                 if iterations >= params.max_iterations {
@@ -345,12 +364,12 @@ pub fn cycle_weights(
                 let (x_new, f_new, values_new) = loop {
                     let step: Vec<f64> = y.iter().zip(&g).map(|(a, b)| a - b / lipschitz).collect();
                     let cand = problem.project(&step);
-                    let ec = problem.eval(&cand)?;
-                    let fc = smoothed(&ec.values, t).0;
+                    let ec = problem.values(&cand)?;
+                    let fc = smoothed(&ec, t).0;
                     let diff: Vec<f64> = cand.iter().zip(&y).map(|(a, b)| a - b).collect();
                     let model = fy + dot(&g, &diff) + 0.5 * lipschitz * dot(&diff, &diff);
                     if fc <= model + 1e-14 * fy.abs().max(1.0) || lipschitz > 1e300 {
-                        break (cand, fc, ec.values);
+                        break (cand, fc, ec);
                     }
                     lipschitz *= 2.0;
                 };
