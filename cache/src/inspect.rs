@@ -55,8 +55,14 @@ pub struct EntryDetail {
 /// Disk use by part of the store.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct DuReport {
-    /// Output bytes referenced by each stage's entries (a blob shared between stages counts in each).
+    /// Output bytes referenced by each stage's entries (a blob shared between entries or stages
+    /// counts in each: what each stage would need on its own).
     pub by_stage: BTreeMap<String, u64>,
+    /// Bytes each stage's entries put in the store: every blob counted once, for the oldest entry
+    /// that refers to it (ties: the smaller key), so the stages add up to the referenced blobs'
+    /// bytes and a stage that only re-references another's outputs (a point-map stage storing the
+    /// solve's maps again) adds nothing.
+    pub stored_by_stage: BTreeMap<String, u64>,
     pub blobs: u64,
     pub blob_count: u64,
     pub manifests: u64,
@@ -194,6 +200,21 @@ impl<B: Backend> Store<B> {
             r.manifests += info.size;
             r.manifest_count += 1;
             *r.by_stage.entry(m.description.stage.clone()).or_default() += m.total_size();
+            r.stored_by_stage
+                .entry(m.description.stage.clone())
+                .or_default();
+        }
+        let mut oldest: Vec<&Manifest> = scan.good.iter().map(|(_, m)| m).collect();
+        oldest.sort_by_key(|m| (m.created, m.key.to_hex()));
+        let mut counted = std::collections::HashSet::new();
+        for m in oldest {
+            for b in m.outputs.values() {
+                if counted.insert(b.digest) {
+                    *r.stored_by_stage
+                        .entry(m.description.stage.clone())
+                        .or_default() += b.size;
+                }
+            }
         }
         for (info, _) in &scan.corrupt {
             r.manifests += info.size;

@@ -80,6 +80,15 @@ fn list_show_du_describe_the_store() {
         keys[0].total_size() + keys[1].total_size()
     );
     assert_eq!(du.by_stage["edge_map"], keys[2].total_size());
+    // Counted once: edge_map's only blob is also eigenbasis/s0's, so it is stored under one of
+    // them (the older entry; within one second, the smaller key) and the stages add up to the
+    // blobs.
+    assert_eq!(du.stored_by_stage.values().sum::<u64>(), du.blobs);
+    assert_eq!(
+        du.stored_by_stage["eigenbasis"] + du.stored_by_stage["edge_map"],
+        du.by_stage["eigenbasis"]
+    );
+    assert!(du.stored_by_stage["edge_map"] <= keys[2].total_size());
     assert_eq!(du.blobs, keys[0].total_size() + keys[1].total_size());
     assert_eq!(
         du.total,

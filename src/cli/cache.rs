@@ -56,7 +56,8 @@ pub enum CacheCommand {
         #[arg(long)]
         dry_run: bool,
     },
-    /// Bytes used, by stage and by kind.
+    /// Bytes used, by stage (`by_stage`: referenced by its entries; `stored_by_stage`: each blob
+    /// once, under the oldest entry that refers to it) and by kind.
     Du,
 }
 
