@@ -143,6 +143,15 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
                 .into(),
         );
     }
+    // Checked here as well as by the solve: the solve's key does not hold it, so a cached solve
+    // would let a bad value reach the latent solver unchecked.
+    let t = c.consistency.latent_objective_tolerance;
+    if !(0.0..1.0).contains(&t) {
+        return invalid(format!(
+            "consistency.latent_objective_tolerance = {t}: expected a number in [0, 1) (0 turns \
+             the rule off; the default is 1e-3)"
+        ));
+    }
     if c.run.max_concurrent_geodesics == 0 {
         return invalid("run.max_concurrent_geodesics must be at least 1".into());
     }
@@ -361,4 +370,26 @@ pub fn apply_overrides(
         table.insert(parts[parts.len() - 1], toml_edit::Item::Value(parsed));
     }
     Ok(doc.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The latent solver's objective tolerance is checked when the pipeline loads: the solve
+    /// that also checks it may be a cache hit, since its key does not hold the value.
+    #[test]
+    fn a_latent_objective_tolerance_outside_0_1_is_refused_when_loading() {
+        for bad in ["1.0", "-0.001", "2"] {
+            let set = format!("consistency.latent_objective_tolerance={bad}");
+            let err = Pipeline::load(None, &[set]).err().expect(bad).to_string();
+            assert!(
+                err.contains("consistency.latent_objective_tolerance") && err.contains("[0, 1)"),
+                "{err}"
+            );
+        }
+        let ok = ["consistency.latent_objective_tolerance=0.0".to_string()];
+        let p = Pipeline::load(None, &ok).unwrap();
+        assert_eq!(p.config.consistency.latent_objective_tolerance, 0.0);
+    }
 }

@@ -170,6 +170,13 @@ pub fn latent_bases_with(
                 expected: "in (0, 1)",
             });
         }
+        if !(0.0..1.0).contains(&p.objective_tolerance) {
+            return Err(CyclesError::Parameter {
+                name: "consistency.latent_objective_tolerance",
+                value: p.objective_tolerance.to_string(),
+                expected: "in [0, 1)",
+            });
+        }
     }
     let guard = match solver {
         LatentSolver::Iterative(p) | LatentSolver::AutoWith(p) => p.guard,

@@ -260,6 +260,19 @@ fn iterative_errors() {
         latent_bases_with(&g, &r, k, k, None, iterative(0.0)),
         Err(CyclesError::Parameter { .. })
     ));
+    for bad in [1.0, -1e-3, f64::NAN] {
+        let solver = LatentSolver::AutoWith(IterativeParams {
+            objective_tolerance: bad,
+            ..Default::default()
+        });
+        assert!(matches!(
+            latent_bases_with(&g, &r, k, k, None, solver),
+            Err(CyclesError::Parameter {
+                name: "consistency.latent_objective_tolerance",
+                ..
+            })
+        ));
+    }
     // A block too large for the iterative solver is refused, not solved badly.
     assert!(matches!(
         latent_bases_with(&g, &r, k, 100, None, iterative(1e-9)),
