@@ -382,7 +382,10 @@ mod tests {
     fn a_latent_objective_tolerance_outside_0_1_is_refused_when_loading() {
         for bad in ["1.0", "-0.001", "2"] {
             let set = format!("consistency.latent_objective_tolerance={bad}");
-            let err = Pipeline::load(None, &[set]).err().expect(bad).to_string();
+            let Err(err) = Pipeline::load(None, &[set]) else {
+                panic!("{bad} was accepted");
+            };
+            let err = err.to_string();
             assert!(
                 err.contains("consistency.latent_objective_tolerance") && err.contains("[0, 1)"),
                 "{err}"
