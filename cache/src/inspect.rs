@@ -205,7 +205,7 @@ impl<B: Backend> Store<B> {
                 .or_default();
         }
         let mut oldest: Vec<&Manifest> = scan.good.iter().map(|(_, m)| m).collect();
-        oldest.sort_by_key(|m| (m.created, m.key.to_hex()));
+        oldest.sort_by_key(|m| (m.created, m.key));
         let mut counted = std::collections::HashSet::new();
         for m in oldest {
             for b in m.outputs.values() {

@@ -143,14 +143,12 @@ fn check(c: &PipelineConfig, path: &Path) -> Result<(), PipelineError> {
                 .into(),
         );
     }
-    // Checked here as well as by the solve: the solve's key does not hold it, so a cached solve
-    // would let a bad value reach the latent solver unchecked.
-    let t = c.consistency.latent_objective_tolerance;
-    if !(0.0..1.0).contains(&t) {
-        return invalid(format!(
-            "consistency.latent_objective_tolerance = {t}: expected a number in [0, 1) (0 turns \
-             the rule off; the default is 1e-3)"
-        ));
+    // The solve checks these too, but a cached solve does not run, and the point maps' own
+    // parameters (latent_*, repair_*) would then reach their stage unchecked.
+    if c.consistency.enabled {
+        if let Err(e) = c.consistency.params().check() {
+            return invalid(e.to_string());
+        }
     }
     if c.run.max_concurrent_geodesics == 0 {
         return invalid("run.max_concurrent_geodesics must be at least 1".into());
@@ -376,8 +374,9 @@ pub fn apply_overrides(
 mod tests {
     use super::*;
 
-    /// The latent solver's objective tolerance is checked when the pipeline loads: the solve
-    /// that also checks it may be a cache hit, since its key does not hold the value.
+    /// The consistency parameters are checked when the pipeline loads (here the latent solver's
+    /// objective tolerance): the solve that also checks them may be a cache hit, and its key does
+    /// not hold the point maps' parameters.
     #[test]
     fn a_latent_objective_tolerance_outside_0_1_is_refused_when_loading() {
         for bad in ["1.0", "-0.001", "2"] {

@@ -71,18 +71,22 @@ pub struct LatentBases {
 pub const DENSE_MAX_NK: usize = 4000;
 
 /// How [`latent_bases_with`] finds the smallest eigenpairs of `M`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LatentSolver {
-    /// Dense up to [`DENSE_MAX_NK`] unknowns, LOBPCG with default parameters above (and dense
+    /// Dense up to [`DENSE_MAX_NK`] unknowns, LOBPCG with these parameters above (and dense
     /// whenever the LOBPCG block would be more than a quarter of `n · k`).
-    #[default]
-    Auto,
-    /// [`LatentSolver::Auto`] with these parameters for the iterative solver.
-    AutoWith(IterativeParams),
+    Auto(IterativeParams),
     /// Form `M` and diagonalise it completely.
     Dense,
     /// Matrix-free LOBPCG (`latent_lobpcg.rs`).
     Iterative(IterativeParams),
+}
+
+impl Default for LatentSolver {
+    /// [`LatentSolver::Auto`] with the iterative solver's default parameters.
+    fn default() -> Self {
+        LatentSolver::Auto(IterativeParams::default())
+    }
 }
 
 /// The latent bases of the leading `k × k` blocks of `maps` (one per directed edge of `graph`, in
@@ -95,7 +99,7 @@ pub fn latent_bases(
     m: usize,
     weights: Option<&[f64]>,
 ) -> Result<LatentBases, CyclesError> {
-    latent_bases_with(graph, maps, k, m, weights, LatentSolver::Auto)
+    latent_bases_with(graph, maps, k, m, weights, LatentSolver::default())
 }
 
 /// [`latent_bases`] with the choice of eigensolver.
@@ -162,7 +166,7 @@ pub fn latent_bases_with(
             }
         }
     }
-    if let LatentSolver::Iterative(p) | LatentSolver::AutoWith(p) = solver {
+    if let LatentSolver::Iterative(p) | LatentSolver::Auto(p) = solver {
         if !(p.tolerance > 0.0 && p.tolerance < 1.0) {
             return Err(CyclesError::Parameter {
                 name: "latent solver tolerance",
@@ -179,16 +183,15 @@ pub fn latent_bases_with(
         }
     }
     let guard = match solver {
-        LatentSolver::Iterative(p) | LatentSolver::AutoWith(p) => p.guard,
+        LatentSolver::Iterative(p) | LatentSolver::Auto(p) => p.guard,
         _ => IterativeParams::default().guard,
     };
     let b = latent_lobpcg::block_size(m, guard);
     let fits = 4 * b <= n * k;
     let params = match solver {
         LatentSolver::Dense => None,
-        LatentSolver::Auto | LatentSolver::AutoWith(_) if n * k <= DENSE_MAX_NK || !fits => None,
-        LatentSolver::Auto => Some(IterativeParams::default()),
-        LatentSolver::AutoWith(p) => Some(p),
+        LatentSolver::Auto(_) if n * k <= DENSE_MAX_NK || !fits => None,
+        LatentSolver::Auto(p) => Some(p),
         LatentSolver::Iterative(_) if !fits => {
             return Err(CyclesError::Parameter {
                 name: "latent dimension m",
@@ -369,7 +372,7 @@ pub fn consistent_pointmaps(
     m: usize,
     objective_tolerance: f64,
 ) -> Result<Vec<Vec<u32>>, CyclesError> {
-    let solver = LatentSolver::AutoWith(IterativeParams {
+    let solver = LatentSolver::Auto(IterativeParams {
         objective_tolerance,
         ..IterativeParams::default()
     });

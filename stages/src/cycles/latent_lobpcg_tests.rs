@@ -261,7 +261,7 @@ fn iterative_errors() {
         Err(CyclesError::Parameter { .. })
     ));
     for bad in [1.0, -1e-3, f64::NAN] {
-        let solver = LatentSolver::AutoWith(IterativeParams {
+        let solver = LatentSolver::Auto(IterativeParams {
             objective_tolerance: bad,
             ..Default::default()
         });

@@ -378,6 +378,14 @@ fn cycle_value_and_gradients(
     (value, grads)
 }
 
+impl ConsistencyParams {
+    /// Every parameter in range (the named error says which is not). The solve checks them
+    /// before it runs; a pipeline checks them when it loads, since a cached solve would not.
+    pub fn check(&self) -> Result<(), CyclesError> {
+        check_params(self)
+    }
+}
+
 fn check_params(p: &ConsistencyParams) -> Result<(), CyclesError> {
     let bad = |name: &'static str, value: String, expected: &'static str| {
         Err(CyclesError::Parameter {
