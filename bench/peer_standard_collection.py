@@ -61,6 +61,9 @@ def parse_args():
     p.add_argument("--bin", type=Path, default=ROOT / "target" / "release" / "cycomatch")
     p.add_argument("--work", type=Path, default=None, help="folder for the cache, maps and eval files (default: temporary)")
     p.add_argument("--keep-cache", action="store_true", help="keep the fresh cycomatch cache (default: deleted at the end)")
+    p.add_argument("--cache", type=Path, default=None,
+                   help="run cycomatch on this existing store instead of a fresh one (kept; the run is then "
+                        "not cold and its times are labelled warm): for accuracy tables whose shapes are cached")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="extra cycomatch pipeline parameter (e.g. consistent_zoomout.enabled=true)")
     p.add_argument("--pyfm-maps", type=Path, default=None,
@@ -172,8 +175,8 @@ def main():
         sys.exit(f"{args.bin} not found: run `cargo build --release` first (or give --bin)")
     work = args.work or Path(tempfile.mkdtemp(prefix="cycomatch-peer-standard-collection-"))
     work.mkdir(parents=True, exist_ok=True)
-    cache = work / "cache"
-    if cache.exists():
+    cache = args.cache or work / "cache"
+    if args.cache is None and cache.exists():
         shutil.rmtree(cache)  # a fresh cache: ours is timed cold
     names = sorted(p.stem for p in (folder / "off").glob("*.off") if fnmatch.fnmatchcase(p.stem, glob))
     edges = [(a, b) for a in range(len(names)) for b in range(len(names)) if a != b]
@@ -182,7 +185,7 @@ def main():
           f"{settings_line()}\npyFM FMN: K={cz['K']} initial maps (mesh_p2p_to_FM of the pairwise maps), "
           f"zoomout_refine({', '.join(f'{k}={v!r}' for k, v in cz.items() if k != 'K')})", file=sys.stderr, flush=True)
 
-    print("cycomatch run (cold) ...", file=sys.stderr, flush=True)
+    print(f"cycomatch run ({'warm, store ' + str(cache) if args.cache else 'cold'}) ...", file=sys.stderr, flush=True)
     run, run_cpu, run_wall = cycomatch(args, pipeline, glob, cache, "run", "--json", "--quiet")
     if run.get("shapes", len(names)) != len(names) or run.get("edges", len(edges)) != len(edges):
         sys.exit(f"cycomatch's collection has {run.get('shapes')} shapes / {run.get('edges')} edges, "
@@ -217,7 +220,8 @@ def main():
     rows = [
         ("initial", "cycomatch initial map (the pipeline's [pairwise] init)", None, None),
         ("pairwise", "cycomatch Algorithm 1 (pairwise)", None, None),
-        ("refined", "cycomatch consistency refinement (`cycomatch run`)", run_cpu, run_wall),
+        ("refined", "cycomatch consistency refinement (`cycomatch run`" + (", warm store" if args.cache else "") + ")",
+         run_cpu, run_wall),
         ("consistent_zoomout", "cycomatch Consistent ZoomOut", None, None),
         ("pyfm_pairwise", f"pyFM {pyfm_version()} standard pipeline per edge", pyfm_pw_cpu, pyfm_pw_wall),
         ("pyfm_czo", "pyFM Consistent ZoomOut from those maps",
@@ -232,7 +236,8 @@ def main():
         f"`FMN(meshes, maps)` from K={cz['K']} functional maps of the pairwise point maps, "
         f"`zoomout_refine({', '.join(f'{k}={v!r}' for k, v in cz.items() if k != 'K')})` "
         f"(FMN_base.ipynb; k {cz['K']} -> {cz['K'] + cz['nit'] * cz['step']}). "
-        f"cycomatch: `cycomatch run {pipeline}` cold (fresh cache)"
+        f"cycomatch: `cycomatch run {pipeline}` "
+        + ("on a store that already held some of its stages (times warm, not cold)" if args.cache else "cold (fresh cache)")
         + (f" with `--set {' '.join(args.set)}`" if args.set else "") + ". One evaluator: "
         "`cycomatch eval --external`. CPU s = the whole pipeline that produced the row's maps (ours: "
         "the cold run's user+sys, which also produced the rows above it; pyFM: this process's "
@@ -260,7 +265,7 @@ def main():
     print(table)
     if args.markdown:
         args.markdown.write_text(table + "\n")
-    if not args.keep_cache:
+    if not args.keep_cache and args.cache is None:
         shutil.rmtree(cache, ignore_errors=True)
 
 

@@ -14,6 +14,10 @@
 //!   tolerance's latent bases and compared with those of the tightest tolerance (and of the dense
 //!   solver with `--dense`): the fraction of vertices whose image differs.
 //!
+//! `--time-pointmaps`: also times every edge's point map from the first solve's bases, one search
+//! per edge against `cycles::latent_pointmaps` (an edge and its reverse from one two-way search),
+//! and checks that the two give the same maps.
+//!
 //! Every tolerance is solved from the same start, loosest first; the residual history of each is
 //! printed every 10 iterations, and with `--trace-every T` every T-th iteration's residual,
 //! objective and last Ritz values go to stderr as it runs.
@@ -22,7 +26,7 @@ use cycomatch_stages::cycles::latent_lobpcg::{
     block_size, lobpcg_observed, start_block, LatentOperator, Preconditioner, Progress,
 };
 use cycomatch_stages::cycles::{
-    latent_bases_with, IterativeParams, LatentBases, LatentSolver, ShapeGraph,
+    latent_bases_with, latent_pointmaps, IterativeParams, LatentBases, LatentSolver, ShapeGraph,
 };
 use cycomatch_stages::knn;
 use faer::{Mat, MatRef};
@@ -117,6 +121,7 @@ fn main() {
     let (mut fmaps, mut eigen) = (None, None);
     let (mut k, mut compare, mut dense) = (200usize, 40usize, false);
     let mut trace_every = 0usize;
+    let mut time_pointmaps = false;
     let mut objectives: Vec<f64> = Vec::new();
     let mut params = IterativeParams::default();
     let mut tolerances = Vec::new();
@@ -130,6 +135,7 @@ fn main() {
             "--objective" => objectives.push(args.next().unwrap().parse::<f64>().unwrap()),
             "--compare" => compare = args.next().unwrap().parse().unwrap(),
             "--dense" => dense = true,
+            "--time-pointmaps" => time_pointmaps = true,
             "--trace-every" => trace_every = args.next().unwrap().parse().unwrap(),
             "--bench" => {}
             _ => tolerances.push(a.parse::<f64>().expect("tolerances")),
@@ -237,6 +243,9 @@ fn main() {
         );
         reference = Some(point_maps(&graph, &phi, &l, compare));
     }
+    if let (true, Some((_, l))) = (time_pointmaps, results.first()) {
+        time_all_pointmaps(&graph, &phi, l);
+    }
     let reference = reference.expect("at least one solve");
     for ((tol, obj), l) in &results {
         let maps = point_maps(&graph, &phi, l, compare);
@@ -245,4 +254,31 @@ fn main() {
             100.0 * differing(&maps, &reference)
         );
     }
+}
+
+/// Every edge's point map from `latent`'s embeddings, one search per edge and then two-way
+/// (`latent_pointmaps`): seconds of each, and a check that they agree.
+fn time_all_pointmaps(graph: &ShapeGraph, phi: &[Mat<f64>], latent: &LatentBases) {
+    let embed: Vec<Mat<f64>> = phi.iter().zip(&latent.bases).map(|(p, y)| p * y).collect();
+    let t = Instant::now();
+    let one_way: Vec<Vec<u32>> = graph
+        .edges()
+        .iter()
+        .map(|&(i, j)| knn::nearest_neighbors(embed[i].as_ref(), embed[j].as_ref()).unwrap())
+        .collect();
+    let one_way_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let two_way = latent_pointmaps(graph, &embed).unwrap();
+    let two_way_s = t.elapsed().as_secs_f64();
+    assert_eq!(
+        one_way, two_way,
+        "the two-way search must give the one-way maps"
+    );
+    println!(
+        "point maps of all {} edges ({} dimensions): one search per edge {one_way_s:.1} s, \
+         two-way (latent_pointmaps) {two_way_s:.1} s, ratio {:.2}; identical maps",
+        graph.edges().len(),
+        embed[0].ncols(),
+        two_way_s / one_way_s
+    );
 }

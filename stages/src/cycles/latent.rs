@@ -42,7 +42,8 @@
 //!
 //! # Point maps
 //!
-//! `T_ij(x)` = the nearest row of `Φ_j Y_j` to row `x` of `Φ_i Y_i` (exact kNN, `knn`).
+//! `T_ij(x)` = the nearest row of `Φ_j Y_j` to row `x` of `Φ_i Y_i` (exact kNN, `knn`); an edge
+//! and its reverse come from one two-way search (`knn::nearest_neighbors_both_ways`).
 
 use super::graph::ShapeGraph;
 use super::latent_lobpcg::{self, IterativeParams, LatentOperator, Preconditioner};
@@ -348,17 +349,28 @@ pub fn latent_pointmaps(
             got: embeddings.len(),
         });
     }
-    // Edges one after another: each search is parallel inside and holds n × block scores.
-    graph
-        .edges()
-        .iter()
-        .map(|&(i, j)| {
-            Ok(knn::nearest_neighbors(
-                embeddings[i].as_ref(),
-                embeddings[j].as_ref(),
-            )?)
-        })
-        .collect()
+    // Edges one after another: each search is parallel inside and holds n × block scores. An
+    // edge and its reverse search the same two embeddings, each way: one two-way search serves
+    // both (the same answers, one GEMM instead of two).
+    let edges = graph.edges();
+    let index: std::collections::HashMap<(usize, usize), usize> =
+        edges.iter().enumerate().map(|(e, &ij)| (ij, e)).collect();
+    let mut maps: Vec<Option<Vec<u32>>> = vec![None; edges.len()];
+    for (e, &(i, j)) in edges.iter().enumerate() {
+        if maps[e].is_some() {
+            continue;
+        }
+        let (a, b) = (embeddings[i].as_ref(), embeddings[j].as_ref());
+        match index.get(&(j, i)) {
+            Some(&r) if r != e => {
+                let (forward, reverse) = knn::nearest_neighbors_both_ways(a, b)?;
+                maps[e] = Some(forward);
+                maps[r] = Some(reverse);
+            }
+            _ => maps[e] = Some(knn::nearest_neighbors(a, b)?),
+        }
+    }
+    Ok(maps.into_iter().flatten().collect())
 }
 
 /// The consistent point maps of functional maps: latent bases of their leading `k × k` blocks

@@ -177,6 +177,43 @@ pub fn nearest_neighbors_with_distances<T: KnnScalar>(
     search(queries, targets, None)
 }
 
+/// Both directions between two point sets at once: for each row of `a` the index of its nearest
+/// row of `b`, and for each row of `b` the index of its nearest row of `a`.
+///
+/// Exact, and equal to `(nearest_neighbors(a, b), nearest_neighbors(b, a))`; on the f32 filter
+/// the two directions share one GEMM (`knn/prepared/both_ways.rs`), about half the work of the
+/// two searches. Where the bf16 filter runs (AMX), two bf16 searches are faster than one f32
+/// GEMM, and they are what runs.
+pub fn nearest_neighbors_both_ways<T: KnnScalar>(
+    a: MatRef<'_, T>,
+    b: MatRef<'_, T>,
+) -> Result<(Vec<u32>, Vec<u32>), KnnError> {
+    let indices = |nbs: Vec<Neighbor>| nbs.into_iter().map(|nb| nb.index).collect();
+    let (forward, reverse) = search_both_ways(a, b, FilterKind::Fastest)?;
+    Ok((indices(forward), indices(reverse)))
+}
+
+fn search_both_ways<T: KnnScalar>(
+    a: MatRef<'_, T>,
+    b: MatRef<'_, T>,
+    filter: FilterKind,
+) -> Result<(Vec<Neighbor>, Vec<Neighbor>), KnnError> {
+    let ids = validate(a, b, None)?;
+    validate(b, a, None)?;
+    #[cfg(all(target_arch = "x86_64", target_os = "linux"))]
+    if filter == FilterKind::Fastest && amx::available() {
+        return Ok((
+            search_with(a, b, None, filter)?,
+            search_with(b, a, None, filter)?,
+        ));
+    }
+    let _ = filter;
+    let b64 = RowMajor::from_rows(b, &ids);
+    let prepared = Prepared::new(&b64, ids, FilterKind::F32);
+    let a64 = RowMajor::from_rows(a, &(0..a.nrows() as u32).collect::<Vec<_>>());
+    Ok(prepared.search_both_ways(&a64))
+}
+
 /// Nearest neighbours among the targets whose `allowed` entry is true (one entry per target
 /// row); the returned indices are rows of the full `targets` matrix.
 ///

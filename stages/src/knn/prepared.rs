@@ -14,6 +14,8 @@ use super::packing::{RowMajor, ROW_CHUNK};
 use super::quantise::{write_bounds, Bound};
 use super::{screen, KnnScalar, Neighbor};
 
+mod both_ways;
+
 /// Queries per GEMM block: large enough for the GEMM to run at full speed, small enough that
 /// the `n × b` score block of each thread stays ~10 MB at n = 12.5k. Measured single-threaded
 /// at n = 12.5k, d = 200 (noisy shared machine): 128 → 3.0 s, 256 → 2.2 s, 512 → 2.7 s,
@@ -64,8 +66,7 @@ enum Filter {
 /// Which filter a search uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum FilterKind {
-    /// (Chosen by the tests, which compare the two.)
-    #[cfg_attr(not(test), allow(dead_code))]
+    /// faer's f32 GEMM (the two-way search's, and the tests', which compare the two).
     F32,
     /// The AMX tile unit where there is one (else the f32 filter).
     Fastest,

@@ -35,6 +35,24 @@ fn check<T: KnnScalar>(q: MatRef<'_, T>, t: MatRef<'_, T>) {
         nearest_neighbors(q, t).unwrap(),
         slow.iter().map(|nb| nb.index).collect::<Vec<_>>()
     );
+    check_both_ways(q, t, &slow);
+}
+
+/// The two-way search (one GEMM for both directions, forced even where AMX would take two bf16
+/// searches, and the public one) equals the brute force each way, distances included.
+fn check_both_ways<T: KnnScalar>(q: MatRef<'_, T>, t: MatRef<'_, T>, slow: &[Neighbor]) {
+    if q.nrows() == 0 {
+        return;
+    }
+    let back = nearest_neighbors_brute_force(t, q, None).unwrap();
+    let (forward, reverse) = search_both_ways(q, t, FilterKind::F32).unwrap();
+    assert_eq!(forward, slow, "query → target");
+    assert_eq!(reverse, back, "target → query");
+    let index = |nbs: &[Neighbor]| nbs.iter().map(|nb| nb.index).collect::<Vec<_>>();
+    assert_eq!(
+        nearest_neighbors_both_ways(q, t).unwrap(),
+        (index(slow), index(&back))
+    );
 }
 
 #[test]
@@ -95,6 +113,14 @@ fn resolves_near_ties_and_duplicates_exactly() {
     let q = Mat::<f64>::from_fn(30, d, |i, j| base[(i, j)]);
     let nn = nearest_neighbors(q.as_ref(), t.as_ref()).unwrap();
     assert_eq!(nn, (0..30).collect::<Vec<u32>>());
+    check(q.as_ref(), t.as_ref());
+    // Duplicated queries in different blocks of the two-way search (600 queries are at least
+    // three blocks): each target's nearest query must be the first copy.
+    let many = random(&mut rng, 200, d);
+    let q = Mat::<f64>::from_fn(600, d, |i, j| many[(i % 200, j)]);
+    let t = Mat::<f64>::from_fn(150, d, |i, j| many[(i, j)] + 1e-3 * (rng.uniform() - 0.5));
+    let (_, reverse) = nearest_neighbors_both_ways(q.as_ref(), t.as_ref()).unwrap();
+    assert_eq!(reverse, (0..150).collect::<Vec<u32>>());
     check(q.as_ref(), t.as_ref());
 }
 
@@ -175,6 +201,17 @@ fn errors_name_the_problem() {
         e,
         KnnError::NonFinite {
             which: "target",
+            row: 2
+        }
+    );
+    // Both ways, each set must be searchable: no queries is then an empty target set.
+    let e = nearest_neighbors_both_ways(Mat::<f64>::zeros(0, 4).as_ref(), t.as_ref()).unwrap_err();
+    assert_eq!(e, KnnError::NoTargets);
+    let e = nearest_neighbors_both_ways(bad.as_ref(), t.as_ref()).unwrap_err();
+    assert_eq!(
+        e,
+        KnnError::NonFinite {
+            which: "query",
             row: 2
         }
     );
