@@ -37,6 +37,13 @@ pub struct TaskStatus {
     pub state: State,
     /// Human-readable reasons (for `Stale`: what changed; for `Waiting`: which inputs).
     pub reasons: Vec<String>,
+    /// The scheduler task that computes it (`None`: the evaluation, which runs after the DAG).
+    #[serde(skip)]
+    pub task: Option<Task>,
+    /// A fresh entry's recorded compute time in seconds (stores written before it was recorded
+    /// have none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub compute_seconds: Option<f64>,
 }
 
 struct Probe<'a> {
@@ -66,6 +73,8 @@ impl Probe<'_> {
                 label,
                 state: State::Waiting,
                 reasons: waiting_on,
+                task: None,
+                compute_seconds: None,
             });
             return Ok(None);
         };
@@ -106,6 +115,8 @@ impl Probe<'_> {
             label,
             state,
             reasons,
+            task: None,
+            compute_seconds: manifest.as_ref().and_then(|m| m.compute_seconds),
         });
         Ok(manifest)
     }
@@ -181,6 +192,9 @@ pub fn status(
             false => None,
         };
         let manifest = p.check(inst.stage, &inst.target, desc, waits)?;
+        if let Some(last) = p.out.last_mut() {
+            last.task = inst.task;
+        }
         k.fresh[n] = manifest.as_ref().map(outputs_digest);
         // A collection entry holds every edge's map: the evaluation's key names them one by one.
         if info(inst)?.scope == Scope::Collection {

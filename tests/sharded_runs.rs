@@ -67,6 +67,25 @@ fn computed_labels(shards: &[Value]) -> BTreeMap<String, usize> {
     n
 }
 
+/// Per shard, the instances `status --shards N` says it would compute on `store`.
+fn planned_per_shard(dir: &Path, store: &Path, n: usize) -> Vec<usize> {
+    let out = Command::new(env!("CARGO_BIN_EXE_cycomatch"))
+        .current_dir(dir)
+        .args(["status", "--json", "--shards", &n.to_string()])
+        .args(SMALL)
+        .env("CYCOMATCH_CACHE", store)
+        .output()
+        .unwrap();
+    let v = json(out);
+    let mut per = vec![0; n];
+    for row in v["shards"].as_array().unwrap() {
+        per[row["shard"].as_u64().unwrap() as usize] +=
+            row["to_compute"].as_u64().unwrap() as usize;
+    }
+    assert!(v["instances"].as_array().is_some_and(|a| !a.is_empty()));
+    per
+}
+
 #[test]
 fn concurrent_shards_compute_each_instance_once() {
     let tmp = tempfile::tempdir().unwrap();
@@ -77,6 +96,7 @@ fn concurrent_shards_compute_each_instance_once() {
             .unwrap(),
     );
     let store = d.join("shared");
+    let plan = planned_per_shard(d, &store, 3);
     let children: Vec<_> = (0..3)
         .map(|i| {
             let shard = format!("{i}/3");
@@ -96,11 +116,11 @@ fn concurrent_shards_compute_each_instance_once() {
     let labels = computed_labels(&shards);
     assert_eq!(labels.len() as u64, instances(&alone), "{labels:?}");
     assert!(labels.values().all(|&n| n == 1), "{labels:?}");
-    for s in &shards {
-        assert!(
-            !s["computed"].as_array().unwrap().is_empty(),
-            "a shard got no work"
-        );
+    for (i, s) in shards.iter().enumerate() {
+        let computed = s["computed"].as_array().unwrap();
+        assert!(!computed.is_empty(), "a shard got no work");
+        // `status --shards 3` said beforehand what each shard would compute.
+        assert_eq!(computed.len(), plan[i], "shard {i}/3: {computed:?}");
     }
     let after = json(
         cycomatch(&d.join("after"), &store, &["--json"])

@@ -71,25 +71,7 @@ impl Plan<'_> {
     /// pipeline's stage instances (`crate::instances`).
     fn task_graph(&self) -> Vec<(Task, Vec<Task>)> {
         let names: Vec<String> = self.shapes.iter().map(|s| s.name.clone()).collect();
-        crate::instances::tasks(&crate::instances::instances(&crate::instances::Pipeline {
-            config: self.config,
-            shapes: &names,
-            edges: self.edges,
-            geodesics: self.geodesics,
-            evaluation: false,
-        }))
-    }
-
-    /// The unit `task` is assigned to a shard with (`shard.rs`), named as every process running
-    /// this plan names it: a per-shape stage and its shape; an edge (all its tasks); a collection stage.
-    fn shard_unit(&self, task: Task) -> String {
-        match task {
-            Task::Eigenbasis(i) | Task::Geodesics(i) | Task::Shot(i) => {
-                format!("{}/{}", task.kind(), self.shapes[i].name)
-            }
-            Task::Initial(e) | Task::Refine(e, _) => format!("edge/{}", self.edge_name(e)),
-            Task::Consistency | Task::ConsistentZoomOut => task.kind().to_string(),
-        }
+        task_graph(self.config, &names, self.edges, self.geodesics)
     }
 
     /// The tasks this process runs and what each does on a miss. A plain run: every task,
@@ -104,9 +86,8 @@ impl Plan<'_> {
                 .map(|t| (t, MissPolicy::Compute))
                 .collect();
         };
-        let units: Vec<String> = tasks.iter().map(|&t| self.shard_unit(t)).collect();
-        let two_starts = self.config.pairwise.init == InitKind::FitAndShot;
-        let shard_of = shard::assign(&tasks, &units, run.shard.count, two_starts);
+        let names: Vec<String> = self.shapes.iter().map(|s| s.name.clone()).collect();
+        let shard_of = shard_assignment(self.config, &names, self.edges, &tasks, run.shard.count);
         let index: std::collections::HashMap<Task, usize> =
             tasks.iter().enumerate().map(|(k, t)| (*t, k)).collect();
         let mut keep = vec![false; tasks.len()];
@@ -143,6 +124,73 @@ impl Plan<'_> {
             target: self.shapes[j].name.clone(),
         }
     }
+}
+
+/// The unit `task` is assigned to a shard with (`shard.rs`), named as every process running the
+/// plan names it: a per-shape stage and its shape; an edge (all its tasks); a collection stage.
+fn shard_unit(task: Task, names: &[String], edges: &[(usize, usize)]) -> String {
+    match task {
+        Task::Eigenbasis(i) | Task::Geodesics(i) | Task::Shot(i) => {
+            format!("{}/{}", task.kind(), names[i])
+        }
+        Task::Initial(e) | Task::Refine(e, _) => {
+            let (i, j) = edges[e];
+            let name = EdgeName {
+                source: names[i].clone(),
+                target: names[j].clone(),
+            };
+            format!("edge/{name}")
+        }
+        Task::Consistency | Task::ConsistentZoomOut => task.kind().to_string(),
+    }
+}
+
+/// A pipeline's tasks in order, each with the tasks it waits for, from the one derivation of its
+/// stage instances (`crate::instances`).
+fn task_graph(
+    config: &PipelineConfig,
+    names: &[String],
+    edges: &[(usize, usize)],
+    geodesics: bool,
+) -> Vec<(Task, Vec<Task>)> {
+    crate::instances::tasks(&crate::instances::instances(&crate::instances::Pipeline {
+        config,
+        shapes: names,
+        edges,
+        geodesics,
+        evaluation: false,
+    }))
+}
+
+/// Every task of a pipeline's plan with the shard `run --shard I/count` gives it.
+pub fn shard_plan(
+    config: &PipelineConfig,
+    names: &[String],
+    edges: &[(usize, usize)],
+    geodesics: bool,
+    count: usize,
+) -> Vec<(Task, usize)> {
+    let tasks: Vec<Task> = task_graph(config, names, edges, geodesics)
+        .into_iter()
+        .map(|(t, _)| t)
+        .collect();
+    let shard_of = shard_assignment(config, names, edges, &tasks, count);
+    tasks.into_iter().zip(shard_of).collect()
+}
+
+/// The shard of each of `tasks` (a pipeline's scheduler tasks over shapes `names` and `edges`)
+/// when the plan is split `count` ways: what `run --shard I/count` computes, and what
+/// `status --shards count` reports, from one function.
+pub fn shard_assignment(
+    config: &PipelineConfig,
+    names: &[String],
+    edges: &[(usize, usize)],
+    tasks: &[Task],
+    count: usize,
+) -> Vec<usize> {
+    let units: Vec<String> = tasks.iter().map(|&t| shard_unit(t, names, edges)).collect();
+    let two_starts = config.pairwise.init == InitKind::FitAndShot;
+    shard::assign(tasks, &units, count, two_starts)
 }
 
 fn get<T>(slot: &OnceLock<Arc<T>>) -> &Arc<T> {
