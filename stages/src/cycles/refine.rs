@@ -545,21 +545,30 @@ pub fn refine_consistency(
             1.0
         };
         let mut accepted = None;
-        for _ in 0..60 {
+        for attempt in 0..60 {
             let trial: Vec<f64> = x
                 .par_iter()
                 .zip(&direction)
                 .with_min_len(DOT_CHUNK)
                 .map(|(a, d)| a + alpha * d)
                 .collect();
-            let ft = objective.value(&trial);
+            // An L-BFGS step's first trial (α = 1) is nearly always accepted, so its gradient is
+            // computed with its value: `value_grad`'s value is `value`'s bit for bit (the same
+            // products and sums in the same order), and an accepted step then needs no second
+            // pass over the cycles (a quarter of the solve's products).
+            let (ft, gt) = if attempt == 0 && !memory.is_empty() {
+                let (v, g) = objective.value_grad(&trial);
+                (v, Some(g))
+            } else {
+                (objective.value(&trial), None)
+            };
             if ft.is_finite() && ft <= f + ARMIJO * alpha * slope && ft < f {
-                accepted = Some(trial);
+                accepted = Some((trial, ft, gt));
                 break;
             }
             alpha *= 0.5;
         }
-        let Some(x_new) = accepted else {
+        let Some((x_new, ft, gt)) = accepted else {
             if memory.is_empty() {
                 // Not even a tiny steepest-descent step lowers F: at numerical precision.
                 converged = true;
@@ -568,7 +577,10 @@ pub fn refine_consistency(
             memory.clear();
             continue;
         };
-        let (f_new, g_new) = objective.value_grad(&x_new);
+        let (f_new, g_new) = match gt {
+            Some(g) => (ft, g),
+            None => objective.value_grad(&x_new),
+        };
         iterations += 1;
         let difference = |a: &[f64], b: &[f64]| -> Vec<f64> {
             a.par_iter()
@@ -641,7 +653,8 @@ fn lbfgs_direction(g: &[f64], memory: &VecDeque<(Vec<f64>, Vec<f64>, f64)>) -> V
 }
 
 #[doc(hidden)]
-/// Objective and gradient at the given maps' leading blocks, for tests (gradient checks).
+/// Objective and gradient at the given maps' leading blocks, for tests (gradient checks); it
+/// also checks that the value alone (`Objective::value`) has the same bits.
 pub fn objective_and_gradient(
     maps: &[Mat<f64>],
     initial: &[Mat<f64>],
@@ -656,5 +669,14 @@ pub fn objective_and_gradient(
             .collect()
     };
     let objective = Objective::new(k, maps.len(), flat(initial), cycles, beta, mu);
-    objective.value_grad(&flat(maps))
+    let x = flat(maps);
+    let (value, grad) = objective.value_grad(&x);
+    // The line search takes a trial's value from either; the solve is reproducible only if
+    // they agree to the bit.
+    assert_eq!(
+        value.to_bits(),
+        objective.value(&x).to_bits(),
+        "value_grad's value must be value()'s, bit for bit"
+    );
+    (value, grad)
 }
