@@ -250,14 +250,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         let (n, d) = (self.t64.n, self.t64.d);
         let b = q_sq.len();
         let gemm = |t32: &Mat<f32>, scores: &mut Vec<f32>| {
-            faer::linalg::matmul::matmul(
-                MatMut::from_column_major_slice_mut(at_least(scores, n * b), n, b),
-                Accum::Replace,
-                t32.as_ref(),
-                MatRef::from_row_major_slice(q32, b, d).transpose(),
-                1.0f32,
-                Par::Seq,
-            );
+            f32_scores(t32, q32, b, d, scores);
             (n, Vec::new())
         };
         match &self.filter {
@@ -320,6 +313,21 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
             ..winner
         }
     }
+}
+
+/// The f32 filter's dot products: `scores[.. n b]` = `t32 · q32ᵀ`, `n × b` column-major, so that
+/// each of the `b` queries (`q32`: `b × d` row-major) has its scores against the `n` targets
+/// (`t32`: `n × d`) as one contiguous column.
+fn f32_scores(t32: &Mat<f32>, q32: &[f32], b: usize, d: usize, scores: &mut Vec<f32>) {
+    let n = t32.nrows();
+    faer::linalg::matmul::matmul(
+        MatMut::from_column_major_slice_mut(at_least(scores, n * b), n, b),
+        Accum::Replace,
+        t32.as_ref(),
+        MatRef::from_row_major_slice(q32, b, d).transpose(),
+        1.0f32,
+        Par::Seq,
+    );
 }
 
 /// The first `len` entries of `buffer`, grown (never shrunk or cleared: every user overwrites

@@ -22,10 +22,9 @@
 //! to those and re-ranked by the naive loop's f64 distance in ascending query order. Both
 //! answers are therefore the naive loop's, bit for bit, as two separate searches give.
 
-use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
-use super::{at_least, Filter, Prepared, BLOCK, MIN_BLOCK, U32};
+use super::{f32_scores, Filter, Prepared, BLOCK, MIN_BLOCK, U32};
 use crate::knn::lanes::{lane_mask, norm, set_lanes, LANES};
 use crate::knn::packing::RowMajor;
 use crate::knn::{KnnScalar, Neighbor};
@@ -82,14 +81,7 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                 |(scores, cand, lower, keep, low), block| {
                     let q32 = &queries.centred[block[0] as usize * d..][..block.len() * d];
                     let b = block.len();
-                    faer::linalg::matmul::matmul(
-                        MatMut::from_column_major_slice_mut(at_least(scores, n * b), n, b),
-                        Accum::Replace,
-                        t32.as_ref(),
-                        MatRef::from_row_major_slice(q32, b, d).transpose(),
-                        1.0f32,
-                        Par::Seq,
-                    );
+                    f32_scores(t32, q32, b, d, scores);
                     let scores: &[f32] = scores;
                     let forward = block
                         .iter()
