@@ -62,6 +62,7 @@ impl Probe<'_> {
         &mut self,
         stage: &str,
         target: &str,
+        task: Option<Task>,
         desc: Option<KeyDescription>,
         waiting_on: Vec<String>,
     ) -> Result<Option<Manifest>, EngineError> {
@@ -73,7 +74,7 @@ impl Probe<'_> {
                 label,
                 state: State::Waiting,
                 reasons: waiting_on,
-                task: None,
+                task,
                 compute_seconds: None,
             });
             return Ok(None);
@@ -115,7 +116,7 @@ impl Probe<'_> {
             label,
             state,
             reasons,
-            task: None,
+            task,
             compute_seconds: manifest.as_ref().and_then(|m| m.compute_seconds),
         });
         Ok(manifest)
@@ -191,10 +192,7 @@ pub fn status(
             true => Some(k.key(n, &p)?),
             false => None,
         };
-        let manifest = p.check(inst.stage, &inst.target, desc, waits)?;
-        if let Some(last) = p.out.last_mut() {
-            last.task = inst.task;
-        }
+        let manifest = p.check(inst.stage, &inst.target, inst.task, desc, waits)?;
         k.fresh[n] = manifest.as_ref().map(outputs_digest);
         // A collection entry holds every edge's map: the evaluation's key names them one by one.
         if info(inst)?.scope == Scope::Collection {

@@ -106,13 +106,12 @@ fn shard_table(
     st: &[crate::status::TaskStatus],
     count: usize,
 ) -> Vec<ShardRow> {
-    use crate::scheduler::{shard, shard_plan, Phase};
+    use crate::scheduler::{shard_plan, Phase};
     let config = &pipeline.config;
     let names: Vec<String> = collection.shapes.iter().map(|s| s.name.clone()).collect();
     let geodesics = crate::run::pipeline::needs_geodesics(config, collection);
     let plan = shard_plan(config, &names, edges, geodesics, count);
-    let two_starts = config.pairwise.init == crate::pipeline::config::InitKind::FitAndShot;
-    let shard_of: std::collections::HashMap<_, _> = plan.iter().copied().collect();
+    let shard_of: std::collections::HashMap<_, _> = plan.iter().map(|&(t, s, _)| (t, s)).collect();
     let mut rows: Vec<ShardRow> = Phase::ALL
         .iter()
         .flat_map(|&phase| {
@@ -124,8 +123,8 @@ fn shard_table(
         })
         .collect();
     let row = |phase: Phase, shard: usize| phase as usize * count + shard;
-    for &(task, s) in &plan {
-        rows[row(Phase::of(task), s)].expected_seconds += shard::expected_cost(task, two_starts);
+    for &(task, s, cost) in &plan {
+        rows[row(Phase::of(task), s)].expected_seconds += cost;
     }
     for t in st {
         let Some(task) = t.task else { continue };

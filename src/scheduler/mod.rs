@@ -162,20 +162,31 @@ fn task_graph(
     }))
 }
 
-/// Every task of a pipeline's plan with the shard `run --shard I/count` gives it.
+/// Every task of a pipeline's plan with the shard `run --shard I/count` gives it and the
+/// expected cost the split balanced (`shard.rs`).
 pub fn shard_plan(
     config: &PipelineConfig,
     names: &[String],
     edges: &[(usize, usize)],
     geodesics: bool,
     count: usize,
-) -> Vec<(Task, usize)> {
+) -> Vec<(Task, usize, f64)> {
     let tasks: Vec<Task> = task_graph(config, names, edges, geodesics)
         .into_iter()
         .map(|(t, _)| t)
         .collect();
     let shard_of = shard_assignment(config, names, edges, &tasks, count);
-    tasks.into_iter().zip(shard_of).collect()
+    let two_starts = two_starts(config);
+    tasks
+        .into_iter()
+        .zip(shard_of)
+        .map(|(t, s)| (t, s, shard::expected_cost(t, two_starts)))
+        .collect()
+}
+
+/// Whether an edge refines two starts (`init = "fit_and_shot"`), which doubles its expected cost.
+fn two_starts(config: &PipelineConfig) -> bool {
+    config.pairwise.init == InitKind::FitAndShot
 }
 
 /// The shard of each of `tasks` (a pipeline's scheduler tasks over shapes `names` and `edges`)
@@ -189,8 +200,7 @@ pub fn shard_assignment(
     count: usize,
 ) -> Vec<usize> {
     let units: Vec<String> = tasks.iter().map(|&t| shard_unit(t, names, edges)).collect();
-    let two_starts = config.pairwise.init == InitKind::FitAndShot;
-    shard::assign(tasks, &units, count, two_starts)
+    shard::assign(tasks, &units, count, two_starts(config))
 }
 
 fn get<T>(slot: &OnceLock<Arc<T>>) -> &Arc<T> {

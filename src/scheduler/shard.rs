@@ -93,7 +93,7 @@ pub struct ShardRun {
 
 /// Relative expected cost of a task, in seconds of one 5k-vertex FAUST_r instance on one core
 /// (BENCHMARKS.md, "Pipeline end to end"); only the ratios matter for the balance.
-pub fn expected_cost(task: Task, two_starts: bool) -> f64 {
+pub(super) fn expected_cost(task: Task, two_starts: bool) -> f64 {
     match task {
         Task::Eigenbasis(_) => 6.0,
         Task::Geodesics(_) => 3.6,

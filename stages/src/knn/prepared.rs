@@ -171,10 +171,14 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         t32
     }
 
-    /// Error constants of the f32 scores and of the f64 arithmetic (centring, brute force).
-    fn constants(&self) -> (f64, f64) {
+    /// How far the f32 filter's score of a point against any point of the other set may be from
+    /// the exact one (module docs): `c (‖p‖ + max ‖o‖)² + c64 (‖p‖_raw + max ‖o‖_raw)²`, from
+    /// the point's centred and raw norms and the other set's largest ones. The bound is
+    /// symmetric in the two points, so it serves both directions of a two-way search.
+    fn score_error(&self, norm: f64, other_max: f64, raw: f64, other_raw_max: f64) -> f64 {
         let d = self.t64.d as f64;
-        (4.0 * (d + 4.0) * U32, 4.0 * (d + 4.0) * f64::EPSILON)
+        let (c, c64) = (4.0 * (d + 4.0) * U32, 4.0 * (d + 4.0) * f64::EPSILON);
+        c * (norm + other_max).powi(2) + c64 * (raw + other_raw_max).powi(2)
     }
 
     /// The exact nearest allowed target of each query row `rows` of `q64`, in order. With
@@ -187,7 +191,6 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
         bounds: Option<BoundRows<'_>>,
     ) -> Vec<Neighbor> {
         let (d, n) = (self.t64.d, self.t64.n);
-        let (c, c64) = self.constants();
         let (mut bound_rows, drift) = match bounds {
             Some(b) => (b.rows.into_iter().map(Some).collect(), Some(b.drift)),
             None => (Vec::new(), None),
@@ -224,9 +227,9 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                             let q_norm = q_sq[jb].sqrt();
                             let col = &scores[jb * stride..][..n];
                             // Every f32 score is within `half` of the exact one (module docs).
-                            let half = c * (q_norm + self.t_norm_max).powi(2)
-                                + c64 * (norm(qi) + self.t_raw_max).powi(2)
-                                + extra.get(jb).copied().unwrap_or(0.0);
+                            let half =
+                                self.score_error(q_norm, self.t_norm_max, norm(qi), self.t_raw_max)
+                                    + extra.get(jb).copied().unwrap_or(0.0);
                             if let (Some(row), Some(drift)) =
                                 (block_bounds[jb].as_deref_mut(), drift)
                             {

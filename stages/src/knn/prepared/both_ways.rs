@@ -52,7 +52,6 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
     ) -> (Vec<Neighbor>, Vec<Neighbor>) {
         debug_assert!(self.ids.iter().enumerate().all(|(k, &id)| id as usize == k));
         let (d, n, m) = (self.t64.d, self.t64.n, q64.n);
-        let (c, c64) = self.constants();
         #[allow(unreachable_patterns)]
         let t32 = match &self.filter {
             Filter::F32(t32) => t32,
@@ -66,8 +65,12 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
             .into_par_iter()
             .map(|y| {
                 let t_norm = (self.t_sq[y] as f64).sqrt();
-                let half = c * (t_norm + queries.norm_max).powi(2)
-                    + c64 * (norm(self.t64.row(y)) + queries.raw_max).powi(2);
+                let half = self.score_error(
+                    t_norm,
+                    queries.norm_max,
+                    norm(self.t64.row(y)),
+                    queries.raw_max,
+                );
                 (2.0 * half * (1.0 + 4.0 * U32)) as f32
             })
             .collect();
@@ -90,8 +93,12 @@ impl<'t, S: KnnScalar> Prepared<'t, S> {
                             let qi = q64.row(r as usize);
                             let q_sq: f64 =
                                 q32[jb * d..][..d].iter().map(|&v| (v as f64).powi(2)).sum();
-                            let half = c * (q_sq.sqrt() + self.t_norm_max).powi(2)
-                                + c64 * (norm(qi) + self.t_raw_max).powi(2);
+                            let half = self.score_error(
+                                q_sq.sqrt(),
+                                self.t_norm_max,
+                                norm(qi),
+                                self.t_raw_max,
+                            );
                             let col = &scores[jb * n..][..n];
                             self.winner(qi, col, 2.0 * half, cand, (lower, keep))
                         })
